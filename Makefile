@@ -1,0 +1,41 @@
+# sdprep: set-up, demo, tests, lint. Everything runs from the project's own virtual environment.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.sdprep-installed
+# torch first and pinned: a plain `torch` lets pip choose a newer multi-GB CUDA build.
+TORCH ?= torch==2.13.0
+PIP := $(BIN)/python -m pip
+
+.PHONY: install demo test lint constraints clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q -c constraints.txt "$(TORCH)"
+	$(PIP) install -q -c constraints.txt -e '.[all]'
+	# nuscenes-devkit pins numpy<2 / Shapely~=2.0.3 and av2 declares torch, numba, kornia and the full
+	# opencv-python; both run on the tested set above, so they come without their declared deps
+	# (docs/install.md explains).
+	$(PIP) install -q -c constraints.txt --no-deps nuscenes-devkit==1.2.0 av2==0.3.6
+	$(BIN)/python -c "import nuscenes.map_expansion.map_api, av2.map.map_api, osmium, zarr, torch, sdprep_cli.main"
+	touch $@
+
+demo: install
+	$(BIN)/sdprep demo --out sdprep-demo
+
+test: install
+	$(BIN)/python -m pytest -q
+
+lint: install
+	$(BIN)/ruff check sdprep cli tests docs
+	$(BIN)/mypy
+
+constraints: install
+	{ sed -n '1,3p' constraints.txt; $(PIP) freeze --exclude-editable | sed 's/^torch==\([0-9.]*\)+cpu$$/torch==\1/'; } > constraints.new
+	mv constraints.new constraints.txt
+
+clean:
+	rm -rf $(VENV) sdprep-demo .pytest_cache .mypy_cache .ruff_cache

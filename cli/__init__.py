@@ -1,0 +1,1 @@
+"""The ``sdprep`` command line (installed as the ``sdprep_cli`` package; entry point ``sdprep``)."""

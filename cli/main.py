@@ -1,0 +1,36 @@
+"""The root ``sdprep`` group: version, logging, and one subcommand per pipeline stage."""
+
+from __future__ import annotations
+
+import click
+
+from sdprep import __version__
+from sdprep_cli.demo import demo
+from sdprep_cli.not_built import COMMANDS
+from sdprep_cli.options import configure_logging
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="sdprep")
+@click.option("-v", "--verbose", count=True, help="More log output (repeat for debug).")
+@click.option("-q", "--quiet", count=True, help="Less log output.")
+def cli(verbose: int, quiet: int) -> None:
+    """Prepare OpenStreetMap SD-map priors for BEV segmentation (BLOS-BEV) on nuScenes and Argoverse 2.
+
+    \b
+    Pipeline:
+      align      OSM extract -> the dataset's map frame, with measured residuals
+      rasterize  ego-centred SD tiles + GT masks -> zarr v3 store
+      verify     overlay PNGs, alignment metrics, store integrity
+      train      BLOS-BEV training from the store
+      evaluate   IoU per class and distance band
+      demo       all of it on a synthetic world, offline
+
+    Run `sdprep COMMAND --help` for each command's options.
+    """
+    configure_logging(verbose, quiet)
+
+
+for _command in COMMANDS:
+    cli.add_command(_command)
+cli.add_command(demo)

@@ -1,0 +1,1 @@
+"""JSON Schemas of every file sdprep writes (installed as the ``sdprep.schemas`` package data)."""

@@ -1,0 +1,42 @@
+"""Shared fixtures: generated worlds (built once per session) and the real data in ../shared/data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from sdprep.synthetic import Misalignment, World, WorldConfig, build_world
+
+SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """../shared/data, or a clean skip where a user's clone has none."""
+    if not SHARED_DATA.is_dir():
+        pytest.skip("../shared/data is not present (a user's clone has none)")
+    return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def boston_world(tmp_path_factory: pytest.TempPathFactory) -> World:
+    """A small Boston nuScenes world with an injected misalignment, all OSM formats."""
+    cfg = WorldConfig(city="boston", seed=3, n_scenes=4, keyframes_per_scene=6,
+                      misalignment=Misalignment(6.0, -4.0, 0.4, 1.0),
+                      osm_formats=("osm", "osm.pbf", "osm.gz", "osm.bz2"), image_width_px=200)
+    return build_world(cfg, tmp_path_factory.mktemp("boston"))
+
+
+@pytest.fixture(scope="session")
+def onenorth_world(tmp_path_factory: pytest.TempPathFactory) -> World:
+    """A small exactly aligned Singapore one-north world."""
+    cfg = WorldConfig(city="onenorth", seed=5, n_scenes=3, keyframes_per_scene=4, image_width_px=160)
+    return build_world(cfg, tmp_path_factory.mktemp("onenorth"))
+
+
+@pytest.fixture(scope="session")
+def av2_world(tmp_path_factory: pytest.TempPathFactory) -> World:
+    """A small Argoverse 2 Pittsburgh world of three logs."""
+    cfg = WorldConfig(dataset="av2", city="PIT", seed=7, n_scenes=3, keyframes_per_scene=4)
+    return build_world(cfg, tmp_path_factory.mktemp("av2"))
