@@ -6,23 +6,48 @@ import time
 from pathlib import Path
 
 import click
-
 from sdprep_cli.options import city_option, handle_errors
 
 
 @click.command()
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("sdprep-demo"),
-              show_default=True, help="Folder for everything the demo writes (replaced if it holds a demo).")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("sdprep-demo"),
+    show_default=True,
+    help="Folder for everything the demo writes (replaced if it holds a demo).",
+)
 @city_option
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the synthetic world.")
-@click.option("--scenes", type=click.IntRange(2, 10), default=10, show_default=True,
-              help="Scenes in the v1.0-mini world (12 keyframes each).")
-@click.option("--offset", nargs=2, type=float, default=(4.0, -3.0), show_default=True, metavar="DX DY",
-              help="Misalignment injected into the OSM extract, metres (what `align --refine` must recover).")
-@click.option("--rotation", type=float, default=0.3, show_default=True, metavar="DEG",
-              help="Rotation injected into the OSM extract, degrees.")
+@click.option(
+    "--scenes",
+    type=click.IntRange(2, 10),
+    default=10,
+    show_default=True,
+    help="Scenes in the v1.0-mini world (12 keyframes each).",
+)
+@click.option(
+    "--offset",
+    nargs=2,
+    type=float,
+    default=(4.0, -3.0),
+    show_default=True,
+    metavar="DX DY",
+    help="Misalignment injected into the OSM extract, metres (what `align --refine` must recover).",
+)
+@click.option(
+    "--rotation",
+    type=float,
+    default=0.3,
+    show_default=True,
+    metavar="DEG",
+    help="Rotation injected into the OSM extract, degrees.",
+)
 @handle_errors
-def demo(out_dir: Path, city: str, seed: int, scenes: int, offset: tuple[float, float], rotation: float) -> None:
+def demo(
+    out_dir: Path, city: str, seed: int, scenes: int, offset: tuple[float, float], rotation: float
+) -> None:
     """Build a synthetic nuScenes world (no downloads) and run the pipeline on it.
 
     The world is a nuScenes v1.0-mini dataroot (13 tables, six rendered cameras and LIDAR_TOP per
@@ -40,19 +65,29 @@ def demo(out_dir: Path, city: str, seed: int, scenes: int, offset: tuple[float, 
     if out_dir.exists() and any(out_dir.iterdir()) and not (out_dir / "world" / WORLD_FILE).exists():
         raise click.UsageError(f"{out_dir} holds files that are not an sdprep demo: choose another --out")
     t0 = time.perf_counter()
-    cfg = WorldConfig(city=city_rec.name, seed=seed, n_scenes=scenes,
-                      misalignment=Misalignment(offset[0], offset[1], rotation, 1.0))
-    click.echo(f"[1/1] building a synthetic {city_rec.name} world ({scenes} scenes) in {out_dir / 'world'} ...")
+    cfg = WorldConfig(
+        city=city_rec.name,
+        seed=seed,
+        n_scenes=scenes,
+        misalignment=Misalignment(offset[0], offset[1], rotation, 1.0),
+    )
+    click.echo(
+        f"[1/1] building a synthetic {city_rec.name} world ({scenes} scenes) in {out_dir / 'world'} ..."
+    )
     world = build_world(cfg, out_dir / "world", overwrite=True, progress=True)
     truth = world.truth
-    click.echo(f"      {truth['n_samples']} keyframes, {truth['osm_counts']['ways']} OSM ways "
-               f"({truth['osm_counts']['road_ways']} roads) in {time.perf_counter() - t0:.1f} s")
+    click.echo(
+        f"      {truth['n_samples']} keyframes, {truth['osm_counts']['ways']} OSM ways "
+        f"({truth['osm_counts']['road_ways']} roads) in {time.perf_counter() - t0:.1f} s"
+    )
     click.echo("")
     click.echo("Written:")
     click.echo(f"  nuScenes dataroot   {world.dataroot}  (version {truth['version']}, map {truth['city']})")
     for p in world.osm_paths:
         click.echo(f"  OSM extract         {p}")
-    click.echo(f"  truth               {world.root / WORLD_FILE}  (injected misalignment, k = "
-               f"{truth['projection']['scale']:.5f})")
+    click.echo(
+        f"  truth               {world.root / WORLD_FILE}  (injected misalignment, k = "
+        f"{truth['projection']['scale']:.5f})"
+    )
     click.echo("")
     click.echo("Not built yet: align (#3), rasterize (#4), verify (#5), train / evaluate (#6).")

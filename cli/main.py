@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import click
-
-from sdprep import __version__
 from sdprep_cli.demo import demo
 from sdprep_cli.not_built import COMMANDS
 from sdprep_cli.options import configure_logging
+
+from sdprep import __version__
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -15,7 +15,7 @@ from sdprep_cli.options import configure_logging
 @click.option("-v", "--verbose", count=True, help="More log output (repeat for debug).")
 @click.option("-q", "--quiet", count=True, help="Less log output.")
 def cli(verbose: int, quiet: int) -> None:
-    """Prepare OpenStreetMap SD-map priors for BEV segmentation (BLOS-BEV) on nuScenes and Argoverse 2.
+    r"""Prepare OpenStreetMap SD-map priors for BEV segmentation (BLOS-BEV) on nuScenes and Argoverse 2.
 
     \b
     Pipeline:

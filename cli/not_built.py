@@ -7,7 +7,6 @@ which issue brings it and exits with status 2.
 from __future__ import annotations
 
 import click
-
 from sdprep_cli.options import fail
 
 _PLANNED = {

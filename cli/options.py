@@ -39,12 +39,17 @@ def handle_errors(fn: F) -> F:
 def configure_logging(verbose: int, quiet: int) -> None:
     """Set up logging once, from the root group's -v / -q counts."""
     level = logging.WARNING - 10 * verbose + 10 * quiet
-    logging.basicConfig(level=max(logging.DEBUG, min(logging.CRITICAL, level)),
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=max(logging.DEBUG, min(logging.CRITICAL, level)), format="%(levelname)s %(name)s: %(message)s"
+    )
 
 
 def city_option(fn: F) -> F:
     """``--city``: a city name or alias (boston, onenorth, PIT ...)."""
-    return click.option("--city", default="boston-seaport", show_default=True,
-                        help="City: nuScenes map name or alias (boston, onenorth, hollandvillage, queenstown) "
-                             "or an av2 city code (ATX, DTW, MIA, PAO, PIT, WDC).")(fn)
+    return click.option(
+        "--city",
+        default="boston-seaport",
+        show_default=True,
+        help="City: nuScenes map name or alias (boston, onenorth, hollandvillage, queenstown) "
+        "or an av2 city code (ATX, DTW, MIA, PAO, PIT, WDC).",
+    )(fn)

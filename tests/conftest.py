@@ -22,9 +22,15 @@ def shared_data() -> Path:
 @pytest.fixture(scope="session")
 def boston_world(tmp_path_factory: pytest.TempPathFactory) -> World:
     """A small Boston nuScenes world with an injected misalignment, all OSM formats."""
-    cfg = WorldConfig(city="boston", seed=3, n_scenes=4, keyframes_per_scene=6,
-                      misalignment=Misalignment(6.0, -4.0, 0.4, 1.0),
-                      osm_formats=("osm", "osm.pbf", "osm.gz", "osm.bz2"), image_width_px=200)
+    cfg = WorldConfig(
+        city="boston",
+        seed=3,
+        n_scenes=4,
+        keyframes_per_scene=6,
+        misalignment=Misalignment(6.0, -4.0, 0.4, 1.0),
+        osm_formats=("osm", "osm.pbf", "osm.gz", "osm.bz2"),
+        image_width_px=200,
+    )
     return build_world(cfg, tmp_path_factory.mktemp("boston"))
 
 

@@ -38,7 +38,7 @@ class NuScenesCity:
 
     @property
     def mercator_scale(self) -> float:
-        """k = 1/cos(lat0): how much EPSG:3857 stretches true metres at the map origin."""
+        """K = 1/cos(lat0): how much EPSG:3857 stretches true metres at the map origin."""
         return 1.0 / math.cos(math.radians(self.origin_lat))
 
 
@@ -64,7 +64,9 @@ City = NuScenesCity | Av2City
 
 # Origins: SPEC section 2 (the nuScenes map expansion's published origins). Extents: devkit map_dims.
 NUSCENES_CITIES: Final[tuple[NuScenesCity, ...]] = (
-    NuScenesCity("boston-seaport", ("boston",), 42.336849169438615, -71.05785369873047, (2979.5, 2118.1), 1.35),
+    NuScenesCity(
+        "boston-seaport", ("boston",), 42.336849169438615, -71.05785369873047, (2979.5, 2118.1), 1.35
+    ),
     NuScenesCity(
         "singapore-onenorth", ("onenorth",), 1.2882100868743724, 103.78475189208984, (1585.6, 2025.0), 1.0
     ),

@@ -117,14 +117,17 @@ class Se2:
     def compose(self, other: Se2) -> Se2:
         """``self @ other`` (broadcast: one of the two may hold a single pose)."""
         rot = rotation_2d(self.yaw_rad)
-        t = self.translation + np.einsum("nij,nj->ni", rot, np.broadcast_to(other.translation, (max(len(self), len(other)), 2)))
+        t = self.translation + np.einsum(
+            "nij,nj->ni", rot, np.broadcast_to(other.translation, (max(len(self), len(other)), 2))
+        )
         return Se2(np.column_stack([t, wrap_angle(self.yaw_rad + other.yaw_rad)]))
 
     def transform_points(self, points: ArrayLike, index: int = 0) -> F64:
         """Points (M, 2) in frame b -> frame a through pose ``index`` of the batch."""
         pts = np.asarray(points, dtype=np.float64)
         rot = rotation_2d(self.yaw_rad[index])
-        return pts @ rot.T + self.translation[index]
+        out: F64 = pts @ rot.T + self.translation[index]
+        return out
 
 
 @dataclass(frozen=True)

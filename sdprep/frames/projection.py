@@ -4,7 +4,11 @@ nuScenes: the map frame is in true metres east/north of the map origin, whereas 
 (spherical Web-Mercator) metres are stretched by k = 1/cos(lat). Two methods exist:
 
 - ``mercator`` (default): map = (M(p) - M(origin)) / k0 with k0 = 1/cos(lat0), exact at the origin;
-- ``paper``: the BLOS-BEV paper's procedure with its constants (k0 = 1.35 in Boston, 1.0 elsewhere).
+- ``paper``: the BLOS-BEV paper's procedure with its constants (k0 = 1.35 in Boston, 1.0 elsewhere);
+- ``local``: a transverse Mercator on the WGS84 ellipsoid centred at the map origin (scale 1 there):
+  true ground metres in every direction, where EPSG:3857 (spherical formulas on ellipsoidal
+  coordinates) reads north-south distances 0.24 % long in Boston and 0.67 % long in Singapore
+  (docs/frames.md). Not the default: SPEC section 2 fixes ``mercator`` as the default.
 
 All arithmetic is float64 relative to the origin (``M(p) - M(origin)`` is formed analytically, never
 by subtracting two absolute Web-Mercator values of ~5e6 m), so city-scale coordinates keep
@@ -16,7 +20,8 @@ Argoverse 2: the city frame is UTM minus the UTM of the city origin, through ``a
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Final, Literal, Protocol
+from functools import cached_property
+from typing import Any, Final, Literal, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,8 +29,8 @@ from numpy.typing import ArrayLike, NDArray
 from sdprep.errors import ConfigError, MissingDependencyError
 from sdprep.frames.cities import WEB_MERCATOR_RADIUS_M, Av2City, City, NuScenesCity
 
-Method = Literal["mercator", "paper"]
-METHODS: Final[tuple[Method, ...]] = ("mercator", "paper")
+Method = Literal["mercator", "paper", "local"]
+METHODS: Final[tuple[Method, ...]] = ("mercator", "paper", "local")
 
 F64 = NDArray[np.float64]
 
@@ -96,6 +101,42 @@ class MercatorProjection:
 
 
 @dataclass(frozen=True)
+class LocalTransverseMercator:
+    """True-metre map frame: transverse Mercator (WGS84 ellipsoid, k = 1) centred at the origin (pyproj)."""
+
+    origin_lat: float
+    origin_lon: float
+
+    @property
+    def scale(self) -> float:
+        """Nothing is divided out: the projection is true to scale at the origin."""
+        return 1.0
+
+    @cached_property
+    def _transformer(self) -> Any:
+        from pyproj import Transformer
+
+        crs = (
+            f"+proj=tmerc +lat_0={self.origin_lat!r} +lon_0={self.origin_lon!r} +k=1 +x_0=0 +y_0=0 "
+            "+ellps=WGS84 +units=m +no_defs"
+        )
+        return Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+
+    def wgs84_to_map(self, lat_deg: ArrayLike, lon_deg: ArrayLike) -> F64:
+        """(N,) lat, lon in degrees -> (N, 2) float64, metres, map frame."""
+        x, y = self._transformer.transform(_as_f64(lon_deg), _as_f64(lat_deg))
+        return np.stack([np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)], axis=-1)
+
+    def map_to_wgs84(self, xy_m: ArrayLike) -> tuple[F64, F64]:
+        """(N, 2) metres, map frame -> (lat_deg, lon_deg)."""
+        from pyproj.enums import TransformDirection
+
+        xy = _as_f64(xy_m)
+        lon, lat = self._transformer.transform(xy[..., 0], xy[..., 1], direction=TransformDirection.INVERSE)
+        return np.asarray(lat, dtype=np.float64), np.asarray(lon, dtype=np.float64)
+
+
+@dataclass(frozen=True)
 class Av2UtmProjection:
     """Argoverse 2 city frame: UTM of ``city.utm_zone`` minus the UTM of the city origin (av2's own code)."""
 
@@ -122,7 +163,7 @@ class Av2UtmProjection:
         return latlon[:, 0].astype(np.float64), latlon[:, 1].astype(np.float64)
 
 
-def _av2_utm():  # type: ignore[no-untyped-def]
+def _av2_utm() -> Any:
     try:
         from av2.geometry import utm
     except ImportError as exc:
@@ -138,11 +179,15 @@ def scale_for(city: NuScenesCity, method: Method) -> float:
         return city.mercator_scale
     if method == "paper":
         return city.paper_scale
+    if method == "local":
+        return 1.0
     raise ConfigError(f"unknown alignment method {method!r}; known: {', '.join(METHODS)}")
 
 
 def projection_for(city: City, method: Method = "mercator") -> CityProjection:
     """The projection from WGS84 to ``city``'s map frame by ``method`` (av2 cities always use UTM)."""
     if isinstance(city, NuScenesCity):
+        if method == "local":
+            return LocalTransverseMercator(city.origin_lat, city.origin_lon)
         return MercatorProjection(city.origin_lat, city.origin_lon, scale_for(city, method))
     return Av2UtmProjection(city)

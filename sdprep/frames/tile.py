@@ -26,7 +26,12 @@ from sdprep.frames.poses import rotation_2d
 F64 = NDArray[np.float64]
 
 # Distance bands of the BLOS-BEV paper's evaluation, on |x| in metres (paper Table 1).
-DISTANCE_BANDS_M: tuple[tuple[float, float], ...] = ((0.0, 50.0), (50.0, 100.0), (100.0, 150.0), (150.0, 200.0))
+DISTANCE_BANDS_M: tuple[tuple[float, float], ...] = (
+    (0.0, 50.0),
+    (50.0, 100.0),
+    (100.0, 150.0),
+    (150.0, 200.0),
+)
 
 
 @dataclass(frozen=True)
@@ -71,7 +76,9 @@ class TileSpec:
         if margin_px < 0:
             raise ConfigError(f"margin must be >= 0 px, got {margin_px}")
         m = margin_px * self.res_m_per_px
-        return TileSpec(self.x_min_m - m, self.x_max_m + m, self.y_min_m - m, self.y_max_m + m, self.res_m_per_px)
+        return TileSpec(
+            self.x_min_m - m, self.x_max_m + m, self.y_min_m - m, self.y_max_m + m, self.res_m_per_px
+        )
 
     def ego_to_pixel(self, points_ego: ArrayLike) -> F64:
         """(N, 2) metres, ego frame -> (N, 2) continuous pixel coordinates (u=col, v=row)."""
@@ -85,7 +92,8 @@ class TileSpec:
         """(N, 2) continuous pixel coordinates (u=col, v=row) -> (N, 2) metres, ego frame."""
         q = np.asarray(uv, dtype=np.float64)
         return np.stack(
-            [self.x_min_m + q[..., 0] * self.res_m_per_px, self.y_min_m + q[..., 1] * self.res_m_per_px], axis=-1
+            [self.x_min_m + q[..., 0] * self.res_m_per_px, self.y_min_m + q[..., 1] * self.res_m_per_px],
+            axis=-1,
         )
 
     def pixel_centres_ego(self) -> F64:
@@ -95,10 +103,10 @@ class TileSpec:
 
     def column_centres_x_m(self) -> F64:
         """(W,) ego x of each column centre (for distance bands)."""
-        return self.x_min_m + (np.arange(self.width_px) + 0.5) * self.res_m_per_px
+        return self.x_min_m + (np.arange(self.width_px, dtype=np.float64) + 0.5) * self.res_m_per_px
 
     def map_to_pixel_affine(self, pose_xy_yaw: ArrayLike) -> F64:
-        """(2, 3) affine A with [u, v] = A @ [x_map, y_map, 1] for an ego pose (x, y, yaw_rad) in the map frame."""
+        """(2, 3) affine A: [u, v] = A @ [x_map, y_map, 1] for the ego pose (x, y, yaw_rad), map frame."""
         x, y, yaw = (float(v) for v in np.asarray(pose_xy_yaw, dtype=np.float64).reshape(3))
         rot_t = rotation_2d(yaw).T  # ego_R_map
         a = np.zeros((2, 3))

@@ -26,13 +26,24 @@ from sdprep.synthetic.cameras import Camera, camera_rig
 from sdprep.synthetic.trajectories import Drive
 
 # av2 ring cameras in the order of the nuScenes rig of sdprep.synthetic.cameras (yaw-wise).
-AV2_CAMERA_NAMES = ("ring_front_center", "ring_front_right", "ring_rear_right", "ring_side_left",
-                    "ring_rear_left", "ring_front_left")
+AV2_CAMERA_NAMES = (
+    "ring_front_center",
+    "ring_front_right",
+    "ring_rear_right",
+    "ring_side_left",
+    "ring_rear_left",
+    "ring_front_left",
+)
 START_NS = 315_971_916_927_000_000
 
 
 def write_av2_log(
-    root: Path, split: str, city_code: str, drive: Drive, archive: dict[str, Any], rng: np.random.Generator,
+    root: Path,
+    split: str,
+    city_code: str,
+    drive: Drive,
+    archive: dict[str, Any],
+    rng: np.random.Generator,
     frame_dt_s: float = 0.1,
 ) -> Path:
     """Write one log for ``drive`` (poses at 1/``frame_dt_s`` Hz); returns the log directory."""
@@ -43,11 +54,18 @@ def write_av2_log(
     poses = drive.poses
     q = quaternion_from_yaw(poses[:, 2])
     ts = START_NS + np.arange(len(poses), dtype=np.int64) * int(frame_dt_s * 1e9)
-    table = pa.table({
-        "timestamp_ns": pa.array(ts, pa.int64()),
-        "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3],
-        "tx_m": poses[:, 0], "ty_m": poses[:, 1], "tz_m": np.zeros(len(poses)),
-    })
+    table = pa.table(
+        {
+            "timestamp_ns": pa.array(ts, pa.int64()),
+            "qw": q[:, 0],
+            "qx": q[:, 1],
+            "qy": q[:, 2],
+            "qz": q[:, 3],
+            "tx_m": poses[:, 0],
+            "ty_m": poses[:, 1],
+            "tz_m": np.zeros(len(poses)),
+        }
+    )
     feather.write_feather(table, log_dir / "city_SE3_egovehicle.feather", compression="uncompressed")
     _write_calibration(log_dir / "calibration", camera_rig(2048))
     map_id = int(rng.integers(10_000, 99_999))
@@ -56,8 +74,11 @@ def write_av2_log(
     # img_Sim2_city of a 0.3 m/px ground raster anchored at the archive's south-west corner.
     xs = [p["x"] for a in archive["drivable_areas"].values() for p in a["area_boundary"]]
     ys = [p["y"] for a in archive["drivable_areas"].values() for p in a["area_boundary"]]
-    sim2 = {"R": [1.0, 0.0, 0.0, 1.0], "t": [-float(np.floor(min(xs))), -float(np.floor(min(ys)))],
-            "s": 1.0 / 0.3}
+    sim2 = {
+        "R": [1.0, 0.0, 0.0, 1.0],
+        "t": [-float(np.floor(min(xs))), -float(np.floor(min(ys)))],
+        "s": 1.0 / 0.3,
+    }
     (log_dir / "map" / f"{log_id}___img_Sim2_city.json").write_text(json.dumps(sim2))
     return log_dir
 
@@ -72,14 +93,39 @@ def _write_calibration(calib_dir: Path, rig: list[Camera]) -> None:
     ext_T = [r[0] for r in rows] + [lidar]
     qs = np.stack([t.quaternion for t in ext_T])
     ts = np.stack([t.translation for t in ext_T])
-    feather.write_feather(pa.table({
-        "sensor_name": ext_names, "qw": qs[:, 0], "qx": qs[:, 1], "qy": qs[:, 2], "qz": qs[:, 3],
-        "tx_m": ts[:, 0], "ty_m": ts[:, 1], "tz_m": ts[:, 2]}), calib_dir / "egovehicle_SE3_sensor.feather",
-        compression="uncompressed")
+    feather.write_feather(
+        pa.table(
+            {
+                "sensor_name": ext_names,
+                "qw": qs[:, 0],
+                "qx": qs[:, 1],
+                "qy": qs[:, 2],
+                "qz": qs[:, 3],
+                "tx_m": ts[:, 0],
+                "ty_m": ts[:, 1],
+                "tz_m": ts[:, 2],
+            }
+        ),
+        calib_dir / "egovehicle_SE3_sensor.feather",
+        compression="uncompressed",
+    )
     k = np.stack([r[1].intrinsics for r in rows])
     sizes = np.array([r[1].size for r in rows])
-    feather.write_feather(pa.table({
-        "sensor_name": names, "fx_px": k[:, 0, 0], "fy_px": k[:, 1, 1], "cx_px": k[:, 0, 2], "cy_px": k[:, 1, 2],
-        "k1": np.zeros(len(names)), "k2": np.zeros(len(names)), "k3": np.zeros(len(names)),
-        "height_px": sizes[:, 1].astype(np.int64), "width_px": sizes[:, 0].astype(np.int64)}),
-        calib_dir / "intrinsics.feather", compression="uncompressed")
+    feather.write_feather(
+        pa.table(
+            {
+                "sensor_name": names,
+                "fx_px": k[:, 0, 0],
+                "fy_px": k[:, 1, 1],
+                "cx_px": k[:, 0, 2],
+                "cy_px": k[:, 1, 2],
+                "k1": np.zeros(len(names)),
+                "k2": np.zeros(len(names)),
+                "k3": np.zeros(len(names)),
+                "height_px": sizes[:, 1].astype(np.int64),
+                "width_px": sizes[:, 0].astype(np.int64),
+            }
+        ),
+        calib_dir / "intrinsics.feather",
+        compression="uncompressed",
+    )

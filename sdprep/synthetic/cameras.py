@@ -60,8 +60,13 @@ def camera_rig(width_px: int = 400) -> list[Camera]:
     """The six nuScenes cameras at ``width_px`` x (9/16 ``width_px``), intrinsics scaled accordingly."""
     s = width_px / NUSCENES_SIZE[0]
     height_px = round(NUSCENES_SIZE[1] * s)
-    k = np.array([[NUSCENES_FOCAL_PX * s, 0.0, width_px / 2.0], [0.0, NUSCENES_FOCAL_PX * s, height_px / 2.0],
-                  [0.0, 0.0, 1.0]])
+    k = np.array(
+        [
+            [NUSCENES_FOCAL_PX * s, 0.0, width_px / 2.0],
+            [0.0, NUSCENES_FOCAL_PX * s, height_px / 2.0],
+            [0.0, 0.0, 1.0],
+        ]
+    )
     rig = []
     for channel, yaw_deg, xyz in CAMERA_RIG:
         yaw = np.radians(yaw_deg)
@@ -131,8 +136,14 @@ class GroundRenderer:
             dist = np.hypot(pts_ego[..., 0], pts_ego[..., 1])
             pts_map = map_T_ego.transform_points(pts_ego.reshape(-1, 3))[:, :2].reshape(h, w, 2)
             uv = ((pts_map - origin) / self._res).astype(np.float32)
-            colour = cv2.remap(tex, uv[..., 0], uv[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                               borderValue=GROUND).astype(np.float64)
+            colour = cv2.remap(
+                tex,
+                uv[..., 0],
+                uv[..., 1],
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=GROUND,
+            ).astype(np.float64)
             fade = np.clip((dist - 35.0) / 45.0, 0.0, 1.0)[..., None]
             img = colour * (1 - fade) + HAZE * fade
             sky_t = np.clip(vv / h, 0, 1)[..., None]

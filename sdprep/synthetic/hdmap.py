@@ -50,7 +50,9 @@ def _polygons(geom: Any) -> list[Polygon]:
 
 
 def _lines(geom: Any) -> list[LineString]:
-    return [g for g in getattr(geom, "geoms", [geom]) if g.geom_type == "LineString" and g.length >= MIN_LENGTH_M]
+    return [
+        g for g in getattr(geom, "geoms", [geom]) if g.geom_type == "LineString" and g.length >= MIN_LENGTH_M
+    ]
 
 
 def build_hd_geometry(network: RoadNetwork) -> HdGeometry:
@@ -123,7 +125,9 @@ class _Tokens:
         return str(uuid.UUID(bytes=self._rng.bytes(16), version=4))
 
 
-def nuscenes_map_json(geom: HdGeometry, canvas_edge: tuple[float, float], rng: np.random.Generator) -> dict[str, Any]:
+def nuscenes_map_json(
+    geom: HdGeometry, canvas_edge: tuple[float, float], rng: np.random.Generator
+) -> dict[str, Any]:
     """The map expansion v1.3 JSON object (``maps/expansion/<map>.json``) for ``geom``."""
     token = _Tokens(rng)
     nodes: list[dict[str, Any]] = []
@@ -143,7 +147,9 @@ def nuscenes_map_json(geom: HdGeometry, canvas_edge: tuple[float, float], rng: n
         poly = shapely.set_precision(poly, NODE_GRID_M)
         t = token()
         ext = np.asarray(poly.exterior.coords)[:-1]
-        holes = [{"token": token(), "node_tokens": node_tokens(np.asarray(r.coords)[:-1])} for r in poly.interiors]
+        holes = [
+            {"token": token(), "node_tokens": node_tokens(np.asarray(r.coords)[:-1])} for r in poly.interiors
+        ]
         polygons.append({"token": t, "exterior_node_tokens": node_tokens(ext), "holes": holes})
         return t
 
@@ -155,17 +161,34 @@ def nuscenes_map_json(geom: HdGeometry, canvas_edge: tuple[float, float], rng: n
     drivable_token = token()
     drivable = {"token": drivable_token, "polygon_tokens": [add_polygon(p) for p in geom.drivable]}
     road_segment = [
-        {"token": token(), "polygon_token": add_polygon(p), "is_intersection": bool(junction),
-         "drivable_area_token": drivable_token}
+        {
+            "token": token(),
+            "polygon_token": add_polygon(p),
+            "is_intersection": bool(junction),
+            "drivable_area_token": drivable_token,
+        }
         for p, junction in geom.road_segments
     ]
-    lane = [
-        {"token": token(), "polygon_token": add_polygon(p), "lane_type": "CAR", "from_edge_line_token": None,
-         "to_edge_line_token": None, "left_lane_divider_segments": [], "right_lane_divider_segments": []}
+    lane: list[dict[str, Any]] = [
+        {
+            "token": token(),
+            "polygon_token": add_polygon(p),
+            "lane_type": "CAR",
+            "from_edge_line_token": None,
+            "to_edge_line_token": None,
+            "left_lane_divider_segments": [],
+            "right_lane_divider_segments": [],
+        }
         for p in geom.lanes
     ]
-    road_divider = [{"token": token(), "line_token": add_line(ln), "road_segment_token": None} for ln in geom.road_dividers]
-    lane_divider = [{"token": token(), "line_token": add_line(ln), "lane_divider_segments": []} for ln in geom.lane_dividers]
+    road_divider = [
+        {"token": token(), "line_token": add_line(ln), "road_segment_token": None}
+        for ln in geom.road_dividers
+    ]
+    lane_divider = [
+        {"token": token(), "line_token": add_line(ln), "lane_divider_segments": []}
+        for ln in geom.lane_dividers
+    ]
     return {
         "version": "1.3",
         "canvas_edge": [float(canvas_edge[0]), float(canvas_edge[1])],
@@ -189,7 +212,9 @@ def nuscenes_map_json(geom: HdGeometry, canvas_edge: tuple[float, float], rng: n
     }
 
 
-def av2_map_archive(geom: HdGeometry, rng: np.random.Generator, segment_length_m: float = 40.0) -> dict[str, Any]:
+def av2_map_archive(
+    geom: HdGeometry, rng: np.random.Generator, segment_length_m: float = 40.0
+) -> dict[str, Any]:
     """The av2 ``log_map_archive_<log_id>.json`` object: lane segments, drivable areas, no crossings.
 
     Lanes are cut into segments of about ``segment_length_m`` with successor / predecessor links, as
@@ -198,7 +223,9 @@ def av2_map_archive(geom: HdGeometry, rng: np.random.Generator, segment_length_m
     next_id = iter(range(int(rng.integers(10_000_000, 20_000_000)), 2**31))
 
     def pts(coords: Any) -> list[dict[str, float]]:
-        return [{"x": round(float(x), 3), "y": round(float(y), 3), "z": 0.0} for x, y in np.asarray(coords)[:, :2]]
+        return [
+            {"x": round(float(x), 3), "y": round(float(y), 3), "z": 0.0} for x, y in np.asarray(coords)[:, :2]
+        ]
 
     lane_segments: dict[str, Any] = {}
     for left, right, left_mark, right_mark in geom.lane_boundaries:
@@ -222,5 +249,8 @@ def av2_map_archive(geom: HdGeometry, rng: np.random.Generator, segment_length_m
     drivable_areas: dict[str, Any] = {}
     for poly, _ in geom.road_segments:
         area_id = next(next_id)
-        drivable_areas[str(area_id)] = {"area_boundary": pts(np.asarray(poly.exterior.coords)[:-1]), "id": area_id}
+        drivable_areas[str(area_id)] = {
+            "area_boundary": pts(np.asarray(poly.exterior.coords)[:-1]),
+            "id": area_id,
+        }
     return {"pedestrian_crossings": {}, "lane_segments": lane_segments, "drivable_areas": drivable_areas}

@@ -58,8 +58,10 @@ class Road:
         and the road divider at offset 0; one-way roads are centred on the centreline.
         """
         if self.oneway:
-            return (np.arange(self.lanes + 1) - self.lanes / 2.0) * LANE_WIDTH_M
-        return (np.arange(self.lanes + 1) - self.lanes_forward) * LANE_WIDTH_M
+            steps = np.arange(self.lanes + 1, dtype=np.float64) - self.lanes / 2.0
+        else:
+            steps = np.arange(self.lanes + 1, dtype=np.float64) - self.lanes_forward
+        return steps * LANE_WIDTH_M
 
     def carriageway(self) -> Polygon:
         """The road surface: the strip between the outermost lane boundaries."""
@@ -132,7 +134,9 @@ class RoadNetwork:
         return out
 
 
-def make_network(origin_xy: tuple[float, float], rng: np.random.Generator, size_m: float = 900.0) -> RoadNetwork:
+def make_network(
+    origin_xy: tuple[float, float], rng: np.random.Generator, size_m: float = 900.0
+) -> RoadNetwork:
     """A city block network of about ``size_m`` x 0.8 ``size_m`` with its south-west corner at ``origin_xy``.
 
     Two 4-lane arterials (one gently curving), two 2-lane streets (one with an S-curve), a one-way
@@ -146,7 +150,8 @@ def make_network(origin_xy: tuple[float, float], rng: np.random.Generator, size_
     xs = np.linspace(x0 - ext, x0 + w + ext, int((w + 2 * ext) / 4.0) + 1)
 
     def arterial_1_y(x: F64) -> F64:
-        return y0 + 0.25 * h + j[0] + 18.0 * np.sin((x - x0) / w * 2.0 * np.pi)
+        y: F64 = y0 + 0.25 * h + j[0] + 18.0 * np.sin((x - x0) / w * 2.0 * np.pi)
+        return y
 
     roads: list[Road] = []
     # Arterial 1 (east-west), gently curving: amplitude 18 m over the width.
@@ -171,7 +176,13 @@ def make_network(origin_xy: tuple[float, float], rng: np.random.Generator, size_
     y_start, y_end = yb + 5.0, float(arterial_1_y(np.array([xf]))[0]) - 5.0
     t = np.linspace(0.0, 1.0, 120)
     roads.append(
-        Road("Crescent Way", "residential", _sample(xf + 110.0 * np.sin(np.pi * t), y_start + (y_end - y_start) * t), 1, 1)
+        Road(
+            "Crescent Way",
+            "residential",
+            _sample(xf + 110.0 * np.sin(np.pi * t), y_start + (y_end - y_start) * t),
+            1,
+            1,
+        )
     )
     # OSM-only: a service road the HD map lacks, from beyond the west edge to Dock Street.
     yd = y0 + 0.62 * h + j[6]

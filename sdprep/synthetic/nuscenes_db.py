@@ -30,8 +30,16 @@ from sdprep.synthetic.hdmap import HdGeometry
 from sdprep.synthetic.trajectories import Drive
 
 # Scene names of the devkit's splits (nuscenes.utils.splits), so that create_splits_scenes selects them.
-MINI_TRAIN = ("scene-0061", "scene-0553", "scene-0655", "scene-0757", "scene-0796", "scene-1077", "scene-1094",
-              "scene-1100")
+MINI_TRAIN = (
+    "scene-0061",
+    "scene-0553",
+    "scene-0655",
+    "scene-0757",
+    "scene-0796",
+    "scene-1077",
+    "scene-1094",
+    "scene-1100",
+)
 MINI_VAL = ("scene-0103", "scene-0916")
 # LIDAR_TOP extrinsics of nuScenes v1.0 (calibrated_sensor of n015 logs): 1.84 m up, rotated -90 deg.
 LIDAR_TRANSLATION = (0.943713, 0.0, 1.84023)
@@ -92,12 +100,33 @@ def write_nuscenes(
     train, val = scene_names_for(version, len(drives))
     names = train + val
     vehicle = "n008" if map_name.startswith("boston") else "n015"
-    tables: dict[str, list[dict[str, Any]]] = {k: [] for k in (
-        "attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map", "sample",
-        "sample_annotation", "sample_data", "scene", "sensor", "visibility")}
-    tables["category"] = [{"token": tok(), "name": n, "description": n, "index": i} for i, n in enumerate(CATEGORIES)]
-    tables["attribute"] = [{"token": tok(), "name": "vehicle.parked", "description": "Vehicle is stationary."}]
-    tables["visibility"] = [{"token": t, "level": lvl, "description": f"visibility {lvl}"} for lvl, t in VISIBILITY]
+    tables: dict[str, list[dict[str, Any]]] = {
+        k: []
+        for k in (
+            "attribute",
+            "calibrated_sensor",
+            "category",
+            "ego_pose",
+            "instance",
+            "log",
+            "map",
+            "sample",
+            "sample_annotation",
+            "sample_data",
+            "scene",
+            "sensor",
+            "visibility",
+        )
+    }
+    tables["category"] = [
+        {"token": tok(), "name": n, "description": n, "index": i} for i, n in enumerate(CATEGORIES)
+    ]
+    tables["attribute"] = [
+        {"token": tok(), "name": "vehicle.parked", "description": "Vehicle is stationary."}
+    ]
+    tables["visibility"] = [
+        {"token": t, "level": lvl, "description": f"visibility {lvl}"} for lvl, t in VISIBILITY
+    ]
     sensor_tokens: dict[str, str] = {}
     for channel, modality in [("LIDAR_TOP", "lidar")] + [(c.channel, "camera") for c in cameras]:
         sensor_tokens[channel] = tok()
@@ -114,37 +143,69 @@ def write_nuscenes(
         log_token, scene_token = tok(), tok()
         date = f"2018-08-{1 + k % 28:02d}"
         logfile = f"{vehicle}-{date}-15-{10 + k % 50:02d}-36-0400"
-        tables["log"].append({"token": log_token, "logfile": logfile, "vehicle": vehicle, "date_captured": date,
-                              "location": map_name})
+        tables["log"].append(
+            {
+                "token": log_token,
+                "logfile": logfile,
+                "vehicle": vehicle,
+                "date_captured": date,
+                "location": map_name,
+            }
+        )
         cs_tokens = {}
         cs_tokens["LIDAR_TOP"] = tok()
-        tables["calibrated_sensor"].append({"token": cs_tokens["LIDAR_TOP"], "sensor_token": sensor_tokens["LIDAR_TOP"],
-                                            "translation": list(LIDAR_TRANSLATION), "rotation": list(LIDAR_ROTATION),
-                                            "camera_intrinsic": []})
+        tables["calibrated_sensor"].append(
+            {
+                "token": cs_tokens["LIDAR_TOP"],
+                "sensor_token": sensor_tokens["LIDAR_TOP"],
+                "translation": list(LIDAR_TRANSLATION),
+                "rotation": list(LIDAR_ROTATION),
+                "camera_intrinsic": [],
+            }
+        )
         for cam in cameras:
             cs_tokens[cam.channel] = tok()
-            tables["calibrated_sensor"].append({
-                "token": cs_tokens[cam.channel], "sensor_token": sensor_tokens[cam.channel],
-                "translation": cam.ego_T_cam.translation.tolist(), "rotation": cam.ego_T_cam.quaternion.tolist(),
-                "camera_intrinsic": cam.intrinsics.tolist()})
+            tables["calibrated_sensor"].append(
+                {
+                    "token": cs_tokens[cam.channel],
+                    "sensor_token": sensor_tokens[cam.channel],
+                    "translation": cam.ego_T_cam.translation.tolist(),
+                    "rotation": cam.ego_T_cam.quaternion.tolist(),
+                    "camera_intrinsic": cam.intrinsics.tolist(),
+                }
+            )
         sample_tokens = [tok() for _ in range(len(drive.poses))]
         t0 = START_US + k * 60_000_000
         prev_sd: dict[str, str] = {}
         sd_rows: dict[str, list[dict[str, Any]]] = {c: [] for c in cs_tokens}
         for i, (x, y, yaw) in enumerate(drive.poses):
             ts = t0 + i * 500_000
-            tables["sample"].append({"token": sample_tokens[i], "timestamp": ts, "scene_token": scene_token,
-                                     "prev": sample_tokens[i - 1] if i else "",
-                                     "next": sample_tokens[i + 1] if i + 1 < len(sample_tokens) else ""})
+            tables["sample"].append(
+                {
+                    "token": sample_tokens[i],
+                    "timestamp": ts,
+                    "scene_token": scene_token,
+                    "prev": sample_tokens[i - 1] if i else "",
+                    "next": sample_tokens[i + 1] if i + 1 < len(sample_tokens) else "",
+                }
+            )
             q = quaternion_from_yaw(yaw).tolist()
             map_T_ego = Se3.from_quaternion(q, [x, y, 0.0])
             images = renderer.render(map_T_ego, cameras, rng)
             for channel in cs_tokens:
                 sd_token = tok()
-                cam_ts = ts + (0 if channel == "LIDAR_TOP" else 8_000 + 4_000 * list(cs_tokens).index(channel))
+                cam_ts = ts + (
+                    0 if channel == "LIDAR_TOP" else 8_000 + 4_000 * list(cs_tokens).index(channel)
+                )
                 # Each sample_data has its own ego_pose with the same token, as in nuScenes.
-                tables["ego_pose"].append({"token": sd_token, "timestamp": cam_ts, "rotation": q,
-                                           "translation": [float(x), float(y), 0.0]})
+                tables["ego_pose"].append(
+                    {
+                        "token": sd_token,
+                        "timestamp": cam_ts,
+                        "rotation": q,
+                        "translation": [float(x), float(y), 0.0],
+                    }
+                )
                 if channel == "LIDAR_TOP":
                     rel = f"samples/LIDAR_TOP/{logfile}__LIDAR_TOP__{cam_ts}.pcd.bin"
                     _write_lidar(dataroot / rel, lidar_T, rng)
@@ -156,10 +217,20 @@ def write_nuscenes(
                     _write_jpeg(dataroot / rel, img)
                     height, width = img.shape[:2]
                     fmt = "jpg"
-                row = {"token": sd_token, "sample_token": sample_tokens[i], "ego_pose_token": sd_token,
-                       "calibrated_sensor_token": cs_tokens[channel], "timestamp": cam_ts, "fileformat": fmt,
-                       "is_key_frame": True, "height": height, "width": width, "filename": rel,
-                       "prev": prev_sd.get(channel, ""), "next": ""}
+                row = {
+                    "token": sd_token,
+                    "sample_token": sample_tokens[i],
+                    "ego_pose_token": sd_token,
+                    "calibrated_sensor_token": cs_tokens[channel],
+                    "timestamp": cam_ts,
+                    "fileformat": fmt,
+                    "is_key_frame": True,
+                    "height": height,
+                    "width": width,
+                    "filename": rel,
+                    "prev": prev_sd.get(channel, ""),
+                    "next": "",
+                }
                 if channel in prev_sd:
                     sd_rows[channel][-1]["next"] = sd_token
                 prev_sd[channel] = sd_token
@@ -167,11 +238,25 @@ def write_nuscenes(
             n_samples += 1
         for rows in sd_rows.values():
             tables["sample_data"].extend(rows)
-        tables["scene"].append({"token": scene_token, "log_token": log_token, "nbr_samples": len(sample_tokens),
-                                "first_sample_token": sample_tokens[0], "last_sample_token": sample_tokens[-1],
-                                "name": names[k], "description": f"synthetic drive on {drive.road}"})
-    tables["map"].append({"token": map_token, "log_tokens": [r["token"] for r in tables["log"]],
-                          "category": "semantic_prior", "filename": f"maps/{map_token}.png"})
+        tables["scene"].append(
+            {
+                "token": scene_token,
+                "log_token": log_token,
+                "nbr_samples": len(sample_tokens),
+                "first_sample_token": sample_tokens[0],
+                "last_sample_token": sample_tokens[-1],
+                "name": names[k],
+                "description": f"synthetic drive on {drive.road}",
+            }
+        )
+    tables["map"].append(
+        {
+            "token": map_token,
+            "log_tokens": [r["token"] for r in tables["log"]],
+            "category": "semantic_prior",
+            "filename": f"maps/{map_token}.png",
+        }
+    )
     _write_semantic_prior(dataroot / f"maps/{map_token}.png", geom, tuple(map_json["canvas_edge"]))
 
     table_dir = dataroot / version
@@ -196,7 +281,7 @@ def _write_lidar(path: Path, ego_T_lidar: Se3, rng: np.random.Generator) -> None
     """A sparse ground-return point cloud, float32 (x, y, z, intensity, ring) in the lidar frame."""
     path.parent.mkdir(parents=True, exist_ok=True)
     rings = np.arange(8)
-    radius = 4.0 * 1.35 ** rings
+    radius = 4.0 * 1.35**rings
     az = np.linspace(-np.pi, np.pi, 180, endpoint=False)
     rr, aa = np.meshgrid(radius, az, indexing="ij")
     ring_idx = np.broadcast_to(rings[:, None], rr.shape)

@@ -13,6 +13,7 @@ import datetime as dt
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import osmium
@@ -97,14 +98,23 @@ def _add_ignored_ways(draft: OsmDraft, network: RoadNetwork, rng: np.random.Gene
     _polyline_way(draft, np.asarray(sidewalk.coords), {"highway": "footway", "footway": "sidewalk"})
     cyc = shapely.simplify(LineString(offset_polyline(first.centreline, side + LANE_WIDTH_M)), 0.1)
     _polyline_way(draft, np.asarray(cyc.coords), {"highway": "cycleway"})
-    _polyline_way(draft, np.array([[x0 + 20, y0 + 10], [x1 - 20, y0 + 40]]), {"railway": "rail", "gauge": "1435"})
+    _polyline_way(
+        draft, np.array([[x0 + 20, y0 + 10], [x1 - 20, y0 + 40]]), {"railway": "rail", "gauge": "1435"}
+    )
     _polyline_way(draft, np.array([[x0 + 60, y1 - 60], [x0 + 90, y1 - 90]]), {"highway": "steps"})
     _polyline_way(draft, np.array([[x0 + 30, y0 + 60], [x0 + 80, y0 + 65]]), {"highway": "path"})
-    _polyline_way(draft, np.array([[x1 - 80, y1 - 30], [x1 - 20, y1 - 25]]), {"highway": "construction",
-                                                                            "construction": "residential"})
+    _polyline_way(
+        draft,
+        np.array([[x1 - 80, y1 - 30], [x1 - 20, y1 - 25]]),
+        {"highway": "construction", "construction": "residential"},
+    )
     _polyline_way(draft, np.array([[x1 - 80, y0 + 30], [x1 - 10, y0 + 30]]), {"highway": "proposed"})
-    _polyline_way(draft, np.array([[x0 + 100, y0 + 100], [x0 + 130, y0 + 100], [x0 + 130, y0 + 120], [x0 + 100, y0 + 120]]),
-                  {"highway": "pedestrian", "area": "yes"}, closed=True)
+    _polyline_way(
+        draft,
+        np.array([[x0 + 100, y0 + 100], [x0 + 130, y0 + 100], [x0 + 130, y0 + 120], [x0 + 100, y0 + 120]]),
+        {"highway": "pedestrian", "area": "yes"},
+        closed=True,
+    )
     _polyline_way(draft, np.array([[x0 + 10, y0 + 120], [x0 + 60, y0 + 130]]), {"highway": "track"})
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     for _ in range(12):
@@ -125,7 +135,13 @@ def write_osm(draft: OsmDraft, to_wgs84: Callable[[F64], tuple[F64, F64]], paths
     ids = np.fromiter(draft.nodes.keys(), dtype=np.int64)
     xy = np.stack([draft.nodes[i] for i in ids.tolist()])
     lat, lon = to_wgs84(xy)
-    meta = {"version": 3, "changeset": 1, "uid": 1, "user": "sdprep-synthetic", "timestamp": OSM_TIMESTAMP}
+    meta: dict[str, Any] = {
+        "version": 3,
+        "changeset": 1,
+        "uid": 1,
+        "user": "sdprep-synthetic",
+        "timestamp": OSM_TIMESTAMP,
+    }
     for path in paths:
         path.unlink(missing_ok=True)
         with osmium.SimpleWriter(str(path)) as writer:

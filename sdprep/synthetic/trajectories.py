@@ -22,7 +22,11 @@ class Drive:
 
 
 def plan_drives(
-    paths: list[LanePath], n_drives: int, n_keyframes: int, rng: np.random.Generator, keyframe_dt_s: float = 0.5
+    paths: list[LanePath],
+    n_drives: int,
+    n_keyframes: int,
+    rng: np.random.Generator,
+    keyframe_dt_s: float = 0.5,
 ) -> list[Drive]:
     """``n_drives`` drives of ``n_keyframes`` keyframes each, on lanes long enough, at 6-13 m/s.
 
@@ -41,9 +45,15 @@ def plan_drives(
         start = rng.uniform(0.0, line.length - span)
         s = start + np.linspace(0.0, span, n_keyframes)
         xy = np.array([[line.interpolate(d).x, line.interpolate(d).y] for d in s])
-        ahead = np.array([[line.interpolate(min(d + 1.0, line.length)).x, line.interpolate(min(d + 1.0, line.length)).y]
-                          for d in s])
-        behind = np.array([[line.interpolate(max(d - 1.0, 0.0)).x, line.interpolate(max(d - 1.0, 0.0)).y] for d in s])
+        ahead = np.array(
+            [
+                [line.interpolate(min(d + 1.0, line.length)).x, line.interpolate(min(d + 1.0, line.length)).y]
+                for d in s
+            ]
+        )
+        behind = np.array(
+            [[line.interpolate(max(d - 1.0, 0.0)).x, line.interpolate(max(d - 1.0, 0.0)).y] for d in s]
+        )
         d = ahead - behind
         yaw = np.arctan2(d[:, 1], d[:, 0])
         drives.append(Drive(path.road, np.column_stack([xy, yaw])))

@@ -137,15 +137,30 @@ def build_world(cfg: WorldConfig, out: Path, overwrite: bool = False, progress: 
     network = make_network(origin, rng, cfg.size_m)
     geom = build_hd_geometry(network)
 
+    version: str | None
     if isinstance(city, NuScenesCity):
         from sdprep.synthetic.cameras import camera_rig
         from sdprep.synthetic.nuscenes_db import write_nuscenes
 
         drives = plan_drives(geom.lane_paths, cfg.n_scenes, cfg.keyframes_per_scene, rng)
         map_json = nuscenes_map_json(geom, city.extent_m, rng)
-        written = write_nuscenes(out / "nuscenes", cfg.version, city.name, map_json, geom, drives,
-                                 camera_rig(cfg.image_width_px), rng, progress=progress)
-        dataroot, version, scenes, n_samples = "nuscenes", cfg.version, list(written.scene_names), written.n_samples
+        written = write_nuscenes(
+            out / "nuscenes",
+            cfg.version,
+            city.name,
+            map_json,
+            geom,
+            drives,
+            camera_rig(cfg.image_width_px),
+            rng,
+            progress=progress,
+        )
+        dataroot, version, scenes, n_samples = (
+            "nuscenes",
+            cfg.version,
+            list(written.scene_names),
+            written.n_samples,
+        )
     else:
         dataroot, version, scenes, n_samples = _write_av2(cfg, city, geom, out / "av2", rng)
 
@@ -167,19 +182,33 @@ def build_world(cfg: WorldConfig, out: Path, overwrite: bool = False, progress: 
         "city": city.name,
         "version": version,
         "seed": cfg.seed,
-        "projection": {"method": "mercator" if isinstance(city, NuScenesCity) else "utm",
-                       "scale": float(projection.scale)},
+        "projection": {
+            "method": "mercator" if isinstance(city, NuScenesCity) else "utm",
+            "scale": float(projection.scale),
+        },
         "refinement_true": asdict(cfg.misalignment),
         "osm_jitter_m": cfg.osm_jitter_m,
         "hd_extent_m": list(network.hd_extent),
         "dataroot": dataroot,
         "osm_files": [str(p.relative_to(out)) for p in osm_files],
-        "roads": [{"name": r.name, "highway": r.highway, "lanes": r.lanes, "oneway": r.oneway,
-                   "in_hd_map": r.in_hd_map, "in_osm": r.in_osm, "length_m": float(r.line.length)}
-                  for r in network.roads],
-        "osm_counts": {"nodes": len(draft.nodes), "ways": len(draft.ways),
-                       "road_ways": sum(1 for _, _, t in draft.ways if t.get("highway") in road_tags),
-                       "ignored_ways": dict(sorted(ignored.items()))},
+        "roads": [
+            {
+                "name": r.name,
+                "highway": r.highway,
+                "lanes": r.lanes,
+                "oneway": r.oneway,
+                "in_hd_map": r.in_hd_map,
+                "in_osm": r.in_osm,
+                "length_m": float(r.line.length),
+            }
+            for r in network.roads
+        ],
+        "osm_counts": {
+            "nodes": len(draft.nodes),
+            "ways": len(draft.ways),
+            "road_ways": sum(1 for _, _, t in draft.ways if t.get("highway") in road_tags),
+            "ignored_ways": dict(sorted(ignored.items())),
+        },
         "scenes": scenes,
         "n_samples": n_samples,
     }
@@ -199,11 +228,13 @@ def _way_kind(tags: dict[str, str]) -> str:
 
 def _write_av2(
     cfg: WorldConfig, city: Av2City | NuScenesCity, geom: Any, root: Path, rng: np.random.Generator
-) -> tuple[str, None, list[str], int]:
+) -> tuple[str, str | None, list[str], int]:
     from sdprep.synthetic.av2_log import write_av2_log
 
     # av2 sensor logs are 10 Hz; keyframes_per_scene counts frames at 2 Hz, so 5x as many poses.
-    drives = plan_drives(geom.lane_paths, cfg.n_scenes, cfg.keyframes_per_scene * 5 - 4, rng, keyframe_dt_s=0.1)
+    drives = plan_drives(
+        geom.lane_paths, cfg.n_scenes, cfg.keyframes_per_scene * 5 - 4, rng, keyframe_dt_s=0.1
+    )
     archive = av2_map_archive(geom, rng)
     n_train = max(1, round(0.8 * len(drives))) if len(drives) > 1 else 1
     logs, n_frames = [], 0

@@ -6,9 +6,9 @@ import json
 
 import pytest
 from click.testing import CliRunner
+from sdprep_cli.main import cli
 
 from sdprep import __version__
-from sdprep_cli.main import cli
 
 
 @pytest.fixture()
@@ -28,13 +28,16 @@ def test_version(runner):
     assert result.exit_code == 0 and __version__ in result.output
 
 
-@pytest.mark.parametrize(("name", "issue"), [("align", 3), ("rasterize", 4), ("verify", 5), ("train", 6),
-                                             ("evaluate", 6)])
+@pytest.mark.parametrize(
+    ("name", "issue"), [("align", 3), ("rasterize", 4), ("verify", 5), ("train", 6), ("evaluate", 6)]
+)
 def test_commands_not_built_say_so_in_one_line_and_exit_2(runner, name, issue):
     result = runner.invoke(cli, [name, "--dataset", "nuscenes", "--city", "boston"])
     assert result.exit_code == 2
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
-    assert lines == [f"sdprep: error: `sdprep {name}` is not built yet in this version (planned in issue #{issue})"]
+    assert lines == [
+        f"sdprep: error: `sdprep {name}` is not built yet in this version (planned in issue #{issue})"
+    ]
     assert "Traceback" not in result.output
     helped = runner.invoke(cli, [name, "--help"])
     assert helped.exit_code == 0 and "Not built yet" in helped.output
@@ -58,7 +61,9 @@ def test_demo_builds_a_world_and_says_where_it_is(runner, tmp_path):
 def test_demo_bad_input_is_one_line_exit_2(runner, tmp_path):
     result = runner.invoke(cli, ["demo", "--out", str(tmp_path / "x"), "--city", "atlantis"])
     assert result.exit_code == 2
-    assert result.output.strip().startswith("sdprep: error: unknown nuScenes city 'atlantis'; known: boston-seaport")
+    assert result.output.strip().startswith(
+        "sdprep: error: unknown nuScenes city 'atlantis'; known: boston-seaport"
+    )
     (tmp_path / "busy").mkdir()
     (tmp_path / "busy" / "thesis.tex").write_text("precious")
     result = runner.invoke(cli, ["demo", "--out", str(tmp_path / "busy")])

@@ -6,9 +6,15 @@ from sdprep.errors import SdprepError, UnknownCityError
 from sdprep.frames import av2_city, get_city, nuscenes_city
 
 
-@pytest.mark.parametrize(("alias", "name"), [("boston", "boston-seaport"), ("ONENORTH", "singapore-onenorth"),
-                                             ("hollandvillage", "singapore-hollandvillage"),
-                                             ("singapore_queenstown", "singapore-queenstown")])
+@pytest.mark.parametrize(
+    ("alias", "name"),
+    [
+        ("boston", "boston-seaport"),
+        ("ONENORTH", "singapore-onenorth"),
+        ("hollandvillage", "singapore-hollandvillage"),
+        ("singapore_queenstown", "singapore-queenstown"),
+    ],
+)
 def test_aliases(alias, name):
     assert nuscenes_city(alias).name == name
 

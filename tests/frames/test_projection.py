@@ -21,7 +21,7 @@ unit = st.floats(0.0, 1.0, allow_nan=False)
 
 
 @pytest.mark.parametrize("city", NUSCENES_CITIES, ids=lambda c: c.name)
-@pytest.mark.parametrize("method", ["mercator", "paper"])
+@pytest.mark.parametrize("method", ["mercator", "paper", "local"])
 @settings(max_examples=200, deadline=None)
 @given(u=unit, v=unit)
 def test_map_wgs84_map_round_trip_within_1mm(city, method, u, v):
@@ -104,16 +104,38 @@ def test_map_distances_equal_geodesic_within_0_1_percent(city, u, v, bearing, le
     assert float(np.linalg.norm(b - a)) == pytest.approx(length, rel=1e-3)
 
 
-def test_wgs84_ellipsoid_anisotropy_of_the_mercator_model_is_bounded_and_documented():
-    """EPSG:3857 is not conformal on the WGS84 ellipsoid: in Boston east-west reads 0.15 % short and
-    north-south 0.22 % long (docs/frames.md). Pin those figures so that a change is noticed."""
-    city = nuscenes_city("boston")
-    proj = projection_for(city)
-    lat0, lon0 = proj.map_to_wgs84(np.array([[1500.0, 1000.0]]))
+def _ellipsoid_scale_errors(proj, xy):
+    lat0, lon0 = proj.map_to_wgs84(np.array([xy]))
     errors = {}
     for name, bearing in (("east", 90.0), ("north", 0.0)):
         lon1, lat1, _ = WGS84.fwd(lon0, lat0, bearing, 1000.0)
-        d = np.linalg.norm(proj.wgs84_to_map(np.atleast_1d(lat1), np.atleast_1d(lon1)) - proj.wgs84_to_map(lat0, lon0))
-        errors[name] = d / 1000.0 - 1.0
-    assert errors["east"] == pytest.approx(-0.0015, abs=2e-4)
-    assert errors["north"] == pytest.approx(0.0022, abs=2e-4)
+        p1 = proj.wgs84_to_map(np.atleast_1d(lat1), np.atleast_1d(lon1))
+        errors[name] = float(np.linalg.norm(p1 - proj.wgs84_to_map(lat0, lon0))) / 1000.0 - 1.0
+    return errors
+
+
+@pytest.mark.parametrize(
+    ("name", "east", "north"), [("boston", -0.00137, 0.00238), ("onenorth", 0.0, 0.00674)]
+)
+def test_wgs84_ellipsoid_anisotropy_of_the_mercator_model_is_pinned(name, east, north):
+    """EPSG:3857 is not conformal on the WGS84 ellipsoid (docs/frames.md): at the map centre, Boston
+    reads -0.14 % east-west and +0.24 % north-south, Singapore +0.67 % north-south. Pinned here."""
+    city = nuscenes_city(name)
+    w, h = city.extent_m
+    errors = _ellipsoid_scale_errors(projection_for(city, "mercator"), [w / 2, h / 2])
+    assert errors["east"] == pytest.approx(east, abs=1e-4)
+    assert errors["north"] == pytest.approx(north, abs=1e-4)
+
+
+@pytest.mark.parametrize("city", NUSCENES_CITIES, ids=lambda c: c.name)
+@settings(max_examples=40, deadline=None)
+@given(u=unit, v=unit, bearing=st.floats(0.0, 360.0), length=st.floats(500.0, 3000.0))
+def test_local_method_is_true_to_wgs84_geodesics_within_0_01_percent(city, u, v, bearing, length):
+    proj = projection_for(city, "local")
+    assert proj.scale == 1.0
+    w, h = city.extent_m
+    lat_a, lon_a = proj.map_to_wgs84(np.array([[u * w, v * h]]))
+    lon_b, lat_b, _ = WGS84.fwd(lon_a, lat_a, bearing, length)
+    a = proj.wgs84_to_map(lat_a, lon_a)
+    b = proj.wgs84_to_map(np.atleast_1d(lat_b), np.atleast_1d(lon_b))
+    assert float(np.linalg.norm(b - a)) == pytest.approx(length, rel=1e-4)

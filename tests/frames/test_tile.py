@@ -53,7 +53,9 @@ def test_marker_front_left_lands_where_spec_says_and_where_the_devkit_puts_it(tm
     tile = TileSpec()
     pose = np.array([1000.0, 800.0, np.radians(40.0)])
     ego = Se2(pose[None])
-    marker = Polygon(ego.transform_points(np.array([[100.3, 20.3], [109.7, 20.3], [109.7, 23.7], [100.3, 23.7]])))
+    marker = Polygon(
+        ego.transform_points(np.array([[100.3, 20.3], [109.7, 20.3], [109.7, 23.7], [100.3, 23.7]]))
+    )
     ours = our_mask(tile, pose, [marker])
     rows, cols = np.nonzero(ours)
     assert (cols.min(), cols.max()) == (300, 309)  # centres x = 100.5 .. 109.5: columns 300..309
@@ -65,8 +67,13 @@ def test_marker_front_left_lands_where_spec_says_and_where_the_devkit_puts_it(tm
 
 
 @settings(max_examples=25, deadline=None)
-@given(x=st.floats(300, 2500), y=st.floats(300, 1800), yaw=st.floats(-np.pi, np.pi),
-       res=st.sampled_from([1.0, 0.5]), seed=st.integers(0, 2**32 - 1))
+@given(
+    x=st.floats(300, 2500),
+    y=st.floats(300, 1800),
+    yaw=st.floats(-np.pi, np.pi),
+    res=st.sampled_from([1.0, 0.5]),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_random_boxes_equal_the_devkit_pixel_for_pixel(tmp_path_factory, x, y, yaw, res, seed):
     """Boxes aligned with the tile, anywhere in it, at any heading: the devkit's mask equals ours.
 
@@ -80,7 +87,7 @@ def test_random_boxes_equal_the_devkit_pixel_for_pixel(tmp_path_factory, x, y, y
     pose = np.array([x, y, yaw])
     boxes = []
     for _ in range(6):
-        # edges in devkit pixel units d = (ego - min)/res - 0.5: lower frac in (0.55, 0.95), upper in (0.05, 0.45)
+        # edges in devkit pixels d = (ego - min)/res - 0.5: lower frac in (0.55, 0.95), upper (0.05, 0.45)
         iu, iv = rng.integers(0, tile.width_px - 30), rng.integers(0, tile.height_px - 20)
         u0, u1 = iu + rng.uniform(0.55, 0.95), iu + rng.integers(2, 25) + rng.uniform(0.1, 0.4)
         v0, v1 = iv + rng.uniform(0.55, 0.95), iv + rng.integers(2, 15) + rng.uniform(0.1, 0.4)
@@ -95,8 +102,13 @@ def test_random_boxes_equal_the_devkit_pixel_for_pixel(tmp_path_factory, x, y, y
 
 
 @settings(max_examples=15, deadline=None)
-@given(x=st.floats(300, 2500), y=st.floats(300, 1800), yaw=st.floats(-np.pi, np.pi),
-       res=st.sampled_from([1.0, 0.5]), seed=st.integers(0, 2**32 - 1))
+@given(
+    x=st.floats(300, 2500),
+    y=st.floats(300, 1800),
+    yaw=st.floats(-np.pi, np.pi),
+    res=st.sampled_from([1.0, 0.5]),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_random_roads_agree_with_devkit_up_to_its_fill_rule(tmp_path_factory, x, y, yaw, res, seed):
     """Arbitrary roads: every pixel of ours is the devkit's; every devkit-only pixel touches ours.
 
@@ -121,8 +133,13 @@ def test_random_roads_agree_with_devkit_up_to_its_fill_rule(tmp_path_factory, x,
 
 
 @settings(max_examples=50, deadline=None)
-@given(px=st.floats(-199, 199), py=st.floats(-47, 47), x=st.floats(-1e4, 1e4), y=st.floats(-1e4, 1e4),
-       yaw=st.floats(-np.pi, np.pi))
+@given(
+    px=st.floats(-199, 199),
+    py=st.floats(-47, 47),
+    x=st.floats(-1e4, 1e4),
+    y=st.floats(-1e4, 1e4),
+    yaw=st.floats(-np.pi, np.pi),
+)
 def test_map_to_pixel_affine_matches_ego_to_pixel(px, py, x, y, yaw):
     tile = TileSpec()
     pose = np.array([x, y, yaw])

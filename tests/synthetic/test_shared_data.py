@@ -8,8 +8,12 @@ import osmium
 
 
 def test_real_osm_extracts_are_read_by_pyosmium(shared_data):
-    for name in ("boston-seaport_core.osm.gz", "singapore-onenorth_core.osm.gz", "boston-thomaspark.osm.gz",
-                 "finland-test.osm.pbf"):
+    for name in (
+        "boston-seaport_core.osm.gz",
+        "singapore-onenorth_core.osm.gz",
+        "boston-thomaspark.osm.gz",
+        "finland-test.osm.pbf",
+    ):
         n_ways = sum(1 for o in osmium.FileProcessor(str(shared_data / "osm" / name)) if o.is_way())
         assert n_ways > 100, name
 
@@ -21,7 +25,9 @@ def test_generated_av2_archive_has_the_real_archives_keys(shared_data, av2_world
     real_lane = next(iter(real["lane_segments"].values()))
     our_lane = next(iter(ours["lane_segments"].values()))
     assert set(our_lane) == set(real_lane)
-    assert set(next(iter(ours["drivable_areas"].values()))) == set(next(iter(real["drivable_areas"].values())))
+    assert set(next(iter(ours["drivable_areas"].values()))) == set(
+        next(iter(real["drivable_areas"].values()))
+    )
 
 
 def test_generated_nuscenes_map_has_the_real_schemas_layers(shared_data, boston_world):

@@ -1,4 +1,4 @@
-"""The generated worlds load through the real devkit, the real av2 API and real pyosmium, and hold the truth."""
+"""Generated worlds load through the real devkit, av2 API and pyosmium, and hold the truth."""
 
 from __future__ import annotations
 
@@ -63,7 +63,9 @@ def test_devkit_map_api_reads_the_expansion(boston_world: World):
     assert any(r["is_intersection"] for r in nmap.road_segment)
     x0, y0, x1, y1 = boston_world.truth["hd_extent_m"]
     centre = ((x0 + x1) / 2, (y0 + y1) / 2)
-    mask = nmap.get_map_mask((*centre, y1 - y0, x1 - x0), 0.0, ["road_segment", "lane"], canvas_size=(200, 250))
+    mask = nmap.get_map_mask(
+        (*centre, y1 - y0, x1 - x0), 0.0, ["road_segment", "lane"], canvas_size=(200, 250)
+    )
     assert mask.shape == (2, 200, 250) and 0.05 < mask[0].mean() < 0.6
     polys = [nmap.extract_polygon(r["polygon_token"]) for r in nmap.lane]
     assert all(p.is_valid for p in polys)
@@ -77,7 +79,7 @@ def test_cameras_show_the_road_ahead(boston_world: World):
     sd = nusc.get("sample_data", nusc.sample[0]["data"]["CAM_FRONT"])
     img = cv2.imread(nusc.get_sample_data_path(sd["token"])).astype(float)
     h, w = img.shape[:2]
-    road = img[int(0.9 * h):, int(0.45 * w):int(0.55 * w)].mean(axis=(0, 1))
+    road = img[int(0.9 * h) :, int(0.45 * w) : int(0.55 * w)].mean(axis=(0, 1))
     sky = img[: int(0.2 * h)].mean(axis=(0, 1))
     assert road.max() < 110 and abs(road[0] - road[2]) < 25  # grey asphalt
     assert sky.mean() > 170 and sky[0] > sky[2]  # BGR: blue above red
@@ -117,11 +119,24 @@ def test_pyosmium_reads_every_format_with_the_recorded_counts(boston_world: Worl
     assert len(boston_world.osm_paths) == 4
     for path in boston_world.osm_paths:
         assert _osm_counts(path) == {"nodes": truth["nodes"], "ways": truth["ways"]}, path.name
-    tags = [dict(w.tags) for w in osmium.FileProcessor(str(boston_world.osm_paths[1])).with_filter(
-        osmium.filter.EntityFilter(osmium.osm.WAY))]
+    tags = [
+        dict(w.tags)
+        for w in osmium.FileProcessor(str(boston_world.osm_paths[1])).with_filter(
+            osmium.filter.EntityFilter(osmium.osm.WAY)
+        )
+    ]
     highways = {t.get("highway") for t in tags}
     assert {"primary", "secondary", "tertiary", "residential", "service"} <= highways
-    assert {"footway", "cycleway", "steps", "path", "construction", "proposed", "track", "pedestrian"} <= highways
+    assert {
+        "footway",
+        "cycleway",
+        "steps",
+        "path",
+        "construction",
+        "proposed",
+        "track",
+        "pedestrian",
+    } <= highways
     assert any(t.get("oneway") == "yes" for t in tags) and any(t.get("building") == "yes" for t in tags)
     assert any(t.get("railway") == "rail" for t in tags)
 
@@ -161,11 +176,19 @@ def test_osm_nodes_land_on_the_road_centres_once_the_recorded_correction_is_appl
 
 
 def test_world_is_reproducible_and_schema_checked(tmp_path):
-    cfg = WorldConfig(city="queenstown", seed=11, n_scenes=2, keyframes_per_scene=2, image_width_px=64,
-                      misalignment=Misalignment(1.0, 2.0, -0.2, 1.001))
+    cfg = WorldConfig(
+        city="queenstown",
+        seed=11,
+        n_scenes=2,
+        keyframes_per_scene=2,
+        image_width_px=64,
+        misalignment=Misalignment(1.0, 2.0, -0.2, 1.001),
+    )
     a = build_world(cfg, tmp_path / "a")
     b = build_world(cfg, tmp_path / "b")
-    assert (a.root / "osm/singapore-queenstown.osm").read_bytes() == (b.root / "osm/singapore-queenstown.osm").read_bytes()
+    assert (a.root / "osm/singapore-queenstown.osm").read_bytes() == (
+        b.root / "osm/singapore-queenstown.osm"
+    ).read_bytes()
     exp = "nuscenes/maps/expansion/singapore-queenstown.json"
     assert (a.root / exp).read_bytes() == (b.root / exp).read_bytes()
     assert World.load(a.root).truth == a.truth
@@ -198,8 +221,11 @@ def test_hd_map_has_the_features_the_pipeline_must_handle():
     assert any(not r.in_hd_map for r in net.roads) and any(not r.in_osm for r in net.roads)
     assert any(r.oneway for r in net.roads)
     # dividers that curve: a straight patch edge can cut them more than once (the devkit's TypeError)
-    curvy = [d for d in geom.lane_dividers + geom.road_dividers
-             if d.length > 50 and shapely.LineString([d.coords[0], d.coords[-1]]).length < 0.999 * d.length]
+    curvy = [
+        d
+        for d in geom.lane_dividers + geom.road_dividers
+        if d.length > 50 and shapely.LineString([d.coords[0], d.coords[-1]]).length < 0.999 * d.length
+    ]
     assert curvy
 
 
