@@ -7,7 +7,7 @@ STAMP := $(VENV)/.sdprep-installed
 TORCH ?= torch==2.13.0
 PIP := $(BIN)/python -m pip
 
-.PHONY: install demo test lint constraints clean
+.PHONY: install demo test lint bench constraints clean
 
 install: $(STAMP)
 
@@ -29,8 +29,11 @@ demo: install
 test: install
 	$(BIN)/python -m pytest -q
 
+bench: install
+	$(BIN)/python bench/bench_osm_import.py
+
 lint: install
-	$(BIN)/ruff check sdprep cli tests docs
+	$(BIN)/ruff check sdprep cli tests docs bench
 	$(BIN)/mypy
 
 constraints: install

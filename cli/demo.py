@@ -72,13 +72,34 @@ def demo(
         misalignment=Misalignment(offset[0], offset[1], rotation, 1.0),
     )
     click.echo(
-        f"[1/1] building a synthetic {city_rec.name} world ({scenes} scenes) in {out_dir / 'world'} ..."
+        f"[1/2] building a synthetic {city_rec.name} world ({scenes} scenes) in {out_dir / 'world'} ..."
     )
     world = build_world(cfg, out_dir / "world", overwrite=True, progress=True)
     truth = world.truth
     click.echo(
         f"      {truth['n_samples']} keyframes, {truth['osm_counts']['ways']} OSM ways "
         f"({truth['osm_counts']['road_ways']} roads) in {time.perf_counter() - t0:.1f} s"
+    )
+    from sdprep.align import AlignConfig, align_city
+
+    click.echo(f"[2/2] sdprep align --refine: OSM extract -> {city_rec.name} map frame ...")
+    result = align_city(
+        AlignConfig(
+            dataset="nuscenes",
+            city=city_rec.name,
+            dataroot=world.dataroot,
+            osm=world.osm_paths[-1],
+            out=out_dir / "align",
+            refine=True,
+        )
+    )
+    ref, true = result.record["refinement"], truth["refinement_true"]
+    for line in result.summary_lines()[-5:-1]:
+        click.echo("      " + line)
+    click.echo(
+        f"      injected dx {true['dx_m']:+.3f} m, dy {true['dy_m']:+.3f} m, yaw {true['yaw_deg']:+.4f} deg; "
+        f"recovered to {abs(ref['dx_m'] - true['dx_m']):.3f} / {abs(ref['dy_m'] - true['dy_m']):.3f} m, "
+        f"{abs(ref['yaw_deg'] - true['yaw_deg']):.4f} deg"
     )
     click.echo("")
     click.echo("Written:")
@@ -89,5 +110,7 @@ def demo(
         f"  truth               {world.root / WORLD_FILE}  (injected misalignment, k = "
         f"{truth['projection']['scale']:.5f})"
     )
+    click.echo(f"  alignment record    {result.record_path}")
+    click.echo(f"  road skeleton       {result.skeleton_path}")
     click.echo("")
-    click.echo("Not built yet: align (#3), rasterize (#4), verify (#5), train / evaluate (#6).")
+    click.echo("Not built yet: rasterize (#4), verify (#5), train / evaluate (#6).")

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import click
+from sdprep_cli.align import align
 from sdprep_cli.demo import demo
 from sdprep_cli.not_built import COMMANDS
 from sdprep_cli.options import configure_logging
+from sdprep_cli.osm_bbox import osm_bbox
 
 from sdprep import __version__
 
@@ -19,6 +21,7 @@ def cli(verbose: int, quiet: int) -> None:
 
     \b
     Pipeline:
+      osm-bbox   the bbox / Overpass query / osmium line of a city's extract
       align      OSM extract -> the dataset's map frame, with measured residuals
       rasterize  ego-centred SD tiles + GT masks -> zarr v3 store
       verify     overlay PNGs, alignment metrics, store integrity
@@ -33,4 +36,6 @@ def cli(verbose: int, quiet: int) -> None:
 
 for _command in COMMANDS:
     cli.add_command(_command)
+cli.add_command(align)
 cli.add_command(demo)
+cli.add_command(osm_bbox)

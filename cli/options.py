@@ -53,3 +53,14 @@ def city_option(fn: F) -> F:
         help="City: nuScenes map name or alias (boston, onenorth, hollandvillage, queenstown) "
         "or an av2 city code (ATX, DTW, MIA, PAO, PIT, WDC).",
     )(fn)
+
+
+def dataset_option(fn: F) -> F:
+    """``--dataset``: nuscenes or av2."""
+    return click.option(
+        "--dataset",
+        type=click.Choice(["nuscenes", "av2"]),
+        default="nuscenes",
+        show_default=True,
+        help="Dataset whose map frame and HD map to use.",
+    )(fn)

@@ -35,3 +35,7 @@ class MissingDependencyError(SdprepError, ImportError):
 
 class NotBuiltError(SdprepError, NotImplementedError):
     """A command of the documented pipeline that this version does not implement yet."""
+
+
+class AlignmentError(SdprepError, ValueError):
+    """OSM and the HD map cannot be aligned as asked (no overlap, no HD roads near OSM roads ...)."""

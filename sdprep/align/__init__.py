@@ -1,0 +1,16 @@
+"""Alignment of OSM road skeletons to a dataset's map frame, with measured residuals (SPEC 2, 5)."""
+
+from sdprep.align.pipeline import AlignConfig, AlignResult, align_city
+from sdprep.align.register import Bounds, Residual, Similarity
+from sdprep.align.skeleton import Skeleton, read_skeleton
+
+__all__ = [
+    "AlignConfig",
+    "AlignResult",
+    "Bounds",
+    "Residual",
+    "Similarity",
+    "Skeleton",
+    "align_city",
+    "read_skeleton",
+]

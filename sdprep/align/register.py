@@ -1,0 +1,243 @@
+"""Registration of OSM centrelines to the HD road surface: residuals, coarse search, robust refinement.
+
+The correction is a similarity about the map frame's origin (SPEC section 5):
+p' = scale * R(yaw) * p + (dx_m, dy_m). Its objective is the offset of each OSM point from the
+centre of the road surface across it (``CentreField.cross_sections``): zero at the true alignment
+on roads of any width, robust to OSM roads the HD map lacks (no section: ignored) and to HD roads
+OSM lacks (never queried). A coarse grid search over translation and yaw on the surface depth
+finds the basin; Gauss-Newton on the point-to-centre offsets with Huber weights converges in it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+from sdprep.align.surface import CentreField
+from sdprep.errors import ConfigError
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Similarity:
+    """p' = scale * R(yaw) * p + (dx_m, dy_m), rotation about the map frame's origin."""
+
+    dx_m: float = 0.0
+    dy_m: float = 0.0
+    yaw_deg: float = 0.0
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (self.scale > 0 and all(math.isfinite(v) for v in asdict(self).values())):
+            raise ConfigError(f"a similarity needs finite values and scale > 0, got {self}")
+
+    def matrix(self) -> F64:
+        """(2, 3) affine."""
+        c, s = math.cos(math.radians(self.yaw_deg)), math.sin(math.radians(self.yaw_deg))
+        return np.array(
+            [[self.scale * c, -self.scale * s, self.dx_m], [self.scale * s, self.scale * c, self.dy_m]]
+        )
+
+    def apply(self, points: F64) -> F64:
+        """Points (N, 2) -> corrected points (N, 2)."""
+        m = self.matrix()
+        out: F64 = np.asarray(points, dtype=np.float64) @ m[:, :2].T + m[:, 2]
+        return out
+
+    def rotate(self, vectors: F64) -> F64:
+        """Directions (N, 2) rotated by yaw (no scale, no translation)."""
+        c, s = math.cos(math.radians(self.yaw_deg)), math.sin(math.radians(self.yaw_deg))
+        out: F64 = np.asarray(vectors, dtype=np.float64) @ np.array([[c, -s], [s, c]]).T
+        return out
+
+    def apply_to_geometry(self, geometry: NDArray[np.object_]) -> NDArray[np.object_]:
+        """Shapely geometries transformed (vectorised)."""
+        return np.asarray(shapely.transform(geometry, self.apply), dtype=object)
+
+    def to_dict(self) -> dict[str, float]:
+        """The SPEC section 5 ``refinement`` object."""
+        return {k: float(v) for k, v in asdict(self).items()}
+
+
+IDENTITY = Similarity()
+
+
+@dataclass(frozen=True)
+class Residual:
+    """Distance of OSM centreline points to the centre of the road surface: median, p90 (m), n."""
+
+    median: float
+    p90: float
+    n: int
+
+    def to_dict(self) -> dict[str, float | int]:
+        """As the alignment record stores it."""
+        return {"median": self.median, "p90": self.p90, "n": self.n}
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Points along the OSM centrelines (N, 2) with unit normals (N, 2), map frame."""
+
+    points: F64
+    normals: F64
+
+
+def sample_lines(geometry: NDArray[np.object_], spacing_m: float = 2.0) -> Samples:
+    """Points every ``spacing_m`` along each (multi)line, with the unit normal of the line there."""
+    parts = shapely.get_parts(np.asarray(geometry, dtype=object))
+    parts = parts[shapely.length(parts) > spacing_m]
+    if len(parts) == 0:
+        return Samples(np.zeros((0, 2)), np.zeros((0, 2)))
+    lengths = shapely.length(parts)
+    counts = np.maximum(1, np.floor(lengths / spacing_m).astype(int))
+    owner = np.repeat(np.arange(len(parts)), counts)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    offsets = (np.arange(counts.sum()) - np.repeat(start, counts) + 0.5) * spacing_m
+    offsets = np.minimum(offsets, np.repeat(lengths, counts))
+    geoms = parts[owner]
+    pts = shapely.get_coordinates(shapely.line_interpolate_point(geoms, offsets))
+    ahead = shapely.get_coordinates(shapely.line_interpolate_point(geoms, offsets + 0.5))
+    behind = shapely.get_coordinates(shapely.line_interpolate_point(geoms, np.maximum(offsets - 0.5, 0.0)))
+    tangent = ahead - behind
+    norm = np.linalg.norm(tangent, axis=1, keepdims=True)
+    keep = norm[:, 0] > 1e-6
+    tangent = tangent[keep] / norm[keep]
+    return Samples(pts[keep], np.column_stack([-tangent[:, 1], tangent[:, 0]]))
+
+
+def residual(
+    field: CentreField, samples: Samples, transform: Similarity = IDENTITY, search_m: float = 30.0
+) -> tuple[Residual, NDArray[np.float64], NDArray[np.bool_]]:
+    """Residual statistics of ``samples`` moved by ``transform``, plus per-point offsets and validity."""
+    q = transform.apply(samples.points)
+    sec = field.cross_sections(q, transform.rotate(samples.normals), search_m=search_m)
+    d = np.abs(sec.offset_m[sec.valid])
+    if d.size == 0:
+        return Residual(float("nan"), float("nan"), 0), sec.offset_m, sec.valid
+    return Residual(float(np.median(d)), float(np.percentile(d, 90)), int(d.size)), sec.offset_m, sec.valid
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The accepted range of a refinement (issue 3: |t| <= 30 m, |yaw| <= 2 deg, |scale - 1| <= 1 %)."""
+
+    max_shift_m: float = 30.0
+    max_yaw_deg: float = 2.0
+    max_scale_dev: float = 0.01
+
+    def violation(self, sim: Similarity) -> str | None:
+        """Why ``sim`` is outside the bounds, or None."""
+        if math.hypot(sim.dx_m, sim.dy_m) > self.max_shift_m:
+            return f"|t| = {math.hypot(sim.dx_m, sim.dy_m):.1f} m > {self.max_shift_m} m"
+        if abs(sim.yaw_deg) > self.max_yaw_deg:
+            return f"|yaw| = {abs(sim.yaw_deg):.2f} deg > {self.max_yaw_deg} deg"
+        if abs(sim.scale - 1) > self.max_scale_dev:
+            return f"|scale - 1| = {abs(sim.scale - 1):.4f} > {self.max_scale_dev}"
+        return None
+
+
+def _about_centroid(centre: F64, shift: F64, yaw_rad: float, scale: float) -> Similarity:
+    """The origin-based similarity of q = scale R (p - c) + c + shift."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    rot = np.array([[c, -s], [s, c]])
+    t = centre - scale * rot @ centre + shift
+    return Similarity(float(t[0]), float(t[1]), math.degrees(yaw_rad), scale)
+
+
+def coarse_search(
+    field: CentreField,
+    samples: Samples,
+    bounds: Bounds,
+    max_points: int = 3000,
+    step_m: float = 1.0,
+    yaw_step_deg: float = 0.25,
+) -> Similarity:
+    """Best (shift, yaw) on a grid, rotating about the points' centroid, by mean surface depth.
+
+    Depth inside the surface peaks at the centre of every carriageway, so its mean over the OSM
+    points is largest at the alignment that puts them on the centres. The shift range covers the
+    bound on |t| plus what a yaw about the far-away map origin can displace.
+    """
+    rng = np.random.default_rng(0)
+    pts = samples.points
+    if len(pts) > max_points:
+        pts = pts[rng.choice(len(pts), max_points, replace=False)]
+    centre = pts.mean(axis=0)
+    reach = bounds.max_shift_m
+    shifts = np.arange(-reach, reach + 1e-9, step_m)
+    sx, sy = np.meshgrid(shifts, shifts)
+    grid = np.column_stack([sx.ravel(), sy.ravel()])
+    best = (-1.0, IDENTITY)
+    for yaw_deg in np.arange(-bounds.max_yaw_deg, bounds.max_yaw_deg + 1e-9, yaw_step_deg):
+        yaw = math.radians(yaw_deg)
+        c, s = math.cos(yaw), math.sin(yaw)
+        rotated = (pts - centre) @ np.array([[c, -s], [s, c]]).T + centre
+        # also the shift a yaw about the map origin implies, so the grid is centred on the identity in t
+        base = _about_centroid(centre, np.zeros(2), yaw, 1.0)
+        offset = -np.array([base.dx_m, base.dy_m])
+        cand = grid + offset
+        depth = field.depth_at(rotated[None, :, :] + cand[:, None, :])
+        score = np.minimum(depth, 6.0).mean(axis=1)
+        k = int(np.argmax(score))
+        if score[k] > best[0]:
+            best = (float(score[k]), _about_centroid(centre, cand[k], yaw, 1.0))
+    return best[1]
+
+
+def refine(
+    field: CentreField,
+    samples: Samples,
+    start: Similarity,
+    estimate_scale: bool = True,
+    iterations: int = 60,
+    huber_m: float = 0.5,
+) -> Similarity:
+    """Gauss-Newton on the point-to-centre offsets with Huber weights, from ``start``."""
+    sim = start
+    centre = samples.points.mean(axis=0)
+    trim = 6.0
+    for it in range(iterations):
+        q = sim.apply(samples.points)
+        n = sim.rotate(samples.normals)
+        sec = field.cross_sections(q, n)
+        ok = sec.valid & (np.abs(sec.offset_m) < trim)
+        if ok.sum() < 20:
+            break
+        r = sec.offset_m[ok]
+        qc = q[ok] - sim.apply(centre[None, :])[0]
+        nn = n[ok]
+        # offset of the centre along n after an increment (d, dtheta, ds) about the current centroid:
+        # r - n . (d + dtheta J qc + ds qc)
+        jq = np.column_stack([-qc[:, 1], qc[:, 0]])
+        cols = [nn[:, 0], nn[:, 1], np.sum(nn * jq, axis=1)]
+        if estimate_scale:
+            cols.append(np.sum(nn * qc, axis=1))
+        a = np.column_stack(cols)
+        w = huber_m / np.maximum(np.abs(r), huber_m)
+        sw = np.sqrt(w)
+        col_scale = np.maximum(np.abs(a).max(axis=0), 1e-9)
+        x, *_ = np.linalg.lstsq((a * sw[:, None]) / col_scale, r * sw, rcond=None)
+        x = x / col_scale
+        d, dtheta = x[:2], float(x[2])
+        ds = float(x[3]) if estimate_scale else 0.0
+        c_now = sim.apply(centre[None, :])[0]
+        step = _about_centroid(c_now, d, dtheta, 1.0 + ds)
+        sim = _compose(step, sim)
+        trim = max(1.5, min(trim, 4.0 * float(np.median(np.abs(r))) + 1.0))
+        if np.hypot(*d) < 1e-5 and abs(dtheta) < 1e-8 and abs(ds) < 1e-8 and it > 2:
+            break
+    return sim
+
+
+def _compose(a: Similarity, b: Similarity) -> Similarity:
+    """A after b."""
+    ma, mb = np.vstack([a.matrix(), [0, 0, 1]]), np.vstack([b.matrix(), [0, 0, 1]])
+    m = ma @ mb
+    scale = math.hypot(m[0, 0], m[1, 0])
+    return Similarity(float(m[0, 2]), float(m[1, 2]), math.degrees(math.atan2(m[1, 0], m[0, 0])), scale)

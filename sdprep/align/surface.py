@@ -1,0 +1,258 @@
+"""The HD map's road surface, loaded through the datasets' own APIs, and its centre-line field.
+
+``CentreField`` answers the one question alignment asks of the HD map: where is the centre of the
+road surface across a given point? It rasterizes the surface once (anti-aliased, 0.25 m/px) and,
+for each query point and direction, walks the cross-section along the normal and returns its
+midpoint, with sub-pixel edges. A perfectly aligned OSM centreline of a multi-lane road therefore
+scores about 0, unlike the distance to the nearest *lane* centreline (half a lane at best).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from shapely.geometry import Polygon
+
+from sdprep.errors import InputFileError
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RoadSurface:
+    """HD road-surface polygons and junction polygons (map frame, metres) and where they came from."""
+
+    polygons: tuple[Polygon, ...]
+    junctions: tuple[Polygon, ...]
+    source: str
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """x_min, y_min, x_max, y_max of the surface."""
+        b = shapely.total_bounds(np.array(self.polygons, dtype=object))
+        return float(b[0]), float(b[1]), float(b[2]), float(b[3])
+
+
+def nuscenes_surface(dataroot: Path, map_name: str) -> RoadSurface:
+    """road_segment and lane polygons of ``<dataroot>/maps/expansion/<map_name>.json`` (devkit)."""
+    path = Path(dataroot) / "maps" / "expansion" / f"{map_name}.json"
+    if not path.is_file():
+        raise InputFileError(
+            f"{path} not found: the dataroot needs the nuScenes map expansion (v1.3) in maps/expansion/"
+        )
+    from nuscenes.map_expansion.map_api import NuScenesMap
+
+    try:
+        nmap = NuScenesMap(dataroot=str(dataroot), map_name=map_name)
+    except Exception as exc:  # the devkit raises bare Exception / KeyError on malformed files
+        raise InputFileError(f"{path} could not be read by the nuScenes devkit: {exc}") from exc
+    polys: list[Polygon] = []
+    junctions: list[Polygon] = []
+    for layer in ("road_segment", "lane"):
+        for rec in getattr(nmap, layer):
+            poly = shapely.make_valid(nmap.extract_polygon(rec["polygon_token"]))
+            polys.extend(_polygon_parts(poly))
+            if layer == "road_segment" and rec.get("is_intersection"):
+                junctions.extend(_polygon_parts(poly))
+    if not polys:
+        raise InputFileError(f"{path} has no road_segment or lane polygons")
+    return RoadSurface(tuple(polys), tuple(junctions), str(path))
+
+
+def av2_surface(dataroot: Path, city_code: str) -> RoadSurface:
+    """Drivable areas (and junction lane segments) of every av2 log map archive of ``city_code``."""
+    from av2.map.map_api import ArgoverseStaticMap
+
+    pattern = re.compile(rf"^log_map_archive_.*____{re.escape(city_code)}_city_\d+\.json$")
+    archives = sorted(p for p in Path(dataroot).rglob("log_map_archive_*.json") if pattern.match(p.name))
+    if not archives:
+        raise InputFileError(
+            f"no av2 log map archive of city {city_code} under {dataroot}: expected "
+            f"<split>/<log_id>/map/log_map_archive_<log_id>____{city_code}_city_<n>.json"
+        )
+    polys: list[Polygon] = []
+    junctions: list[Polygon] = []
+    seen: set[int] = set()
+    for path in archives:
+        static_map = ArgoverseStaticMap.from_json(path)
+        for area_id, area in static_map.vector_drivable_areas.items():
+            if area_id not in seen:
+                seen.add(area_id)
+                polys.extend(_polygon_parts(shapely.make_valid(Polygon(area.xyz[:, :2]))))
+        for seg in static_map.vector_lane_segments.values():
+            if seg.is_intersection:
+                ring = np.vstack([seg.left_lane_boundary.xyz[:, :2], seg.right_lane_boundary.xyz[::-1, :2]])
+                junctions.extend(_polygon_parts(shapely.make_valid(Polygon(ring))))
+    return RoadSurface(
+        tuple(polys), tuple(junctions), f"{len(archives)} av2 log map archives under {dataroot}"
+    )
+
+
+def _polygon_parts(geom: shapely.Geometry) -> list[Polygon]:
+    return [g for g in shapely.get_parts(geom) if g.geom_type == "Polygon" and not g.is_empty]
+
+
+@dataclass(frozen=True)
+class CrossSections:
+    """Per query point: signed offset (m) of the surface centre along the normal, and validity."""
+
+    offset_m: F64
+    width_m: F64
+    valid: NDArray[np.bool_]
+
+
+class CentreField:
+    """The road surface rasterized over ``bounds`` for cross-section and depth queries."""
+
+    def __init__(
+        self,
+        surface: RoadSurface,
+        bounds: tuple[float, float, float, float],
+        res_m: float = 0.25,
+        junction_margin_m: float = 4.0,
+    ) -> None:
+        x0, y0, x1, y1 = bounds
+        self.res_m = res_m
+        self.origin = np.array([x0, y0], dtype=np.float64)
+        self.shape = (int(np.ceil((y1 - y0) / res_m)) + 1, int(np.ceil((x1 - x0) / res_m)) + 1)
+        window = shapely.box(x0, y0, x1, y1)
+        surface_union = shapely.union_all(np.array(surface.polygons, dtype=object)).intersection(window)
+        self.coverage = self._fill(surface_union)
+        # The raster finds each section to a pixel; edges are then bisected on the exact geometry
+        # (cv2's fill rule takes boundary pixels in, which would bias the midpoints by half a pixel).
+        self.surface = surface_union
+        shapely.prepare(self.surface)
+        self.junction = np.zeros(self.shape, np.uint8)
+        if surface.junctions:
+            jun = shapely.union_all(np.array(surface.junctions, dtype=object)).buffer(junction_margin_m)
+            self.junction = self._fill(jun.intersection(window))
+        # Depth inside the surface at 1 m/px (metres to the nearest edge), for the coarse search.
+        step = max(1, round(1.0 / res_m))
+        coarse = cv2.resize(
+            self.coverage, (self.shape[1] // step, self.shape[0] // step), interpolation=cv2.INTER_AREA
+        )
+        self.depth_res_m = res_m * step
+        self.depth = (
+            cv2.distanceTransform((coarse >= 128).astype(np.uint8), cv2.DIST_L2, 5) * self.depth_res_m
+        )
+
+    def _fill(self, geom: shapely.Geometry) -> NDArray[np.uint8]:
+        mask = np.zeros(self.shape, np.uint8)
+        shift = 4
+
+        def px(ring: shapely.LinearRing) -> NDArray[np.int32]:
+            xy = (np.asarray(ring.coords)[:, :2] - self.origin) / self.res_m - 0.5
+            return np.round(xy * (1 << shift)).astype(np.int32)
+
+        for poly in _polygon_parts(geom):
+            cv2.fillPoly(mask, [px(poly.exterior)], 255, lineType=cv2.LINE_8, shift=shift)
+            for ring in poly.interiors:
+                cv2.fillPoly(mask, [px(ring)], 0, lineType=cv2.LINE_8, shift=shift)
+        return mask
+
+    def _sample(self, image: NDArray[Any], points: F64, res_m: float) -> NDArray[np.float32]:
+        uv = ((points - self.origin) / res_m - 0.5).astype(np.float32).reshape(-1, 2)
+        n = uv.shape[0]
+        width = 4096  # cv2.remap wants maps under 32767 rows and columns
+        rows_per_call = 16384
+        padded = np.zeros((-(-n // width) * width, 2), np.float32)
+        padded[:n] = uv
+        maps = padded.reshape(-1, width, 2)
+        out = np.concatenate(
+            [
+                cv2.remap(
+                    image,
+                    maps[i : i + rows_per_call, :, 0],
+                    maps[i : i + rows_per_call, :, 1],
+                    cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=0,
+                )
+                .astype(np.float32)
+                .reshape(-1)
+                for i in range(0, maps.shape[0], rows_per_call)
+            ]
+        )
+        return out[:n].reshape(points.shape[:-1])
+
+    def depth_at(self, points: F64) -> NDArray[np.float32]:
+        """Metres from ``points`` (N, 2) to the surface edge (0 outside), 1 m/px."""
+        return self._sample(self.depth.astype(np.float32), points, self.depth_res_m)
+
+    def in_junction(self, points: F64) -> NDArray[np.bool_]:
+        """Whether ``points`` (N, 2) lie in a junction (grown by the junction margin)."""
+        return self._sample(self.junction, points, self.res_m) >= 128
+
+    def cross_sections(
+        self, points: F64, normals: F64, search_m: float = 30.0, max_width_m: float = 40.0
+    ) -> CrossSections:
+        """Centre of the surface cross-section through each point along its unit normal.
+
+        The section containing the point is used, else the nearest within ``search_m``. Invalid:
+        no surface within reach, a section that runs off the search window or is wider than
+        ``max_width_m`` (along a crossing road), or a point in a junction.
+        """
+        dt = 0.5 * self.res_m
+        t = np.arange(-search_m, search_m + dt / 2, dt)
+        k = t.shape[0]
+        k0 = k // 2
+        samples = points[:, None, :] + t[None, :, None] * normals[:, None, :]
+        cov = self._sample(self.coverage, samples, self.res_m) / 255.0
+        inside = cov >= 0.5
+        idx = np.arange(k)[None, :]
+        left = np.where(inside & (idx < k0), idx, -1).max(axis=1)
+        right = np.where(inside & (idx > k0), idx, k).min(axis=1)
+        anchor = np.where(inside[:, k0], k0, np.where((k0 - left) <= (right - k0), left, right))
+        found = inside[:, k0] | (left >= 0) | (right < k)
+        anchor = np.clip(anchor, 0, k - 1)
+        before = np.concatenate([np.zeros((len(points), 1), bool), inside[:, :-1]], axis=1)
+        after = np.concatenate([inside[:, 1:], np.zeros((len(points), 1), bool)], axis=1)
+        starts = inside & ~before
+        ends = inside & ~after
+        start = np.where(starts & (idx <= anchor[:, None]), idx, -1).max(axis=1)
+        end = np.where(ends & (idx >= anchor[:, None]), idx, k).min(axis=1)
+        ok = found & (start > 0) & (end < k - 1)
+        rows = np.arange(len(points))
+        s0, e0 = np.clip(start, 1, k - 1), np.clip(end, 0, k - 2)
+        c_out, c_in = cov[rows, s0 - 1], cov[rows, s0]
+        t_start = t[s0 - 1] + (0.5 - c_out) / np.maximum(c_in - c_out, 1e-6) * dt
+        c_in2, c_out2 = cov[rows, e0], cov[rows, e0 + 1]
+        t_end = t[e0] + (c_in2 - 0.5) / np.maximum(c_in2 - c_out2, 1e-6) * dt
+        t_start = self._bisect(points, normals, t_start, entering=True)
+        t_end = self._bisect(points, normals, t_end, entering=False)
+        width = t_end - t_start
+        offset = 0.5 * (t_start + t_end)
+        ok &= width <= max_width_m
+        ok &= ~self.in_junction(points)
+        return CrossSections(offset.astype(np.float64), width.astype(np.float64), ok)
+
+    def _bisect(self, points: F64, normals: F64, t_guess: F64, entering: bool, steps: int = 10) -> F64:
+        """Edge positions along the normals refined on the exact surface (to res / 300).
+
+        ``entering``: the surface lies at larger t than the edge. Where the bracket of 1.5 px
+        around the raster's guess does not straddle the edge, the guess is kept.
+        """
+        half = 1.5 * self.res_m
+        lo, hi = t_guess - half, t_guess + half
+
+        def inside(t: F64) -> NDArray[np.bool_]:
+            q = points + t[:, None] * normals
+            return np.asarray(shapely.contains_xy(self.surface, q[:, 0], q[:, 1]), dtype=bool)
+
+        in_lo, in_hi = inside(lo), inside(hi)
+        good = (in_hi & ~in_lo) if entering else (in_lo & ~in_hi)
+        for _ in range(steps):
+            mid = 0.5 * (lo + hi)
+            in_mid = inside(mid)
+            go_hi = in_mid != entering  # entering: outside at mid -> edge above mid
+            lo = np.where(go_hi, mid, lo)
+            hi = np.where(go_hi, hi, mid)
+        out: F64 = np.where(good, 0.5 * (lo + hi), t_guess)
+        return out
