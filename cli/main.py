@@ -8,6 +8,7 @@ from sdprep_cli.demo import demo
 from sdprep_cli.not_built import COMMANDS
 from sdprep_cli.options import configure_logging
 from sdprep_cli.osm_bbox import osm_bbox
+from sdprep_cli.rasterize import rasterize
 
 from sdprep import __version__
 
@@ -39,3 +40,8 @@ for _command in COMMANDS:
 cli.add_command(align)
 cli.add_command(demo)
 cli.add_command(osm_bbox)
+cli.add_command(rasterize)
+
+
+if __name__ == "__main__":
+    cli()

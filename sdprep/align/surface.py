@@ -66,10 +66,8 @@ def nuscenes_surface(dataroot: Path, map_name: str) -> RoadSurface:
     return RoadSurface(tuple(polys), tuple(junctions), str(path))
 
 
-def av2_surface(dataroot: Path, city_code: str) -> RoadSurface:
-    """Drivable areas (and junction lane segments) of every av2 log map archive of ``city_code``."""
-    from av2.map.map_api import ArgoverseStaticMap
-
+def av2_archives(dataroot: Path, city_code: str) -> list[Path]:
+    """Every av2 log map archive of ``city_code`` under ``dataroot`` (any split, any depth)."""
     pattern = re.compile(rf"^log_map_archive_.*____{re.escape(city_code)}_city_\d+\.json$")
     archives = sorted(p for p in Path(dataroot).rglob("log_map_archive_*.json") if pattern.match(p.name))
     if not archives:
@@ -77,6 +75,14 @@ def av2_surface(dataroot: Path, city_code: str) -> RoadSurface:
             f"no av2 log map archive of city {city_code} under {dataroot}: expected "
             f"<split>/<log_id>/map/log_map_archive_<log_id>____{city_code}_city_<n>.json"
         )
+    return archives
+
+
+def av2_surface(dataroot: Path, city_code: str) -> RoadSurface:
+    """Drivable areas (and junction lane segments) of every av2 log map archive of ``city_code``."""
+    from av2.map.map_api import ArgoverseStaticMap
+
+    archives = av2_archives(dataroot, city_code)
     polys: list[Polygon] = []
     junctions: list[Polygon] = []
     seen: set[int] = set()

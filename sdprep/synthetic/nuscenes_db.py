@@ -133,7 +133,8 @@ def write_nuscenes(
         tables["sensor"].append({"token": sensor_tokens[channel], "channel": channel, "modality": modality})
 
     map_token = tok()
-    renderer = GroundRenderer(geom)
+    # 0.1 m of ground texture per pixel at 400 px images; coarser for thumbnails (same look, less work)
+    renderer = GroundRenderer(geom, texture_res_m=min(1.0, max(0.1, 40.0 / cameras[0].size[0])))
     lidar_T = Se3.from_quaternion(LIDAR_ROTATION, LIDAR_TRANSLATION)
     n_samples = 0
     iterator: Iterable[tuple[int, Drive]] = enumerate(drives)

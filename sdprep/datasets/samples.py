@@ -1,0 +1,31 @@
+"""What a store holds per sample, independent of the dataset it came from."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CameraCalib:
+    """A sample's camera: channel, image path (relative to the dataroot), K (3, 3), sensor-to-ego (4, 4)."""
+
+    channel: str
+    path: str
+    intrinsics: F64
+    sensor_to_ego: F64
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One keyframe / frame: token, city, timestamp (us), ego pose (x_m, y_m, yaw_rad) in the map frame."""
+
+    token: str
+    city: str
+    timestamp_us: int
+    pose: tuple[float, float, float]
+    cameras: tuple[CameraCalib, ...]
