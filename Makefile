@@ -31,6 +31,7 @@ test: install
 
 bench: install
 	$(BIN)/python bench/bench_osm_import.py
+	$(BIN)/python bench/bench_rasterize.py
 
 lint: install
 	$(BIN)/ruff check sdprep cli tests docs bench

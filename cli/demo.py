@@ -72,7 +72,7 @@ def demo(
         misalignment=Misalignment(offset[0], offset[1], rotation, 1.0),
     )
     click.echo(
-        f"[1/2] building a synthetic {city_rec.name} world ({scenes} scenes) in {out_dir / 'world'} ..."
+        f"[1/3] building a synthetic {city_rec.name} world ({scenes} scenes) in {out_dir / 'world'} ..."
     )
     world = build_world(cfg, out_dir / "world", overwrite=True, progress=True)
     truth = world.truth
@@ -82,7 +82,7 @@ def demo(
     )
     from sdprep.align import AlignConfig, align_city
 
-    click.echo(f"[2/2] sdprep align --refine: OSM extract -> {city_rec.name} map frame ...")
+    click.echo(f"[2/3] sdprep align --refine: OSM extract -> {city_rec.name} map frame ...")
     result = align_city(
         AlignConfig(
             dataset="nuscenes",
@@ -101,6 +101,27 @@ def demo(
         f"recovered to {abs(ref['dx_m'] - true['dx_m']):.3f} / {abs(ref['dy_m'] - true['dy_m']):.3f} m, "
         f"{abs(ref['yaw_deg'] - true['yaw_deg']):.4f} deg"
     )
+    from sdprep.raster.job import RasterConfig, rasterize
+
+    click.echo("[3/3] sdprep rasterize: SD tiles + GT masks of mini_train and mini_val -> zarr stores ...")
+    stores = {}
+    for split in ("mini_train", "mini_val"):
+        stores[split] = out_dir / f"{split}.zarr"
+        if stores[split].exists():
+            import shutil
+
+            shutil.rmtree(stores[split])
+        summary = rasterize(
+            RasterConfig(
+                dataset="nuscenes",
+                dataroot=world.dataroot,
+                align_dir=out_dir / "align",
+                store=stores[split],
+                split=split,
+                workers=2,
+            )
+        )
+        click.echo(f"      {split}: " + "; ".join(summary.lines()[:2]))
     click.echo("")
     click.echo("Written:")
     click.echo(f"  nuScenes dataroot   {world.dataroot}  (version {truth['version']}, map {truth['city']})")
@@ -112,5 +133,7 @@ def demo(
     )
     click.echo(f"  alignment record    {result.record_path}")
     click.echo(f"  road skeleton       {result.skeleton_path}")
+    for split, path in stores.items():
+        click.echo(f"  store {split:<13} {path}")
     click.echo("")
-    click.echo("Not built yet: rasterize (#4), verify (#5), train / evaluate (#6).")
+    click.echo("Not built yet: verify (#5), train / evaluate (#6).")

@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
 from sdprep import __version__
 from sdprep.datasets.samples import Sample
@@ -214,50 +213,64 @@ def build_manifest(
 _CONTEXTS: dict[str, Any] = {}
 
 
+Payload = dict[str, tuple[list[Any], list[Any]]]  # city -> (GT layers, SD layers), picklable
+
+
+def build_payload(job: RenderJob, manifest: dict[str, Any]) -> tuple[Payload, dict[str, int]]:
+    """Every city's GT layers (the dataset's API) and SD layers (the skeleton), and polygons repaired."""
+    from sdprep.align.skeleton import read_skeleton
+    from sdprep.raster.layers import av2_gt_layers, nuscenes_gt_layers, sd_layers
+
+    payload: Payload = {}
+    repaired: dict[str, int] = {}
+    for city in sorted([*manifest["alignments"], *manifest.get("sd_missing_cities", [])]):
+        if job.dataset == "nuscenes":
+            gt = nuscenes_gt_layers(Path(job.dataroot), city, job.divider_width_m)
+        else:
+            gt = av2_gt_layers(Path(job.dataroot), city, job.divider_width_m)
+        repaired[city] = gt.repaired_polygons
+        rec = manifest["alignments"].get(city)
+        if rec is None:
+            geometry, classes = np.array([], dtype=object), []
+        else:
+            skel = read_skeleton(Path(job.align_dir or ".") / rec["skeleton"])
+            geometry, classes = skel.ways.geometry, skel.ways.road_class
+        sd = sd_layers(geometry, classes, job.sd_channels, job.sd_width_m)
+        payload[city] = (gt.layers, sd.layers)
+    return payload, repaired
+
+
 class _Context:
-    def __init__(self, job: RenderJob) -> None:
+    """A worker's open store and per-city rasterizers (built once per process)."""
+
+    def __init__(self, job: RenderJob, payload: Payload) -> None:
         import zarr
 
-        from sdprep.align.skeleton import read_skeleton
-        from sdprep.raster.layers import av2_gt_layers, nuscenes_gt_layers, sd_layers
         from sdprep.raster.tiles import TileRasterizer
 
         self.root: Any = zarr.open_group(job.store, mode="r+", zarr_format=3)
-        attrs: Any = self.root.attrs
-        manifest: dict[str, Any] = dict(attrs["sdprep"])
-        self.gt: dict[str, TileRasterizer] = {}
-        self.sd: dict[str, TileRasterizer] = {}
-        self.repaired: dict[str, int] = {}
         sd_tile = job.tile.with_margin(job.sd_margin_px)
-        for city in sorted([*manifest["alignments"], *manifest.get("sd_missing_cities", [])]):
-            if job.dataset == "nuscenes":
-                layers = nuscenes_gt_layers(Path(job.dataroot), city, job.divider_width_m)
-            else:
-                layers = av2_gt_layers(Path(job.dataroot), city, job.divider_width_m)
-            self.repaired[city] = layers.repaired_polygons
-            self.gt[city] = TileRasterizer(job.tile, layers.layers)
-            rec = manifest["alignments"].get(city)
-            if rec is None:
-                geometry, classes = np.array([], dtype=object), []
-            else:
-                skel = read_skeleton(Path(job.align_dir or ".") / rec["skeleton"])
-                geometry, classes = skel.ways.geometry, skel.ways.road_class
-            sd = sd_layers(geometry, classes, job.sd_channels, job.sd_width_m)
-            self.sd[city] = TileRasterizer(sd_tile, sd.layers)
+        self.gt = {city: TileRasterizer(job.tile, gt) for city, (gt, _) in payload.items()}
+        self.sd = {city: TileRasterizer(sd_tile, sd) for city, (_, sd) in payload.items()}
 
 
-def _context(job: RenderJob) -> _Context:
-    ctx = _CONTEXTS.get(job.config_hash)
-    if ctx is None:
-        ctx = _CONTEXTS[job.config_hash] = _Context(job)
-    return ctx
+def _init_worker(job: RenderJob, payload: Payload) -> None:
+    _CONTEXTS[job.config_hash] = _Context(job, payload)
 
 
-def render_shard(job: RenderJob, s0: int, s1: int) -> tuple[int, int]:
-    """Render samples s0 .. s1 (one shard) into the store; returns (samples, empty GT tiles)."""
+def render_shard(job: RenderJob, s0: int, s1: int, payload: Payload | None = None) -> tuple[int, int]:
+    """Render samples s0 .. s1 (one shard) into the store; returns (samples, empty GT tiles).
+
+    The process's context comes from its initializer (local pool), the driver (serial), or is built
+    from ``payload`` on first use (dask).
+    """
     from sdprep.store.zarr_store import write_shard
 
-    ctx = _context(job)
+    ctx = _CONTEXTS.get(job.config_hash)
+    if ctx is None:
+        if payload is None:
+            raise RuntimeError("render_shard: no context in this process and no payload to build one")
+        ctx = _CONTEXTS[job.config_hash] = _Context(job, payload)
     poses = ctx.root["pose"][s0:s1]
     cities = ctx.root["city"][s0:s1]
     sd = np.stack([ctx.sd[str(c)].render(tuple(p)) for p, c in zip(poses, cities, strict=True)])
@@ -324,11 +337,11 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
             cfg.sd_margin_px,
             manifest["config_hash"],
         )
-        # The driver builds the layers once (bad HD maps fail here, before any worker starts); a
-        # serial run renders with them, parallel workers build their own.
-        ctx = _Context(job)
-        _CONTEXTS[job.config_hash] = ctx
-        repaired = {c: n for c, n in ctx.repaired.items() if n}
+        # The driver builds the layers once through the dataset's API (a bad HD map fails here,
+        # before any worker starts) and hands them to the workers, which never import dataset APIs.
+        payload, repaired_all = build_payload(job, manifest)
+        _CONTEXTS[job.config_hash] = _Context(job, payload)
+        repaired = {c: n for c, n in repaired_all.items() if n}
         if repaired:
             notes.append(
                 "invalid HD polygons repaired with shapely.make_valid (the devkit drops them): "
@@ -337,7 +350,7 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
         if sd_missing:
             notes.append(f"WARNING: no alignment for {', '.join(sd_missing)}: their SD tiles are empty")
         t_render = time.perf_counter()
-        rendered = sum(k for k, _ in _execute(cfg, job, todo, progress))
+        rendered = sum(k for k, _ in _execute(cfg, job, payload, todo, progress))
         seconds = time.perf_counter() - t_render
     root = open_store(store)
     empty = int(np.asarray(root["empty_gt"][:]).sum())
@@ -349,7 +362,11 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
 
 
 def _execute(
-    cfg: RasterConfig, job: RenderJob, todo: list[tuple[int, int]], progress: Callable[[int], None] | None
+    cfg: RasterConfig,
+    job: RenderJob,
+    payload: Payload,
+    todo: list[tuple[int, int]],
+    progress: Callable[[int], None] | None,
 ) -> Iterable[tuple[int, int]]:
     def report(res: tuple[int, int]) -> tuple[int, int]:
         if progress is not None:
@@ -368,20 +385,51 @@ def _execute(
         except OSError as exc:
             raise InputFileError(f"no dask scheduler at {cfg.scheduler} ({exc})") from exc
         try:
-            futures = [client.submit(render_shard, job, s0, s1, pure=False) for s0, s1 in todo]
+            shared = client.scatter(payload, broadcast=True)
+            futures = [client.submit(render_shard, job, s0, s1, shared, pure=False) for s0, s1 in todo]
             return [report(f.result()) for f in distributed.as_completed(futures)]
         finally:
             client.close()
     if cfg.workers > 1 and len(todo) > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-        from concurrent.futures import as_completed as done_first
-
-        # spawn: zarr runs an event-loop thread, which a fork would copy mid-flight
-        with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = [pool.submit(render_shard, job, s0, s1) for s0, s1 in todo]
-            return [report(f.result()) for f in done_first(futures)]
+        return _local_pool(cfg.workers, job, payload, todo, report)
     return [report(render_shard(job, s0, s1)) for s0, s1 in todo]
+
+
+def _local_pool(
+    workers: int,
+    job: RenderJob,
+    payload: Payload,
+    todo: list[tuple[int, int]],
+    report: Callable[[tuple[int, int]], tuple[int, int]],
+) -> list[tuple[int, int]]:
+    """``workers`` processes in all: the driver renders too while ``workers - 1`` spawned helpers start.
+
+    Helpers get the layers once (initializer) and are kept two shards busy each; whenever they are,
+    the driver renders the next shard itself, so start-up costs no idle core.
+    """
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+
+    results: list[tuple[int, int]] = []
+    queue = list(todo)
+    pending: set[Future[tuple[int, int]]] = set()
+    # spawn: zarr runs an event-loop thread, which a fork would copy mid-flight
+    with ProcessPoolExecutor(
+        max_workers=workers - 1,
+        mp_context=mp.get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(job, payload),
+    ) as pool:
+        while queue or pending:
+            while queue and len(pending) < 2 * (workers - 1):
+                s0, s1 = queue.pop()
+                pending.add(pool.submit(render_shard, job, s0, s1))
+            if queue:
+                s0, s1 = queue.pop(0)
+                results.append(report(render_shard(job, s0, s1)))
+            finished, pending = wait(pending, timeout=0 if queue else None, return_when=FIRST_COMPLETED)
+            results.extend(report(f.result()) for f in finished)
+    return results
 
 
 def default_workers() -> int:

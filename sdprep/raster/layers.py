@@ -35,6 +35,18 @@ class Layer:
     tree: shapely.STRtree
     width_m: float = 0.0
 
+    def __getstate__(self) -> tuple[str, Kind, list[list[F64]], float]:
+        # Pickled to worker processes as vertex arrays; the tree is rebuilt there.
+        return self.name, self.kind, self.parts, self.width_m
+
+    def __setstate__(self, state: tuple[str, Kind, list[list[F64]], float]) -> None:
+        self.name, self.kind, self.parts, self.width_m = state
+        if self.kind == "polygon":
+            geoms = [shapely.Polygon(p[0], p[1:]) for p in self.parts]
+        else:
+            geoms = [shapely.LineString(p[0]) for p in self.parts]
+        self.tree = shapely.STRtree(np.array(geoms, dtype=object))
+
     @classmethod
     def from_geometries(
         cls, name: str, kind: Kind, geoms: list[shapely.Geometry], width_m: float = 0.0

@@ -207,3 +207,35 @@ def intersection_regions(roads: tuple[Road, ...], network: RoadNetwork) -> list[
             if g.geom_type == "Polygon" and g.area > 1.0:
                 regions.append(g)
     return regions
+
+
+def make_city_network(
+    origin_xy: tuple[float, float],
+    rng: np.random.Generator,
+    blocks: tuple[int, int] = (1, 1),
+    size_m: float = 900.0,
+) -> RoadNetwork:
+    """``blocks`` = (columns, rows) of :func:`make_network` districts side by side: a city-sized map.
+
+    Each district's roads run on 100 m into its neighbours, as streets do; the HD extent is the union.
+    """
+    roads: list[Road] = []
+    x0, y0 = origin_xy
+    for bx in range(blocks[0]):
+        for by in range(blocks[1]):
+            net = make_network((x0 + bx * size_m, y0 + by * 0.8 * size_m), rng, size_m)
+            suffix = "" if blocks == (1, 1) else f" {bx + 1}-{by + 1}"
+            roads.extend(
+                Road(
+                    r.name + suffix,
+                    r.highway,
+                    r.centreline,
+                    r.lanes_forward,
+                    r.lanes_backward,
+                    r.in_hd_map,
+                    r.in_osm,
+                )
+                for r in net.roads
+            )
+    extent = (x0 - 5.0, y0 - 5.0, x0 + blocks[0] * size_m + 5.0, y0 + blocks[1] * 0.8 * size_m + 5.0)
+    return RoadNetwork(tuple(roads), extent)

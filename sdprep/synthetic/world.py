@@ -26,7 +26,7 @@ from sdprep.frames.poses import rotation_2d
 from sdprep.frames.projection import projection_for
 from sdprep.schema import validate
 from sdprep.synthetic.hdmap import av2_map_archive, build_hd_geometry, nuscenes_map_json
-from sdprep.synthetic.network import make_network
+from sdprep.synthetic.network import make_city_network
 from sdprep.synthetic.osm import draft_osm, write_osm
 from sdprep.synthetic.trajectories import plan_drives
 
@@ -76,6 +76,8 @@ class WorldConfig:
     osm_formats: tuple[str, ...] = ("osm", "osm.pbf")
     image_width_px: int = 400
     size_m: float = 900.0
+    blocks: tuple[int, int] = (1, 1)
+    origin_m: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.dataset not in ("nuscenes", "av2"):
@@ -88,6 +90,8 @@ class WorldConfig:
             raise ConfigError(f"osm_formats must be among {OSM_FORMATS}, got {self.osm_formats}")
         if self.osm_jitter_m < 0 or not 64 <= self.image_width_px <= 1600:
             raise ConfigError("osm_jitter_m must be >= 0 and image_width_px in [64, 1600]")
+        if min(self.blocks) < 1:
+            raise ConfigError(f"blocks must be >= (1, 1), got {self.blocks}")
 
 
 @dataclass(frozen=True)
@@ -133,8 +137,10 @@ def build_world(cfg: WorldConfig, out: Path, overwrite: bool = False, progress: 
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(cfg.seed)
     city = get_city(cfg.dataset, cfg.city)
-    origin = DEFAULT_WORLD_ORIGIN_M[city.name] if isinstance(city, NuScenesCity) else AV2_WORLD_ORIGIN_M
-    network = make_network(origin, rng, cfg.size_m)
+    origin = cfg.origin_m or (
+        DEFAULT_WORLD_ORIGIN_M[city.name] if isinstance(city, NuScenesCity) else AV2_WORLD_ORIGIN_M
+    )
+    network = make_city_network(origin, rng, cfg.blocks, cfg.size_m)
     geom = build_hd_geometry(network)
 
     version: str | None

@@ -1,0 +1,78 @@
+"""Real Argoverse 2 logs into a store; sdprep rasterize through CliRunner."""
+
+from __future__ import annotations
+
+import numpy as np
+from click.testing import CliRunner
+from sdprep_cli.main import cli
+
+from sdprep.store import open_store
+
+
+def test_real_av2_logs_have_drivable_area_at_the_ego(shared_data, tmp_path):
+    store = tmp_path / "av2.zarr"
+    result = CliRunner().invoke(
+        cli,
+        [
+            "rasterize",
+            "--dataset",
+            "av2",
+            "--dataroot",
+            str(shared_data),
+            "--split",
+            "av2",
+            "--allow-missing-sd",
+            "--stride",
+            "20",
+            "--store",
+            str(store),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert "no alignment for MIA, PIT" in result.output
+    root = open_store(store)
+    m = root.attrs["sdprep"]
+    assert m["gt_channels"] == ["drivable_area", "road_boundary", "lane", "lane_divider"]
+    assert sorted(set(root["city"][:].tolist())) == ["MIA", "PIT"]
+    gt = root["gt"][:]
+    at_ego = gt[:, 0, 47:49, 199:201].any(axis=(1, 2))
+    assert at_ego.mean() > 0.9
+    assert gt[:, 1].any(axis=(1, 2)).mean() > 0.9  # a road boundary in view
+    # the av2 pose of the first sample is the feather's first pose (city frame)
+    import pyarrow.feather as feather
+
+    log = str(root["sample_token"][0]).split("_")[0]
+    first = feather.read_table(shared_data / "av2" / log / "city_SE3_egovehicle.feather").to_pydict()
+    assert np.allclose(root["pose"][0][:2], [first["tx_m"][0], first["ty_m"][0]])
+
+
+def test_rasterize_cli(boston_world, boston_align, tmp_path):
+    store = tmp_path / "s.zarr"
+    args = [
+        "rasterize",
+        "--dataroot",
+        str(boston_world.dataroot),
+        "--split",
+        "mini_val",
+        "--align",
+        str(boston_align),
+        "--store",
+        str(store),
+        "--sd-margin",
+        "8",
+        "--sd-channels",
+        "road,primary,minor",
+    ]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    assert "samples (6 rendered now" in result.output and "KB/sample" in result.output
+    root = open_store(store)
+    assert root["sd"].shape == (6, 3, 112, 416) and root.attrs["sdprep"]["sd_margin_px"] == 8
+    again = CliRunner().invoke(cli, args)
+    assert again.exit_code == 2 and "pass --resume" in again.output
+    bad = CliRunner().invoke(cli, [*args[:-4], "--store", str(tmp_path / "x.zarr"), "--split", "val"])
+    assert bad.exit_code == 2 and "does not belong to v1.0-mini" in bad.output
+    wrong = CliRunner().invoke(
+        cli, ["rasterize", "--dataroot", str(tmp_path), "--store", str(tmp_path / "y.zarr")]
+    )
+    assert wrong.exit_code == 2 and "has no nuScenes tables" in wrong.output
