@@ -27,11 +27,12 @@ from sdprep_cli.options import city_option, dataset_option, handle_errors
 )
 @click.option(
     "--method",
-    type=click.Choice(["mercator", "paper", "local"]),
+    type=click.Choice(["mercator", "paper", "local", "naive"]),
     default="mercator",
     show_default=True,
     help="nuScenes projection: mercator = EPSG:3857 / (1/cos lat0) (exact k); paper = the BLOS-BEV "
-    "paper's constants (1.35 Boston, 1.0 Singapore); local = true metres on the WGS84 ellipsoid. "
+    "paper's constants (1.35 Boston, 1.0 Singapore); local = true metres on the WGS84 ellipsoid; "
+    "naive = 3857 metres as map metres (k = 1, a baseline to compare against). "
     "av2 always uses UTM.",
 )
 @click.option(

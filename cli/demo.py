@@ -72,7 +72,7 @@ def demo(
         misalignment=Misalignment(offset[0], offset[1], rotation, 1.0),
     )
     click.echo(
-        f"[1/3] building a synthetic {city_rec.name} world ({scenes} scenes) in {out_dir / 'world'} ..."
+        f"[1/4] building a synthetic {city_rec.name} world ({scenes} scenes) in {out_dir / 'world'} ..."
     )
     world = build_world(cfg, out_dir / "world", overwrite=True, progress=True)
     truth = world.truth
@@ -82,7 +82,7 @@ def demo(
     )
     from sdprep.align import AlignConfig, align_city
 
-    click.echo(f"[2/3] sdprep align --refine: OSM extract -> {city_rec.name} map frame ...")
+    click.echo(f"[2/4] sdprep align --refine: OSM extract -> {city_rec.name} map frame ...")
     result = align_city(
         AlignConfig(
             dataset="nuscenes",
@@ -103,7 +103,7 @@ def demo(
     )
     from sdprep.raster.job import RasterConfig, rasterize
 
-    click.echo("[3/3] sdprep rasterize: SD tiles + GT masks of mini_train and mini_val -> zarr stores ...")
+    click.echo("[3/4] sdprep rasterize: SD tiles + GT masks of mini_train and mini_val -> zarr stores ...")
     stores = {}
     for split in ("mini_train", "mini_val"):
         stores[split] = out_dir / f"{split}.zarr"
@@ -122,6 +122,15 @@ def demo(
             )
         )
         click.echo(f"      {split}: " + "; ".join(summary.lines()[:2]))
+    from sdprep.verify import verify_store
+
+    click.echo("[4/4] sdprep verify on the mini_train store ...")
+    report = verify_store(stores["mini_train"], out_dir / "verify", samples=4)
+    failed = [c for c in report.checks if not c.passed]
+    click.echo(
+        f"      {len(report.checks) - len(failed)} of {len(report.checks)} checks passed"
+        + "".join(f"\n      {c.line()}" for c in failed)
+    )
     click.echo("")
     click.echo("Written:")
     click.echo(f"  nuScenes dataroot   {world.dataroot}  (version {truth['version']}, map {truth['city']})")
@@ -135,5 +144,6 @@ def demo(
     click.echo(f"  road skeleton       {result.skeleton_path}")
     for split, path in stores.items():
         click.echo(f"  store {split:<13} {path}")
+    click.echo(f"  verify report       {out_dir / 'verify' / 'verify.json'} (+ PNGs beside it)")
     click.echo("")
-    click.echo("Not built yet: verify (#5), train / evaluate (#6).")
+    click.echo("Not built yet: train / evaluate (#6).")

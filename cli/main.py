@@ -9,6 +9,7 @@ from sdprep_cli.not_built import COMMANDS
 from sdprep_cli.options import configure_logging
 from sdprep_cli.osm_bbox import osm_bbox
 from sdprep_cli.rasterize import rasterize
+from sdprep_cli.verify import verify
 
 from sdprep import __version__
 
@@ -41,6 +42,7 @@ cli.add_command(align)
 cli.add_command(demo)
 cli.add_command(osm_bbox)
 cli.add_command(rasterize)
+cli.add_command(verify)
 
 
 if __name__ == "__main__":

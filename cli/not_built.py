@@ -10,7 +10,6 @@ import click
 from sdprep_cli.options import fail
 
 _PLANNED = {
-    "verify": ("Overlay PNGs, alignment metrics and store integrity checks (SPEC 5).", 5),
     "train": ("Train a BLOS-BEV model from a store (SPEC 7).", 6),
     "evaluate": ("IoU per class and distance band of a checkpoint, as the paper's tables (SPEC 7).", 6),
 }

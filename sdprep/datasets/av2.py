@@ -9,7 +9,6 @@ import numpy as np
 
 from sdprep.datasets.samples import CameraCalib, Sample
 from sdprep.errors import InputFileError
-from sdprep.frames.poses import yaw_from_quaternion
 
 RING_CAMERAS = (
     "ring_front_left",
@@ -102,6 +101,3 @@ def _cameras(log_dir: Path, read_feather):  # type: ignore[no-untyped-def]
         t = Se3.from_quaternion([e.qw, e.qx, e.qy, e.qz], [e.tx_m, e.ty_m, e.tz_m]).matrix()
         rows.append((name, k3, t))
     return rows
-
-
-__all__ = ["load_samples", "log_city", "split_logs", "yaw_from_quaternion"]

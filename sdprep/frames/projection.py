@@ -8,7 +8,9 @@ nuScenes: the map frame is in true metres east/north of the map origin, whereas 
 - ``local``: a transverse Mercator on the WGS84 ellipsoid centred at the map origin (scale 1 there):
   true ground metres in every direction, where EPSG:3857 (spherical formulas on ellipsoidal
   coordinates) reads north-south distances 0.24 % long in Boston and 0.67 % long in Singapore
-  (docs/frames.md). Not the default: SPEC section 2 fixes ``mercator`` as the default.
+  (docs/frames.md). Not the default: SPEC section 2 fixes ``mercator`` as the default;
+- ``naive``: EPSG:3857 metres taken as map metres (k = 1), the mistake the paper's "1.35x" fixes in
+  Boston; kept as a baseline that ``sdprep verify`` must flag.
 
 All arithmetic is float64 relative to the origin (``M(p) - M(origin)`` is formed analytically, never
 by subtracting two absolute Web-Mercator values of ~5e6 m), so city-scale coordinates keep
@@ -29,8 +31,8 @@ from numpy.typing import ArrayLike, NDArray
 from sdprep.errors import ConfigError, MissingDependencyError
 from sdprep.frames.cities import WEB_MERCATOR_RADIUS_M, Av2City, City, NuScenesCity
 
-Method = Literal["mercator", "paper", "local"]
-METHODS: Final[tuple[Method, ...]] = ("mercator", "paper", "local")
+Method = Literal["mercator", "paper", "local", "naive"]
+METHODS: Final[tuple[Method, ...]] = ("mercator", "paper", "local", "naive")
 
 F64 = NDArray[np.float64]
 
@@ -179,7 +181,7 @@ def scale_for(city: NuScenesCity, method: Method) -> float:
         return city.mercator_scale
     if method == "paper":
         return city.paper_scale
-    if method == "local":
+    if method in ("local", "naive"):
         return 1.0
     raise ConfigError(f"unknown alignment method {method!r}; known: {', '.join(METHODS)}")
 

@@ -13,7 +13,6 @@ import datetime as dt
 import hashlib
 import importlib
 import json
-import os
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -197,8 +196,14 @@ def build_manifest(
         "shard_size": cfg.shard_size,
         "frame_stride": cfg.frame_stride,
         "config_hash": "0" * 64,
+        "sources": {
+            "dataroot": str(Path(cfg.dataroot).resolve()),
+            "align_dir": None if cfg.align_dir is None else str(Path(cfg.align_dir).resolve()),
+        },
     }
-    hashed = {k: v for k, v in manifest.items() if k not in ("created", "sdprep_version", "config_hash")}
+    hashed = {
+        k: v for k, v in manifest.items() if k not in ("created", "sdprep_version", "config_hash", "sources")
+    }
     hashed["alignments"] = {
         c: {k: v for k, v in r.items() if k not in ("created", "sdprep_version")}
         for c, r in alignments.items()
@@ -432,9 +437,4 @@ def _local_pool(
     return results
 
 
-def default_workers() -> int:
-    """Workers to use when none are asked for: the CPUs this process may run on."""
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
-
-
-__all__ = ["RasterConfig", "RasterSummary", "default_workers", "rasterize", "render_shard"]
+__all__ = ["RasterConfig", "RasterSummary", "rasterize", "render_shard"]

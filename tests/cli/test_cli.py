@@ -28,7 +28,7 @@ def test_version(runner):
     assert result.exit_code == 0 and __version__ in result.output
 
 
-@pytest.mark.parametrize(("name", "issue"), [("verify", 5), ("train", 6), ("evaluate", 6)])
+@pytest.mark.parametrize(("name", "issue"), [("train", 6), ("evaluate", 6)])
 def test_commands_not_built_say_so_in_one_line_and_exit_2(runner, name, issue):
     result = runner.invoke(cli, [name, "--dataset", "nuscenes", "--city", "boston"])
     assert result.exit_code == 2

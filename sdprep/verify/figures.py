@@ -1,0 +1,201 @@
+"""The PNGs of ``sdprep verify``: per-sample overlays, a contact sheet, per-city overviews."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdprep.frames.tile import TileSpec
+
+# GT channel colours (RGB) and the SD road colour; later channels paint over earlier ones.
+GT_COLOURS = {
+    "road_segment": (0.45, 0.45, 0.45),
+    "drivable_area": (0.45, 0.45, 0.45),
+    "lane": (0.25, 0.4, 0.7),
+    "lane_divider": (1.0, 1.0, 1.0),
+    "road_divider": (1.0, 0.8, 0.0),
+    "road_boundary": (1.0, 0.55, 0.0),
+}
+PAINT_ORDER = ("drivable_area", "road_segment", "lane", "lane_divider", "road_boundary", "road_divider")
+SD_COLOUR = (0.9, 0.1, 0.1)
+ORIENTATION = "forward to the right, left up (store rows grow to the left; flipped for display)"
+
+
+def paint(gt: NDArray[np.uint8], sd_road: NDArray[np.bool_], names: list[str]) -> NDArray[np.float64]:
+    """RGB (H, W, 3) of the GT channels with the SD road over them, rows flipped so that left is up."""
+    img = np.zeros((*gt.shape[1:], 3))
+    for name in PAINT_ORDER:
+        if name in names:
+            img[gt[names.index(name)] > 0] = GT_COLOURS[name]
+    img[sd_road] = SD_COLOUR
+    return img[::-1]
+
+
+def _overlay(
+    ax: Any, root: Any, manifest: dict[str, Any], i: int, tile: TileSpec, small: bool = False
+) -> None:
+    from matplotlib.patches import Patch
+
+    names = manifest["gt_channels"]
+    m = manifest["sd_margin_px"]
+    gt = np.asarray(root["gt"][i])
+    sd = np.asarray(root["sd"][i])[:, m : m + tile.height_px, m : m + tile.width_px]
+    img = paint(gt, np.asarray(sd.any(axis=0), dtype=bool), names)
+    ax.imshow(img, extent=(tile.x_min_m, tile.x_max_m, tile.y_min_m, tile.y_max_m), interpolation="nearest")
+    ax.annotate("", xy=(12, 0), xytext=(-6, 0), arrowprops={"arrowstyle": "-|>", "color": "lime", "lw": 2})
+    ax.plot(0, 0, "o", color="lime", ms=4)
+    ax.set_xticks(np.arange(math.ceil(tile.x_min_m / 50) * 50, tile.x_max_m + 1, 50))
+    ax.set_yticks([tile.y_min_m, 0, tile.y_max_m])
+    ax.tick_params(labelsize=6 if small else 8)
+    ax.grid(axis="x", color="0.35", lw=0.5, alpha=0.6)
+    x, y, yaw = (float(v) for v in root["pose"][i])
+    token = str(root["sample_token"][i])
+    city = str(root["city"][i])
+    ax.set_title(
+        f"{token[:16]}  {city}  pose ({x:.1f}, {y:.1f}) m, {math.degrees(yaw):.1f} deg",
+        fontsize=7 if small else 9,
+    )
+    if not small:
+        ax.set_xlabel("ego x [m] (forward); ticks every 50 m = the evaluation's distance bands", fontsize=8)
+        ax.set_ylabel("ego y [m] (left)", fontsize=8)
+        handles = [
+            Patch(facecolor=GT_COLOURS[n], edgecolor="0.3", label=n) for n in PAINT_ORDER if n in names
+        ]
+        handles.append(Patch(color=SD_COLOUR, label="SD road (OSM)"))
+        ax.legend(
+            handles=handles,
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.28),
+            ncol=len(handles),
+            fontsize=7,
+            frameon=False,
+        )
+
+
+def draw_all(
+    root: Any, manifest: dict[str, Any], out: Path, n: int, done: NDArray[np.bool_], seed: int
+) -> list[Path]:
+    """Overlay PNGs of ``n`` done samples, their contact sheet and a per-city overview."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    r = manifest["tile_range_m"]
+    tile = TileSpec(r["x_min"], r["x_max"], r["y_min"], r["y_max"], manifest["resolution_m_per_px"])
+    candidates = np.flatnonzero(done)
+    rng = np.random.default_rng(seed)
+    picks = (
+        sorted(rng.choice(candidates, min(n, len(candidates)), replace=False).tolist())
+        if len(candidates)
+        else []
+    )
+    written: list[Path] = []
+    (out / "samples").mkdir(parents=True, exist_ok=True)
+    aspect = (tile.x_max_m - tile.x_min_m) / (tile.y_max_m - tile.y_min_m)
+    for i in picks:
+        try:
+            fig, ax = plt.subplots(figsize=(12, 12 / aspect + 1.6))
+            _overlay(ax, root, manifest, i, tile)
+            fig.text(0.01, 0.01, ORIENTATION, fontsize=7)
+            fig.tight_layout()
+            path = out / "samples" / f"sample_{i:06d}.png"
+            fig.savefig(path, dpi=100)
+            written.append(path)
+        except Exception:  # noqa: BLE001 - an unreadable sample is reported by the checks, not drawn
+            pass
+        finally:
+            plt.close("all")
+    if picks:
+        cols = 2
+        rows = math.ceil(len(picks) / cols)
+        fig, axes = plt.subplots(rows, cols, figsize=(16, rows * (8 / aspect + 0.7)), squeeze=False)
+        for k, ax in enumerate(axes.ravel()):
+            if k < len(picks):
+                try:
+                    _overlay(ax, root, manifest, picks[k], tile, small=True)
+                except Exception:  # noqa: BLE001
+                    ax.set_title(f"sample {picks[k]}: unreadable", fontsize=7)
+            else:
+                ax.axis("off")
+        fig.suptitle(
+            f"{len(picks)} samples of {Path(str(root.store)).name if hasattr(root, 'store') else 'store'}: "
+            f"GT grey/blue/white/yellow, SD road red; {ORIENTATION}",
+            fontsize=9,
+        )
+        fig.tight_layout()
+        sheet = out / "contact_sheet.png"
+        fig.savefig(sheet, dpi=90)
+        plt.close(fig)
+        written.append(sheet)
+    written.extend(_city_overviews(manifest, out))
+    return written
+
+
+def _city_overviews(manifest: dict[str, Any], out: Path) -> list[Path]:
+    """OSM roads over the HD map's road surface before and after the refinement, per city."""
+    import matplotlib.pyplot as plt
+    import shapely
+
+    from sdprep.align.register import Similarity
+    from sdprep.align.skeleton import read_skeleton
+
+    sources = manifest.get("sources") or {}
+    if not sources.get("dataroot") or not sources.get("align_dir"):
+        return []
+    written = []
+    for city, rec in manifest["alignments"].items():
+        try:
+            from sdprep.align.pipeline import load_surface
+            from sdprep.frames.cities import get_city
+
+            surface = load_surface(get_city(manifest["dataset"], city), Path(sources["dataroot"]))
+            skel = read_skeleton(Path(sources["align_dir"]) / rec["skeleton"])
+        except Exception:  # noqa: BLE001 - sources moved: the overview is skipped, the metrics stand
+            continue
+        ref = Similarity(**rec["refinement"])
+        inv = np.linalg.inv(np.vstack([ref.matrix(), [0, 0, 1]]))
+        before = shapely.transform(skel.ways.geometry, lambda p, inv=inv: p @ inv[:2, :2].T + inv[:2, 2])
+        fig, ax = plt.subplots(figsize=(11, 9))
+        for poly in surface.polygons:
+            ax.fill(*poly.exterior.xy, color="0.8", lw=0)
+        for geoms, colour, label in (
+            (before, "tab:red", "OSM before refinement"),
+            (skel.ways.geometry, "tab:blue", "OSM after refinement (in the store)"),
+        ):
+            first = True
+            for g in shapely.get_parts(np.asarray(geoms, dtype=object)):
+                ax.plot(*g.xy, color=colour, lw=0.9, label=label if first else None)
+                first = False
+        b = surface.bounds
+        ax.set_xlim(b[0] - 50, b[2] + 50)
+        ax.set_ylim(b[1] - 50, b[3] + 50)
+        ax.set_aspect("equal")
+        ax.legend(loc="upper right", fontsize=8)
+        rb, ra = rec["residual_before_m"], rec["residual_after_m"]
+
+        def fmt(r: dict[str, Any]) -> str:
+            return (
+                "n/a"
+                if r["median"] is None
+                else f"median {r['median']:.2f} m, p90 {r['p90']:.2f} m (n {r['n']})"
+            )
+
+        ax.set_title(
+            f"{city}: OSM road skeleton over the HD road surface (grey), map frame, north up\n"
+            f"method {rec['method']}, k = {rec['scale']:.5f}; residual to the road centre before: {fmt(rb)}; "
+            f"after: {fmt(ra)}",
+            fontsize=9,
+        )
+        ax.set_xlabel("map x [m]")
+        ax.set_ylabel("map y [m]")
+        fig.tight_layout()
+        path = out / f"overview_{city}.png"
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        written.append(path)
+    return written
