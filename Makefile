@@ -32,6 +32,7 @@ test: install
 bench: install
 	$(BIN)/python bench/bench_osm_import.py
 	$(BIN)/python bench/bench_rasterize.py
+	$(BIN)/python bench/bench_bev.py
 
 lint: install
 	$(BIN)/ruff check sdprep cli tests docs bench

@@ -46,3 +46,22 @@ def av2_world(tmp_path_factory: pytest.TempPathFactory) -> World:
     """A small Argoverse 2 Pittsburgh world of three logs."""
     cfg = WorldConfig(dataset="av2", city="PIT", seed=7, n_scenes=3, keyframes_per_scene=4)
     return build_world(cfg, tmp_path_factory.mktemp("av2"))
+
+
+@pytest.fixture(scope="session")
+def boston_align(boston_world, tmp_path_factory) -> Path:
+    """``sdprep align --refine`` of the Boston world's OSM extract."""
+    from sdprep.align import AlignConfig, align_city
+
+    out = tmp_path_factory.mktemp("boston_align")
+    align_city(
+        AlignConfig(
+            dataset="nuscenes",
+            city="boston",
+            dataroot=boston_world.dataroot,
+            osm=boston_world.osm_paths[1],
+            out=out,
+            refine=True,
+        )
+    )
+    return out

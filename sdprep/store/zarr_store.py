@@ -1,11 +1,11 @@
 """The zarr v3 store of SPEC section 6: layout, creation, shard writes, done flags, the writer lock.
 
-Layout. Tile arrays (``sd``, ``gt``) have one chunk per sample (C, H, W), grouped into shards of
+Layout. Tile arrays (``sd``, ``gt``) have chunks of 8 samples (8, C, H, W), grouped into shards of
 ``shard_size`` samples along N: a shard is one file, so a 34k-sample nuScenes store has ~130
 files per array and a million-frame av2 store ~3,900 (one file per sample per array would be a
 million). Chunks are compressed with Blosc(zstd, bit-shuffle): on 0/1 uint8 tiles bit-shuffle packs
 the bits before zstd, as np.packbits would, inside a standard codec. A single-sample read costs a
-shard-index lookup and one chunk decode. Workers always write whole shards (never two writers on
+shard-index lookup and one chunk decode (8 tiles). Workers always write whole shards (never two writers on
 one file), then set that shard's ``done`` flags; ``done`` is chunked by shard too.
 
 Per-sample arrays: ``pose`` float64 (N, 3), ``sample_token`` / ``city`` str (N,), ``timestamp_us``
@@ -16,6 +16,7 @@ the HD map) and, when the samples have cameras, ``cam_path`` str (N, K), ``cam_i
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 from collections.abc import Iterator
@@ -33,6 +34,10 @@ from sdprep.errors import InputFileError
 from sdprep.schema import validate
 
 LOCK_NAME = ".sdprep-writer.lock"
+# Samples per chunk of the tile arrays: zarr costs ~0.2 ms per chunk read whatever its size, and a
+# chunk of 8 default tiles decodes in ~0.8 ms; so a shard read (a Dataset worker) runs at several
+# thousand samples/s while a random single-sample read decodes only 8 tiles.
+SAMPLES_PER_CHUNK = 8
 
 
 def _tile_codecs() -> list[Any]:
@@ -58,7 +63,7 @@ def create_store(
             name,
             shape=(n, *shape),
             dtype="uint8",
-            chunks=(1, *shape),
+            chunks=(math.gcd(SAMPLES_PER_CHUNK, min(shard_size, n)), *shape),
             shards=(min(shard_size, n), *shape),
             compressors=_tile_codecs(),
             fill_value=0,

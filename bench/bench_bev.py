@@ -1,0 +1,126 @@
+"""Benchmark: Dataset samples/s (shard reads vs one zarr read per sample) and the model variants (make bench).
+
+Model figures at the paper's settings (6 images of 128 x 352, 400 x 96 m BEV at 1 m, 4 classes):
+parameters, forward FLOPs (torch.utils.flop_counter) and CPU forward latency as a ratio to ``lss``.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from torch.utils.data import DataLoader
+
+
+def dataset_rates(store: Path) -> None:
+    """SD + GT samples/s: naive per-sample zarr reads vs StoreDataset + ShardSampler, 2 workers."""
+    import zarr
+
+    from sdprep.bev.dataset import ShardBatchSampler, StoreDataset
+
+    class Naive(torch.utils.data.Dataset):  # type: ignore[type-arg]
+        def __init__(self, path: Path) -> None:
+            self.path, self.root = str(path), None
+            self.n = zarr.open_group(self.path, mode="r").attrs["sdprep"]["n_samples"]
+
+        def __len__(self) -> int:
+            return int(self.n)
+
+        def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+            if self.root is None:
+                self.root = zarr.open_group(self.path, mode="r")
+            return {"sd": torch.from_numpy(self.root["sd"][i]), "gt": torch.from_numpy(self.root["gt"][i])}
+
+    ds = StoreDataset(store)
+    for name, loader in (
+        (
+            "naive: one zarr read per sample",
+            DataLoader(Naive(store), batch_size=32, num_workers=2, shuffle=True, persistent_workers=True),
+        ),
+        (
+            "StoreDataset + ShardBatchSampler",
+            DataLoader(
+                ds,
+                batch_sampler=ShardBatchSampler(ds, 32, num_workers=2),
+                num_workers=2,
+                persistent_workers=True,
+            ),
+        ),
+    ):
+        sum(len(b["gt"]) for b in loader)  # epoch 0 starts the workers
+        t = time.perf_counter()
+        n = sum(len(b["gt"]) for _ in range(3) for b in loader)
+        dt = time.perf_counter() - t
+        print(
+            f"  {name:<36} {n / dt:>8.0f} samples/s ({n} samples over 3 epochs, num_workers=2, workers warm)"
+        )
+
+
+def model_figures() -> None:
+    """Params, FLOPs and latency ratio to lss per variant."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from sdprep.bev.model import VARIANTS, BlosBev, ModelConfig
+
+    batch = {
+        "images": torch.randn(1, 6, 3, 128, 352),
+        "intrinsics": torch.tensor([[[320.0, 0, 176], [0, 320, 64], [0, 0, 1]]]).repeat(1, 6, 1, 1),
+        "sensor_to_ego": torch.eye(4).repeat(1, 6, 1, 1),
+        "sd": torch.zeros(1, 1, 96, 400),
+    }
+    torch.set_num_threads(2)
+    rows = []
+    for v in VARIANTS:
+        model = BlosBev(ModelConfig(variant=v)).eval()
+        params = sum(p.numel() for p in model.parameters())
+        with torch.no_grad():
+            counter = FlopCounterMode(display=False)
+            with counter:
+                model(batch)
+            flops = counter.get_total_flops()
+            model(batch)
+            t = time.perf_counter()
+            reps = 5
+            for _ in range(reps):
+                model(batch)
+            ms = (time.perf_counter() - t) / reps * 1000
+        rows.append((v, params, flops, ms))
+    base = next(r[3] for r in rows if r[0] == "lss")
+    print(f"  {'variant':<12}{'params':>10}{'GFLOPs':>9}{'CPU ms':>9}{'vs lss':>8}")
+    for v, p, f, ms in rows:
+        print(f"  {v:<12}{p / 1e6:>9.2f}M{f / 1e9:>9.1f}{ms:>9.0f}{ms / base:>8.2f}")
+
+
+def main() -> None:
+    """Build a store, then time the Dataset and the model."""
+    from sdprep.align import AlignConfig, align_city
+    from sdprep.raster.job import RasterConfig, rasterize
+    from sdprep.synthetic import WorldConfig, build_world
+
+    with tempfile.TemporaryDirectory() as tmp:
+        world = build_world(
+            WorldConfig(seed=2, n_scenes=10, keyframes_per_scene=120, image_width_px=64), Path(tmp) / "w"
+        )
+        align_city(
+            AlignConfig(
+                dataset="nuscenes",
+                city="boston",
+                dataroot=world.dataroot,
+                osm=world.osm_paths[-1],
+                out=Path(tmp) / "a",
+            )
+        )
+        store = Path(tmp) / "s.zarr"
+        rasterize(
+            RasterConfig(dataset="nuscenes", dataroot=world.dataroot, align_dir=Path(tmp) / "a", store=store)
+        )
+        print("Dataset (default tile, SD + GT):")
+        dataset_rates(store)
+    print("Model at the paper's settings (batch 1, 2 CPU threads):")
+    model_figures()
+
+
+if __name__ == "__main__":
+    main()

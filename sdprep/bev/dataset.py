@@ -1,0 +1,227 @@
+"""A torch Dataset over an sdprep store: SD, GT, pose and, when asked, the six camera images.
+
+Each worker process opens the store lazily (zarr handles are not shared across forks). Reading is
+by shard: a worker decodes the whole shard a sample lies in once and keeps the last few decoded
+(``ShardSampler`` visits samples shard by shard in a shuffled order, so each shard is decoded once
+an epoch instead of once per sample; zarr costs ~1 ms per read call whatever its size).
+"""
+
+from __future__ import annotations
+
+import os
+from collections import OrderedDict
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset, Sampler
+
+from sdprep.bev.noise import SdNoise, perturb_sd
+
+IMAGE_SIZE = (128, 352)  # (H, W) of LSS's camera input
+IMAGE_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
+IMAGE_STD = np.array([0.229, 0.224, 0.225], np.float32)
+
+
+class StoreDataset(Dataset[dict[str, torch.Tensor]]):
+    """Samples of a store as dicts of tensors.
+
+    Keys: ``sd`` uint8 0/1 (C_sd, H, W) (noise applied when ``noise``), ``gt`` uint8 0/1 (C_gt, H, W)
+    (4x less to move between worker processes than float32; the model casts),
+    ``pose`` float64 (3,), ``index`` int64; with ``cameras``: ``images`` float32 (K, 3, 128, 352)
+    normalised, ``intrinsics`` float32 (K, 3, 3) for the resized images, ``sensor_to_ego`` float32
+    (K, 4, 4). ``dataroot`` is where the camera paths are relative to (default: the store's source).
+    """
+
+    def __init__(
+        self,
+        store: Path,
+        indices: list[int] | None = None,
+        cameras: bool = False,
+        noise: SdNoise | None = None,
+        dataroot: Path | None = None,
+        cache_shards: int = 4,
+    ) -> None:
+        import zarr
+
+        self.store = str(store)
+        root: Any = zarr.open_group(self.store, mode="r", zarr_format=3)
+        self.manifest: dict[str, Any] = dict(root.attrs["sdprep"])
+        n = self.manifest["n_samples"]
+        self.indices = list(range(n)) if indices is None else list(indices)
+        self.cameras = cameras
+        self.noise = noise
+        self.epoch = 0
+        self.shard = int(root["gt"].shards[0]) if root["gt"].shards else int(root["gt"].chunks[0])
+        self.dataroot = Path(dataroot or (self.manifest.get("sources") or {}).get("dataroot", "."))
+        r = self.manifest["tile_range_m"]
+        self.res = float(self.manifest["resolution_m_per_px"])
+        self.hw = (round((r["y_max"] - r["y_min"]) / self.res), round((r["x_max"] - r["x_min"]) / self.res))
+        self.ego_px = (-r["x_min"] / self.res, -r["y_min"] / self.res)
+        self.margin = int(self.manifest["sd_margin_px"])
+        self._cache_size = cache_shards
+        self._pid = -1
+        self._root: Any = None
+        self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def _open(self) -> Any:
+        if self._root is None or self._pid != os.getpid():
+            import zarr
+
+            self._root = zarr.open_group(self.store, mode="r", zarr_format=3)
+            self._pid = os.getpid()
+            self._cache.clear()
+        return self._root
+
+    def _shard(self, s: int) -> dict[str, np.ndarray]:
+        if s in self._cache:
+            self._cache.move_to_end(s)
+            return self._cache[s]
+        root = self._open()
+        lo, hi = s * self.shard, min((s + 1) * self.shard, self.manifest["n_samples"])
+        block = {
+            "sd": np.asarray(root["sd"][lo:hi]),
+            "gt": np.asarray(root["gt"][lo:hi]),
+            "pose": np.asarray(root["pose"][lo:hi]),
+        }
+        self._cache[s] = block
+        if len(self._cache) > self._cache_size:
+            self._cache.popitem(last=False)
+        return block
+
+    def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
+        i = self.indices[k]
+        block = self._shard(i // self.shard)
+        j = i % self.shard
+        sd = block["sd"][j]
+        if self.noise is not None:
+            sd = perturb_sd(sd, self.margin, self.res, self.noise.draw(i, self.epoch), self.hw, self.ego_px)
+        elif self.margin:
+            m = self.margin
+            sd = sd[:, m : m + self.hw[0], m : m + self.hw[1]]
+        out = {
+            "sd": torch.from_numpy(np.ascontiguousarray(sd)),
+            "gt": torch.from_numpy(np.ascontiguousarray(block["gt"][j])),
+            "pose": torch.from_numpy(block["pose"][j].copy()),
+            "index": torch.tensor(i),
+        }
+        if self.cameras:
+            out.update(self._cameras(i))
+        return out
+
+    def _cameras(self, i: int) -> dict[str, torch.Tensor]:
+        root = self._open()
+        paths = [str(p) for p in root["cam_path"][i].tolist()]
+        intr = np.asarray(root["cam_intrinsics"][i], dtype=np.float32)
+        ext = np.asarray(root["cam_sensor_to_ego"][i], dtype=np.float32)
+        h, w = IMAGE_SIZE
+        images = np.zeros((len(paths), 3, h, w), np.float32)
+        k_out = intr.copy()
+        for c, rel in enumerate(paths):
+            img = cv2.imread(str(self.dataroot / rel))
+            if img is None:
+                raise FileNotFoundError(f"camera image {self.dataroot / rel} not found (pass dataroot=)")
+            sy, sx = h / img.shape[0], w / img.shape[1]
+            img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)[:, :, ::-1].astype(np.float32) / 255.0
+            images[c] = ((img - IMAGE_MEAN) / IMAGE_STD).transpose(2, 0, 1)
+            k_out[c, 0] *= sx
+            k_out[c, 1] *= sy
+        return {
+            "images": torch.from_numpy(images),
+            "intrinsics": torch.from_numpy(k_out),
+            "sensor_to_ego": torch.from_numpy(ext),
+        }
+
+
+class ShardSampler(Sampler[int]):
+    """Dataset positions shard by shard, shards and samples within each shuffled (seeded per epoch)."""
+
+    def __init__(self, dataset: StoreDataset, shuffle: bool = True, seed: int = 0) -> None:
+        self.dataset, self.shuffle, self.seed, self.epoch = dataset, shuffle, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        """Change the order (and the dataset's augmentation draw) for ``epoch``."""
+        self.epoch = epoch
+        self.dataset.epoch = epoch
+
+    def __iter__(self) -> Iterator[int]:
+        rng = np.random.default_rng([self.seed, self.epoch])
+        by_shard: dict[int, list[int]] = {}
+        for pos, i in enumerate(self.dataset.indices):
+            by_shard.setdefault(i // self.dataset.shard, []).append(pos)
+        shards = list(by_shard)
+        if self.shuffle:
+            rng.shuffle(shards)
+        for s in shards:
+            members = by_shard[s]
+            if self.shuffle:
+                rng.shuffle(members)
+            yield from members
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+
+class ShardBatchSampler(Sampler[list[int]]):
+    """Batches that never span shards, dealt so that each shard is decoded by one loader worker only.
+
+    A DataLoader hands batch i to worker i % num_workers; with plain batches a shard's samples would
+    reach every worker and each would decode it. Here worker w's batches come from shards w,
+    w + num_workers, ... (shuffled per epoch with ``set_epoch``).
+    """
+
+    def __init__(
+        self,
+        dataset: StoreDataset,
+        batch_size: int,
+        num_workers: int = 0,
+        shuffle: bool = True,
+        seed: int = 0,
+    ) -> None:
+        self.dataset, self.batch_size, self.shuffle, self.seed, self.epoch = (
+            dataset,
+            batch_size,
+            shuffle,
+            seed,
+            0,
+        )
+        self.lanes = max(1, num_workers)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Change the order (and the dataset's augmentation draw) for ``epoch``."""
+        self.epoch = epoch
+        self.dataset.epoch = epoch
+
+    def _batches(self) -> list[list[list[int]]]:
+        rng = np.random.default_rng([self.seed, self.epoch])
+        by_shard: dict[int, list[int]] = {}
+        for pos, i in enumerate(self.dataset.indices):
+            by_shard.setdefault(i // self.dataset.shard, []).append(pos)
+        shards = list(by_shard)
+        if self.shuffle:
+            rng.shuffle(shards)
+        lanes: list[list[list[int]]] = [[] for _ in range(self.lanes)]
+        for k, s in enumerate(shards):
+            members = list(by_shard[s])
+            if self.shuffle:
+                rng.shuffle(members)
+            lanes[k % self.lanes].extend(
+                members[j : j + self.batch_size] for j in range(0, len(members), self.batch_size)
+            )
+        return lanes
+
+    def __iter__(self) -> Iterator[list[int]]:
+        lanes = self._batches()
+        for j in range(max((len(lane) for lane in lanes), default=0)):
+            for lane in lanes:
+                if j < len(lane):
+                    yield lane[j]
+
+    def __len__(self) -> int:
+        return sum(len(lane) for lane in self._batches())

@@ -1,0 +1,119 @@
+"""The torch side: Dataset over the store, seeded SD noise, the BLOS-BEV variants at the paper's settings."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from sdprep.bev.dataset import ShardBatchSampler, ShardSampler, StoreDataset  # noqa: E402
+from sdprep.bev.model import VARIANTS, BlosBev, ModelConfig  # noqa: E402
+from sdprep.bev.noise import SdNoise, perturb_sd  # noqa: E402
+from sdprep.raster.job import RasterConfig, rasterize  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def store(boston_world, boston_align, tmp_path_factory):
+    path = tmp_path_factory.mktemp("bev") / "s.zarr"
+    rasterize(
+        RasterConfig(
+            dataset="nuscenes",
+            dataroot=boston_world.dataroot,
+            align_dir=boston_align,
+            store=path,
+            shard_size=4,
+            sd_margin_px=12,
+        )
+    )
+    return path
+
+
+def test_dataset_returns_the_store_and_the_cameras(store, boston_world):
+    import zarr
+
+    ds = StoreDataset(store, cameras=True)
+    root = zarr.open_group(str(store), mode="r")
+    item = ds[5]
+    assert item["sd"].shape == (1, 96, 400) and item["gt"].shape == (4, 96, 400)
+    assert item["gt"].dtype == torch.uint8 and torch.equal(item["gt"], torch.from_numpy(root["gt"][5]))
+    assert torch.equal(item["sd"], torch.from_numpy(np.ascontiguousarray(root["sd"][5][:, 12:108, 12:412])))
+    assert item["images"].shape == (6, 3, 128, 352)
+    k = item["intrinsics"][1]
+    assert k[0, 2] == pytest.approx(352 / 2, abs=1) and k[1, 2] == pytest.approx(128 / 2, abs=1)
+    assert item["sensor_to_ego"].shape == (6, 4, 4)
+
+
+def test_noise_is_seeded_bounded_and_never_touches_gt(store):
+    clean = StoreDataset(store)
+    noisy = StoreDataset(store, noise=SdNoise(seed=3))
+    again = StoreDataset(store, noise=SdNoise(seed=3))
+    for i in range(len(clean)):
+        a, b, c = clean[i], noisy[i], again[i]
+        assert torch.equal(a["gt"], b["gt"])
+        assert torch.equal(b["sd"], c["sd"])
+    dx, dy, yaw = SdNoise(seed=3).draw(7)
+    assert math.hypot(dx, dy) <= 10.0 and abs(yaw) <= math.radians(10.0)
+    assert SdNoise(seed=3).draw(7) != SdNoise(seed=4).draw(7)
+
+
+def test_perturb_moves_the_sd_content_as_an_ego_displacement_would():
+    sd = np.zeros((1, 96 + 20, 400 + 20), np.uint8)
+    sd[0, 10 + 48, 10 + 250] = 1  # a point 50.5 m ahead, 0.5 m left of the ego
+    out = perturb_sd(sd, 10, 1.0, (5.0, 0.0, 0.0), (96, 400), (200.0, 48.0))
+    assert np.argwhere(out[0]).tolist() == [[48, 245]]  # the ego moved 5 m forward: the point is 5 m closer
+    rot = perturb_sd(sd, 10, 1.0, (0.0, 0.0, math.pi / 2), (96, 400), (200.0, 48.0))
+    assert rot.sum() == 0  # 50 m ahead turns to 50 m right of a 90-deg-left ego: outside the 48 m tile
+
+
+def test_shard_sampler_visits_every_sample_once_per_epoch_shard_by_shard(store):
+    ds = StoreDataset(store)
+    sampler = ShardSampler(ds, seed=1)
+    order = list(sampler)
+    assert sorted(order) == list(range(len(ds)))
+    shards = [ds.indices[p] // ds.shard for p in order]
+    assert sum(1 for a, b in zip(shards, shards[1:], strict=False) if a != b) == len(set(shards)) - 1
+    sampler.set_epoch(1)
+    assert list(sampler) != order
+
+
+def test_lift_geometry_puts_the_front_camera_ahead(store):
+    ds = StoreDataset(store, cameras=True)
+    item = ds[0]
+    model = BlosBev(ModelConfig(variant="lss"))
+    pts = model.lift.geometry(item["intrinsics"][None], item["sensor_to_ego"][None])  # (1, 6, D, fh, fw, 3)
+    front = pts[0, 1]  # CAM_FRONT in the store's camera order
+    centre = front[:, 4, 11]
+    assert (centre[:, 0] > 4.0).all() and centre[:, 1].abs().max() < 3.0
+    back = pts[0, 4, :, 4, 11]
+    assert (back[:, 0] < -3.0).all()
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_every_variant_runs_forward_and_backward_at_the_papers_settings(store, variant):
+    ds = StoreDataset(store, cameras=True)
+    batch = torch.utils.data.default_collate([ds[0], ds[1]])
+    model = BlosBev(ModelConfig(variant=variant))
+    logits = model(batch)
+    assert logits.shape == (2, 4, 96, 400)
+    loss = model.loss(logits, batch["gt"])
+    loss.backward()
+    grads = [p.grad for p in model.parameters() if p.requires_grad]
+    assert all(g is not None for g in grads) and torch.isfinite(loss)
+
+
+def test_shard_batches_never_span_shards_and_each_shard_goes_to_one_worker(store):
+    ds = StoreDataset(store)
+    sampler = ShardBatchSampler(ds, batch_size=3, num_workers=2, seed=2)
+    batches = list(sampler)
+    assert sorted(p for b in batches for p in b) == list(range(len(ds)))
+    worker_of_shard = {}
+    for k, b in enumerate(batches):
+        shards = {ds.indices[p] // ds.shard for p in b}
+        assert len(shards) == 1
+        worker_of_shard.setdefault(shards.pop(), set()).add(k % 2)
+    assert sum(len(w) > 1 for w in worker_of_shard.values()) <= 1  # only where one lane ran out first
+    loader = torch.utils.data.DataLoader(ds, batch_sampler=sampler, num_workers=2)
+    assert sum(len(b["gt"]) for b in loader) == len(ds)
