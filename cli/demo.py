@@ -44,16 +44,29 @@ from sdprep_cli.options import city_option, handle_errors
     metavar="DEG",
     help="Rotation injected into the OSM extract, degrees.",
 )
+@click.option(
+    "--train-minutes",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="CPU minutes for the short BLOS-BEV (concat) training at the end.",
+)
 @handle_errors
 def demo(
-    out_dir: Path, city: str, seed: int, scenes: int, offset: tuple[float, float], rotation: float
+    out_dir: Path,
+    city: str,
+    seed: int,
+    scenes: int,
+    offset: tuple[float, float],
+    rotation: float,
+    train_minutes: float,
 ) -> None:
     """Build a synthetic nuScenes world (no downloads) and run the pipeline on it.
 
     The world is a nuScenes v1.0-mini dataroot (13 tables, six rendered cameras and LIDAR_TOP per
     keyframe, map expansion v1.3) plus an OSM extract (XML and PBF) of the same streets, placed in
-    CITY's map frame with a known misalignment recorded in world.json. Stages not built yet are
-    listed at the end.
+    CITY's map frame with a known misalignment recorded in world.json. Then align --refine,
+    rasterize (mini_train, mini_val), verify, and a short train / evaluate of BLOS-BEV (concat).
 
     Example: sdprep demo --out /tmp/demo --city onenorth
     """
@@ -72,7 +85,7 @@ def demo(
         misalignment=Misalignment(offset[0], offset[1], rotation, 1.0),
     )
     click.echo(
-        f"[1/4] building a synthetic {city_rec.name} world ({scenes} scenes) in {out_dir / 'world'} ..."
+        f"[1/5] building a synthetic {city_rec.name} world ({scenes} scenes) in {out_dir / 'world'} ..."
     )
     world = build_world(cfg, out_dir / "world", overwrite=True, progress=True)
     truth = world.truth
@@ -82,7 +95,7 @@ def demo(
     )
     from sdprep.align import AlignConfig, align_city
 
-    click.echo(f"[2/4] sdprep align --refine: OSM extract -> {city_rec.name} map frame ...")
+    click.echo(f"[2/5] sdprep align --refine: OSM extract -> {city_rec.name} map frame ...")
     result = align_city(
         AlignConfig(
             dataset="nuscenes",
@@ -103,7 +116,7 @@ def demo(
     )
     from sdprep.raster.job import RasterConfig, rasterize
 
-    click.echo("[3/4] sdprep rasterize: SD tiles + GT masks of mini_train and mini_val -> zarr stores ...")
+    click.echo("[3/5] sdprep rasterize: SD tiles + GT masks of mini_train and mini_val -> zarr stores ...")
     stores = {}
     for split in ("mini_train", "mini_val"):
         stores[split] = out_dir / f"{split}.zarr"
@@ -124,13 +137,39 @@ def demo(
         click.echo(f"      {split}: " + "; ".join(summary.lines()[:2]))
     from sdprep.verify import verify_store
 
-    click.echo("[4/4] sdprep verify on the mini_train store ...")
+    click.echo("[4/5] sdprep verify on the mini_train store ...")
     report = verify_store(stores["mini_train"], out_dir / "verify", samples=4)
     failed = [c for c in report.checks if not c.passed]
     click.echo(
         f"      {len(report.checks) - len(failed)} of {len(report.checks)} checks passed"
         + "".join(f"\n      {c.line()}" for c in failed)
     )
+    from sdprep.bev.metrics import format_table
+    from sdprep.bev.train import TrainConfig, evaluate, train
+
+    click.echo(
+        f"[5/5] sdprep train --model concat (about {train_minutes:g} min of CPU) and evaluate on mini_val ..."
+    )
+    run_dir = out_dir / "train"
+    if run_dir.exists():
+        import shutil
+
+        shutil.rmtree(run_dir)
+    train(
+        TrainConfig(
+            store=stores["mini_train"],
+            out=run_dir,
+            variant="concat",
+            epochs=50,
+            batch_size=2,
+            workers=0,
+            max_minutes=train_minutes,
+        ),
+        log=lambda line: click.echo("      " + line),
+    )
+    evaluation = evaluate(stores["mini_val"], run_dir / "checkpoint.pt", run_dir / "evaluate.json")
+    for line in format_table(evaluation["iou"]).splitlines():
+        click.echo("      " + line)
     click.echo("")
     click.echo("Written:")
     click.echo(f"  nuScenes dataroot   {world.dataroot}  (version {truth['version']}, map {truth['city']})")
@@ -145,5 +184,4 @@ def demo(
     for split, path in stores.items():
         click.echo(f"  store {split:<13} {path}")
     click.echo(f"  verify report       {out_dir / 'verify' / 'verify.json'} (+ PNGs beside it)")
-    click.echo("")
-    click.echo("Not built yet: train / evaluate (#6).")
+    click.echo(f"  checkpoint, tables  {run_dir / 'checkpoint.pt'}, {run_dir / 'evaluate.json'}")

@@ -5,10 +5,10 @@ from __future__ import annotations
 import click
 from sdprep_cli.align import align
 from sdprep_cli.demo import demo
-from sdprep_cli.not_built import COMMANDS
 from sdprep_cli.options import configure_logging
 from sdprep_cli.osm_bbox import osm_bbox
 from sdprep_cli.rasterize import rasterize
+from sdprep_cli.train import evaluate, train
 from sdprep_cli.verify import verify
 
 from sdprep import __version__
@@ -36,13 +36,13 @@ def cli(verbose: int, quiet: int) -> None:
     configure_logging(verbose, quiet)
 
 
-for _command in COMMANDS:
-    cli.add_command(_command)
 cli.add_command(align)
 cli.add_command(demo)
 cli.add_command(osm_bbox)
 cli.add_command(rasterize)
 cli.add_command(verify)
+cli.add_command(train)
+cli.add_command(evaluate)
 
 
 if __name__ == "__main__":

@@ -28,22 +28,11 @@ def test_version(runner):
     assert result.exit_code == 0 and __version__ in result.output
 
 
-@pytest.mark.parametrize(("name", "issue"), [("train", 6), ("evaluate", 6)])
-def test_commands_not_built_say_so_in_one_line_and_exit_2(runner, name, issue):
-    result = runner.invoke(cli, [name, "--dataset", "nuscenes", "--city", "boston"])
-    assert result.exit_code == 2
-    lines = [ln for ln in result.output.splitlines() if ln.strip()]
-    assert lines == [
-        f"sdprep: error: `sdprep {name}` is not built yet in this version (planned in issue #{issue})"
-    ]
-    assert "Traceback" not in result.output
-    helped = runner.invoke(cli, [name, "--help"])
-    assert helped.exit_code == 0 and "Not built yet" in helped.output
-
-
 def test_demo_builds_a_world_and_says_where_it_is(runner, tmp_path):
     out = tmp_path / "demo"
-    result = runner.invoke(cli, ["demo", "--out", str(out), "--scenes", "2", "--city", "onenorth"])
+    result = runner.invoke(
+        cli, ["demo", "--out", str(out), "--scenes", "2", "--city", "onenorth", "--train-minutes", "0.1"]
+    )
     assert result.exit_code == 0, result.output
     truth = json.loads((out / "world" / "world.json").read_text())
     assert truth["city"] == "singapore-onenorth" and truth["n_samples"] == 24
@@ -51,8 +40,10 @@ def test_demo_builds_a_world_and_says_where_it_is(runner, tmp_path):
     assert str(out / "world" / "nuscenes") in result.output
     assert (out / "world" / "nuscenes" / "v1.0-mini" / "sample.json").is_file()
     assert (out / "world" / "osm" / "singapore-onenorth.osm.pbf").is_file()
-    assert "Not built yet" in result.output
-    again = runner.invoke(cli, ["demo", "--out", str(out), "--scenes", "2", "--city", "onenorth"])
+    assert (out / "mini_train.zarr" / "zarr.json").is_file() and (out / "verify" / "verify.json").is_file()
+    again = runner.invoke(
+        cli, ["demo", "--out", str(out), "--scenes", "2", "--city", "onenorth", "--train-minutes", "0.1"]
+    )
     assert again.exit_code == 0, again.output
 
 

@@ -1,0 +1,221 @@
+"""Training and evaluation of BLOS-BEV from sdprep stores (``sdprep train`` / ``sdprep evaluate``).
+
+Training: AdamW, BCE, one checkpoint per epoch (written atomically, with optimizer state, so
+``resume`` continues), a JSON-lines log of loss and validation IoU. Mixed precision on CUDA;
+DistributedDataParallel when started by torchrun (WORLD_SIZE > 1). Evaluation: IoU per class and
+distance band, as the paper's tables, optionally with the seeded SD-position noise (reproducible).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch.utils.data import DataLoader
+
+from sdprep.atomic import atomic_path
+from sdprep.bev.dataset import ShardBatchSampler, StoreDataset
+from sdprep.bev.metrics import IouMeter
+from sdprep.bev.model import BlosBev, ModelConfig, Variant
+from sdprep.bev.noise import SdNoise
+from sdprep.errors import ConfigError, InputFileError
+from sdprep.frames.tile import TileSpec
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run."""
+
+    store: Path
+    out: Path
+    variant: Variant = "concat"
+    val_store: Path | None = None
+    epochs: int = 10
+    batch_size: int = 4
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    device: str = "cpu"
+    workers: int = 2
+    noise: bool = False
+    seed: int = 0
+    resume: bool = False
+    max_minutes: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0:
+            raise ConfigError("epochs and batch size must be >= 1 and lr > 0")
+        if self.device not in ("cpu", "cuda"):
+            raise ConfigError(f"device must be cpu or cuda, got {self.device!r}")
+        if self.device == "cuda" and not torch.cuda.is_available():
+            raise ConfigError("--device cuda: no CUDA device is available to torch here")
+
+
+def model_config_for(store: StoreDataset, variant: Variant) -> ModelConfig:
+    """The model that fits a store's tile and channels."""
+    m = store.manifest
+    r = m["tile_range_m"]
+    return ModelConfig(
+        variant=variant,
+        n_classes=len(m["gt_channels"]),
+        sd_channels=len(m["sd_channels"]),
+        bev_hw=store.hw,
+        res_m=store.res,
+        x_min_m=r["x_min"],
+        y_min_m=r["y_min"],
+    )
+
+
+def _loader(ds: StoreDataset, batch_size: int, workers: int, shuffle: bool, seed: int) -> DataLoader[Any]:
+    sampler = ShardBatchSampler(ds, batch_size, num_workers=workers, shuffle=shuffle, seed=seed)
+    return DataLoader(ds, batch_sampler=sampler, num_workers=workers, persistent_workers=workers > 0)
+
+
+def _to(batch: dict[str, torch.Tensor], device: str) -> dict[str, torch.Tensor]:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def evaluate_model(
+    model: BlosBev, ds: StoreDataset, batch_size: int = 4, workers: int = 0, device: str = "cpu"
+) -> dict[str, dict[str, float | None]]:
+    """IoU table of ``model`` on every sample of ``ds``."""
+    r = ds.manifest["tile_range_m"]
+    tile = TileSpec(r["x_min"], r["x_max"], r["y_min"], r["y_max"], ds.res)
+    meter = IouMeter(list(ds.manifest["gt_channels"]), tile.column_centres_x_m())
+    model.eval()
+    with torch.no_grad():
+        for batch in _loader(ds, batch_size, workers, shuffle=False, seed=0):
+            batch = _to(batch, device)
+            meter.update(model(batch), batch["gt"])
+    return meter.table()
+
+
+def _needs_cameras(variant: Variant) -> bool:
+    return variant != "sd_only"
+
+
+def train(cfg: TrainConfig, log: Any = print) -> dict[str, Any]:
+    """Train; returns the last epoch's record (loss, validation table)."""
+    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    rank = int(os.environ.get("RANK", "0"))
+    if distributed:
+        torch.distributed.init_process_group("nccl" if cfg.device == "cuda" else "gloo")
+    device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}" if cfg.device == "cuda" else "cpu"
+    torch.manual_seed(cfg.seed)
+    cams = _needs_cameras(cfg.variant)
+    ds = StoreDataset(cfg.store, cameras=cams, noise=SdNoise(seed=cfg.seed) if cfg.noise else None)
+    if distributed:  # each rank takes every WORLD_SIZE-th shard
+        world = int(os.environ["WORLD_SIZE"])
+        ds.indices = [i for i in ds.indices if (i // ds.shard) % world == rank]
+    val = StoreDataset(cfg.val_store, cameras=cams) if cfg.val_store else None
+    model = BlosBev(model_config_for(ds, cfg.variant)).to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    ckpt = Path(cfg.out) / "checkpoint.pt"
+    start = 0
+    if cfg.resume:
+        if not ckpt.is_file():
+            raise InputFileError(f"--resume: {ckpt} not found")
+        state = torch.load(ckpt, map_location=device, weights_only=False)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        start = int(state["epoch"]) + 1
+    net: torch.nn.Module = model
+    if distributed:
+        net = torch.nn.parallel.DistributedDataParallel(model)
+    scaler = torch.amp.GradScaler("cuda", enabled=cfg.device == "cuda")
+    loader = _loader(ds, cfg.batch_size, cfg.workers, shuffle=True, seed=cfg.seed)
+    Path(cfg.out).mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    record: dict[str, Any] = {}
+    for epoch in range(start, cfg.epochs):
+        assert isinstance(loader.batch_sampler, ShardBatchSampler)
+        loader.batch_sampler.set_epoch(epoch)
+        model.train()
+        total, n = 0.0, 0
+        for batch in loader:
+            batch = _to(batch, device)
+            with torch.autocast("cuda", enabled=cfg.device == "cuda"):
+                loss = model.loss(net(batch), batch["gt"])
+            opt.zero_grad(set_to_none=True)
+            scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
+            scaler.step(opt)
+            scaler.update()
+            total += float(loss.detach()) * len(batch["gt"])
+            n += len(batch["gt"])
+            if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
+                break
+        record = {"epoch": epoch, "loss": total / max(n, 1), "seconds": time.perf_counter() - t0}
+        if val is not None and rank == 0:
+            record["val"] = evaluate_model(model, val, cfg.batch_size, 0, device)
+        if rank == 0:
+            with atomic_path(ckpt) as tmp:
+                torch.save(
+                    {
+                        "model": model.state_dict(),
+                        "optimizer": opt.state_dict(),
+                        "epoch": epoch,
+                        "model_config": asdict(model.cfg),
+                        "train_config": {k: str(v) for k, v in asdict(cfg).items()},
+                    },
+                    tmp,
+                )
+            with open(Path(cfg.out) / "log.jsonl", "a") as fh:
+                fh.write(json.dumps(record) + "\n")
+            log(
+                f"epoch {epoch}: loss {record['loss']:.4f}"
+                + (
+                    f", val mean IoU {100 * (record['val']['mean']['all'] or 0):.1f}"
+                    if "val" in record
+                    else ""
+                )
+            )
+        if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
+            break
+    if distributed:
+        torch.distributed.destroy_process_group()
+    return record
+
+
+def load_checkpoint(path: Path) -> BlosBev:
+    """The model stored in a checkpoint written by :func:`train`."""
+    if not Path(path).is_file():
+        raise InputFileError(f"checkpoint {path} not found")
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    cfg = state["model_config"]
+    cfg["bev_hw"] = tuple(cfg["bev_hw"])
+    cfg["image_hw"] = tuple(cfg["image_hw"])
+    cfg["depth_m"] = tuple(cfg["depth_m"])
+    model = BlosBev(ModelConfig(**cfg))
+    model.load_state_dict(state["model"])
+    return model
+
+
+def evaluate(
+    store: Path,
+    checkpoint: Path,
+    out: Path | None = None,
+    noise: bool = False,
+    seed: int = 0,
+    batch_size: int = 4,
+) -> dict[str, Any]:
+    """IoU table of a checkpoint on a store (with the fixed per-sample SD noise when ``noise``)."""
+    model = load_checkpoint(checkpoint)
+    ds = StoreDataset(store, cameras=model.cfg.uses_cameras, noise=SdNoise(seed=seed) if noise else None)
+    table = evaluate_model(model, ds, batch_size)
+    result = {
+        "store": str(store),
+        "checkpoint": str(checkpoint),
+        "variant": model.cfg.variant,
+        "noise": noise,
+        "seed": seed,
+        "iou": table,
+    }
+    if out is not None:
+        from sdprep.atomic import write_json_atomic
+
+        write_json_atomic(Path(out), result)
+    return result

@@ -1,0 +1,122 @@
+"""sdprep train / evaluate: checkpoints, resume, the paper's table, reproducible noisy evaluation."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from click.testing import CliRunner  # noqa: E402
+from sdprep_cli.main import cli  # noqa: E402
+
+from sdprep.bev.train import TrainConfig, evaluate, train  # noqa: E402
+from sdprep.raster.job import RasterConfig, rasterize  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def stores(boston_world, boston_align, tmp_path_factory):
+    base = tmp_path_factory.mktemp("train")
+    out = {}
+    for split in ("mini_train", "mini_val"):
+        out[split] = base / f"{split}.zarr"
+        rasterize(
+            RasterConfig(
+                dataset="nuscenes",
+                dataroot=boston_world.dataroot,
+                align_dir=boston_align,
+                store=out[split],
+                split=split,
+                sd_margin_px=10,
+                shard_size=4,
+            )
+        )
+    return out
+
+
+def test_train_checkpoints_resumes_and_logs(stores, tmp_path):
+    cfg = TrainConfig(
+        store=stores["mini_train"],
+        out=tmp_path / "run",
+        variant="sd_only",
+        epochs=2,
+        batch_size=4,
+        workers=0,
+        val_store=stores["mini_val"],
+        noise=True,
+    )
+    first = train(TrainConfig(**{**cfg.__dict__, "epochs": 1}), log=lambda s: None)
+    assert first["epoch"] == 0 and first["loss"] > 0 and "val" in first
+    resumed = train(TrainConfig(**{**cfg.__dict__, "resume": True}), log=lambda s: None)
+    assert resumed["epoch"] == 1
+    log = [json.loads(ln) for ln in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in log] == [0, 1]
+    table = resumed["val"]
+    assert set(table) == {"lane", "road_segment", "lane_divider", "road_divider", "mean"}
+    assert set(table["mean"]) == {"0-50m", "50-100m", "100-150m", "150-200m", "all"}
+
+
+def test_evaluate_with_noise_is_reproducible_and_differs_from_clean(stores, tmp_path):
+    train(
+        TrainConfig(
+            store=stores["mini_train"],
+            out=tmp_path / "r",
+            variant="sd_only",
+            epochs=3,
+            batch_size=4,
+            workers=0,
+            lr=3e-3,
+        ),
+        log=lambda s: None,
+    )
+    ckpt = tmp_path / "r" / "checkpoint.pt"
+    a = evaluate(stores["mini_val"], ckpt, noise=True, seed=5)
+    b = evaluate(stores["mini_val"], ckpt, noise=True, seed=5)
+    clean = evaluate(stores["mini_val"], ckpt)
+    assert a["iou"] == b["iou"]
+    assert a["iou"] != clean["iou"]
+
+
+def test_cli_train_and_evaluate(stores, tmp_path):
+    run = CliRunner().invoke(
+        cli,
+        [
+            "train",
+            "--store",
+            str(stores["mini_train"]),
+            "--model",
+            "concat",
+            "--out",
+            str(tmp_path / "c"),
+            "--epochs",
+            "1",
+            "--batch-size",
+            "2",
+            "--workers",
+            "0",
+            "--max-minutes",
+            "0.2",
+        ],
+    )
+    assert run.exit_code == 0, run.output
+    assert "epoch 0: loss" in run.output
+    ev = CliRunner().invoke(
+        cli,
+        [
+            "evaluate",
+            "--store",
+            str(stores["mini_val"]),
+            "--checkpoint",
+            str(tmp_path / "c" / "checkpoint.pt"),
+            "--out",
+            str(tmp_path / "e.json"),
+        ],
+    )
+    assert ev.exit_code == 0, ev.output
+    assert "road_segment" in ev.output and "150-200m" in ev.output and "mean" in ev.output
+    assert json.loads((tmp_path / "e.json").read_text())["variant"] == "concat"
+    missing = CliRunner().invoke(
+        cli, ["evaluate", "--store", str(stores["mini_val"]), "--checkpoint", str(tmp_path / "nope.pt")]
+    )
+    assert missing.exit_code == 2 and "not found" in missing.output
