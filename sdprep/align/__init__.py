@@ -1,8 +1,9 @@
 """Alignment of OSM road skeletons to a dataset's map frame, with measured residuals (SPEC 2, 5)."""
 
 from sdprep.align.pipeline import AlignConfig, AlignResult, align_city
-from sdprep.align.register import Bounds, Residual, Similarity
+from sdprep.align.register import Bounds, Residual
 from sdprep.align.skeleton import Skeleton, read_skeleton
+from sdprep.frames.similarity import Similarity
 
 __all__ = [
     "AlignConfig",

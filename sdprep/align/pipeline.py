@@ -23,7 +23,6 @@ from sdprep.align.register import (
     IDENTITY,
     Bounds,
     Residual,
-    Similarity,
     coarse_search,
     refine,
     residual,
@@ -35,6 +34,7 @@ from sdprep.atomic import write_json_atomic
 from sdprep.errors import AlignmentError, ConfigError
 from sdprep.frames.cities import Av2City, City, NuScenesCity, get_city
 from sdprep.frames.projection import METHODS, CityProjection, Method, projection_for
+from sdprep.frames.similarity import Similarity
 from sdprep.osm.reader import ImportStats, read_road_ways, sha256_of
 from sdprep.schema import validate
 

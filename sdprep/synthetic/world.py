@@ -10,7 +10,6 @@ a folder without it is not a complete world.
 from __future__ import annotations
 
 import json
-import math
 import shutil
 from collections import Counter
 from dataclasses import asdict, dataclass, field
@@ -22,8 +21,8 @@ import numpy as np
 from sdprep import __version__
 from sdprep.errors import ConfigError, InputFileError
 from sdprep.frames.cities import Av2City, NuScenesCity, get_city
-from sdprep.frames.poses import rotation_2d
 from sdprep.frames.projection import projection_for
+from sdprep.frames.similarity import Similarity
 from sdprep.schema import validate
 from sdprep.synthetic.hdmap import av2_map_archive, build_hd_geometry, nuscenes_map_json
 from sdprep.synthetic.network import make_city_network
@@ -42,23 +41,8 @@ DEFAULT_WORLD_ORIGIN_M: dict[str, tuple[float, float]] = {
 AV2_WORLD_ORIGIN_M = (600.0, 1800.0)
 
 
-@dataclass(frozen=True)
-class Misalignment:
-    """The correction p' = scale * R(yaw) * p + (dx_m, dy_m) that maps the extract onto the truth (SPEC 5)."""
-
-    dx_m: float = 0.0
-    dy_m: float = 0.0
-    yaw_deg: float = 0.0
-    scale: float = 1.0
-
-    def __post_init__(self) -> None:
-        if not (self.scale > 0 and all(math.isfinite(v) for v in asdict(self).values())):
-            raise ConfigError(f"misalignment must be finite with scale > 0, got {self}")
-
-    def inverse_apply(self, xy_true: np.ndarray) -> np.ndarray:
-        """Where a true map-frame point (N, 2) lies in the misaligned extract: R^T (p' - t) / scale."""
-        rot = rotation_2d(math.radians(self.yaw_deg))
-        return ((np.asarray(xy_true) - [self.dx_m, self.dy_m]) @ rot) / self.scale
+# The injected error is recorded as the correction that undoes it (SPEC section 5 convention).
+Misalignment = Similarity
 
 
 @dataclass(frozen=True)

@@ -141,8 +141,8 @@ def _city_overviews(manifest: dict[str, Any], out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
     import shapely
 
-    from sdprep.align.register import Similarity
     from sdprep.align.skeleton import read_skeleton
+    from sdprep.frames.similarity import Similarity
 
     sources = manifest.get("sources") or {}
     if not sources.get("dataroot") or not sources.get("align_dir"):
