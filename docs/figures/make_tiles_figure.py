@@ -16,25 +16,9 @@ from sdprep.frames import TileSpec
 from sdprep.raster.job import RasterConfig, rasterize
 from sdprep.store import open_store
 from sdprep.synthetic import Misalignment, WorldConfig, build_world
+from sdprep.verify.figures import paint  # the colours of sdprep verify's overlays
 
 OUT = Path(__file__).with_name("tiles.png")
-COLOURS = {
-    "road_segment": (0.45, 0.45, 0.45),
-    "lane": (0.25, 0.4, 0.7),
-    "lane_divider": (1.0, 1.0, 1.0),
-    "road_divider": (1.0, 0.8, 0.0),
-    "sd": (0.9, 0.1, 0.1),
-}
-
-
-def paint(gt: np.ndarray, sd: np.ndarray | None, names: list[str]) -> np.ndarray:
-    """RGB image of GT channels (painted in SPEC order) and the SD road over them."""
-    img = np.zeros((*gt.shape[1:], 3))
-    for name in ("road_segment", "lane", "lane_divider", "road_divider"):
-        img[gt[names.index(name)] > 0] = COLOURS[name]
-    if sd is not None:
-        img[sd > 0] = COLOURS["sd"]
-    return img[::-1]  # rows grow to the left in the store; flipped so that left is up
 
 
 def main() -> None:
@@ -78,10 +62,13 @@ def main() -> None:
             for col, (img, title) in enumerate(
                 (
                     (
-                        paint(root["gt"][i], root["sd"][i][0], names),
+                        paint(root["gt"][i], root["sd"][i][0] > 0, names),
                         f"sdprep store: sample {i} GT + SD road (red)",
                     ),
-                    (paint(dev, None, names), "devkit get_map_mask, same patch (centre moved half a pixel)"),
+                    (
+                        paint(dev, np.zeros(dev.shape[1:], bool), names),
+                        "devkit get_map_mask, same patch (centre moved half a pixel)",
+                    ),
                 )
             ):
                 ax = axes[row, col]

@@ -20,6 +20,7 @@ import torch
 from torch.utils.data import Dataset, Sampler
 
 from sdprep.bev.noise import SdNoise, perturb_sd
+from sdprep.store.zarr_store import tile_spec
 
 IMAGE_SIZE = (128, 352)  # (H, W) of LSS's camera input
 IMAGE_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
@@ -57,10 +58,10 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         self.epoch = 0
         self.shard = int(root["gt"].shards[0]) if root["gt"].shards else int(root["gt"].chunks[0])
         self.dataroot = Path(dataroot or (self.manifest.get("sources") or {}).get("dataroot", "."))
-        r = self.manifest["tile_range_m"]
-        self.res = float(self.manifest["resolution_m_per_px"])
-        self.hw = (round((r["y_max"] - r["y_min"]) / self.res), round((r["x_max"] - r["x_min"]) / self.res))
-        self.ego_px = (-r["x_min"] / self.res, -r["y_min"] / self.res)
+        self.tile = tile_spec(self.manifest)
+        self.res = self.tile.res_m_per_px
+        self.hw = self.tile.shape
+        self.ego_px = (-self.tile.x_min_m / self.res, -self.tile.y_min_m / self.res)
         self.margin = int(self.manifest["sd_margin_px"])
         self._cache_size = cache_shards
         self._pid = -1

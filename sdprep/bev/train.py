@@ -24,7 +24,6 @@ from sdprep.bev.metrics import IouMeter
 from sdprep.bev.model import BlosBev, ModelConfig, Variant
 from sdprep.bev.noise import SdNoise
 from sdprep.errors import ConfigError, InputFileError
-from sdprep.frames.tile import TileSpec
 
 
 @dataclass(frozen=True)
@@ -58,15 +57,14 @@ class TrainConfig:
 def model_config_for(store: StoreDataset, variant: Variant) -> ModelConfig:
     """The model that fits a store's tile and channels."""
     m = store.manifest
-    r = m["tile_range_m"]
     return ModelConfig(
         variant=variant,
         n_classes=len(m["gt_channels"]),
         sd_channels=len(m["sd_channels"]),
         bev_hw=store.hw,
         res_m=store.res,
-        x_min_m=r["x_min"],
-        y_min_m=r["y_min"],
+        x_min_m=store.tile.x_min_m,
+        y_min_m=store.tile.y_min_m,
     )
 
 
@@ -83,9 +81,7 @@ def evaluate_model(
     model: BlosBev, ds: StoreDataset, batch_size: int = 4, workers: int = 0, device: str = "cpu"
 ) -> dict[str, dict[str, float | None]]:
     """IoU table of ``model`` on every sample of ``ds``."""
-    r = ds.manifest["tile_range_m"]
-    tile = TileSpec(r["x_min"], r["x_max"], r["y_min"], r["y_max"], ds.res)
-    meter = IouMeter(list(ds.manifest["gt_channels"]), tile.column_centres_x_m())
+    meter = IouMeter(list(ds.manifest["gt_channels"]), ds.tile.column_centres_x_m())
     model.eval()
     with torch.no_grad():
         for batch in _loader(ds, batch_size, workers, shuffle=False, seed=0):

@@ -146,10 +146,11 @@ def read_road_ways(path: Path, bbox: LonLatBox | None = None) -> tuple[RoadWays,
                 if len(coords) < len(way.nodes) and any(not n.location.valid() for n in way.nodes):
                     raise osmium.InvalidLocationError("bridged gap")
             except osmium.InvalidLocationError:
-                wkb, coords = None, _valid_parts_coords(way)
-                if coords is None:
+                runs = _runs(way)
+                if not runs:
                     stats.dropped["nodes missing from the extract (fewer than 2 left)"] += 1
                     continue
+                wkb, coords = None, np.array([p for r in runs for p in r], dtype=np.float64)
             except RuntimeError:  # fewer than two distinct points with a location
                 if any(not n.location.valid() for n in way.nodes):
                     stats.dropped["nodes missing from the extract (fewer than 2 left)"] += 1
@@ -166,7 +167,9 @@ def read_road_ways(path: Path, bbox: LonLatBox | None = None) -> tuple[RoadWays,
                 stats.dropped["outside the city"] += 1
                 continue
             if wkb is None:
-                partial[len(wkbs)] = _valid_parts(way)
+                partial[len(wkbs)] = (
+                    shapely.LineString(runs[0]) if len(runs) == 1 else shapely.MultiLineString(runs)
+                )
                 stats.kept_with_missing_nodes += 1
             tag_dict = {
                 "highway": highway,
@@ -206,6 +209,7 @@ def read_road_ways(path: Path, bbox: LonLatBox | None = None) -> tuple[RoadWays,
 
 
 def _runs(way: object) -> list[list[tuple[float, float]]]:
+    """The located stretches (>= 2 distinct points) of a way whose extract lacks some nodes."""
     runs: list[list[tuple[float, float]]] = [[]]
     for node in way.nodes:  # type: ignore[attr-defined]
         if node.location.valid():
@@ -215,13 +219,3 @@ def _runs(way: object) -> list[list[tuple[float, float]]]:
         elif runs[-1]:
             runs.append([])
     return [r for r in runs if len(r) >= 2]
-
-
-def _valid_parts_coords(way: object) -> NDArray[np.float64] | None:
-    runs = _runs(way)
-    return np.array([p for r in runs for p in r], dtype=np.float64) if runs else None
-
-
-def _valid_parts(way: object) -> object:
-    runs = _runs(way)
-    return shapely.LineString(runs[0]) if len(runs) == 1 else shapely.MultiLineString(runs)

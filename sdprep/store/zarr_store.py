@@ -31,6 +31,7 @@ from zarr.codecs import BloscCodec, BloscShuffle
 
 from sdprep.datasets.samples import Sample
 from sdprep.errors import InputFileError
+from sdprep.frames.tile import TileSpec
 from sdprep.schema import validate
 
 LOCK_NAME = ".sdprep-writer.lock"
@@ -38,6 +39,12 @@ LOCK_NAME = ".sdprep-writer.lock"
 # chunk of 8 default tiles decodes in ~0.8 ms; so a shard read (a Dataset worker) runs at several
 # thousand samples/s while a random single-sample read decodes only 8 tiles.
 SAMPLES_PER_CHUNK = 8
+
+
+def tile_spec(manifest: dict[str, Any]) -> TileSpec:
+    """The tile grid a store's manifest records (``tile_range_m``, ``resolution_m_per_px``)."""
+    r = manifest["tile_range_m"]
+    return TileSpec(r["x_min"], r["x_max"], r["y_min"], r["y_max"], manifest["resolution_m_per_px"])
 
 
 def _tile_codecs() -> list[Any]:

@@ -85,8 +85,9 @@ def draw_all(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    r = manifest["tile_range_m"]
-    tile = TileSpec(r["x_min"], r["x_max"], r["y_min"], r["y_max"], manifest["resolution_m_per_px"])
+    from sdprep.store.zarr_store import tile_spec
+
+    tile = tile_spec(manifest)
     candidates = np.flatnonzero(done)
     rng = np.random.default_rng(seed)
     picks = (

@@ -66,7 +66,7 @@ class BandAccumulator:
         }
 
 
-def band_masks(tile: TileSpec, margin_px: int = 0) -> list[NDArray[np.bool_]]:
+def band_masks(tile: TileSpec) -> list[NDArray[np.bool_]]:
     """Per distance band, the columns of the (margin-free) tile it covers, as (W,) masks."""
     x = np.abs(tile.column_centres_x_m())
     return [(x >= lo) & (x < hi) for lo, hi in DISTANCE_BANDS_M]

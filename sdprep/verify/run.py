@@ -15,12 +15,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sdprep import __version__
 from sdprep.atomic import write_json_atomic
 from sdprep.errors import SchemaError
-from sdprep.frames.tile import DISTANCE_BANDS_M, TileSpec
+from sdprep.frames.tile import DISTANCE_BANDS_M
 from sdprep.schema import validate
+from sdprep.store.zarr_store import tile_spec
 from sdprep.verify.metrics import ROAD_CHANNELS, BandAccumulator, accumulate
 
 
@@ -64,17 +66,12 @@ class VerifyReport:
         return all(c.passed for c in self.checks)
 
 
-def _tile(manifest: dict[str, Any]) -> TileSpec:
-    r = manifest["tile_range_m"]
-    return TileSpec(r["x_min"], r["x_max"], r["y_min"], r["y_max"], manifest["resolution_m_per_px"])
-
-
-def integrity(root: Any, manifest: dict[str, Any], checks: list[Check]) -> dict[str, Any]:
+def integrity(
+    root: Any, manifest: dict[str, Any], done: NDArray[np.bool_], checks: list[Check]
+) -> dict[str, Any]:
     """Shapes, dtypes, done flags, duplicate tokens, non-finite poses, empty tiles."""
-    from sdprep.store.zarr_store import read_done
-
     n = manifest["n_samples"]
-    tile = _tile(manifest)
+    tile = tile_spec(manifest)
     m = manifest["sd_margin_px"]
     expect = {
         "sd": ((n, len(manifest["sd_channels"]), tile.height_px + 2 * m, tile.width_px + 2 * m), "uint8"),
@@ -101,7 +98,6 @@ def integrity(root: Any, manifest: dict[str, Any], checks: list[Check]) -> dict[
             "every array of SPEC section 6",
         )
     )
-    done = read_done(root)
     checks.append(
         Check(
             "done flags",
@@ -154,8 +150,9 @@ def verify_store(
         attrs: Any = root.attrs
         manifest = dict(attrs["sdprep"])
         checks.append(Check("manifest schema", False, str(exc), "schemas/store.schema.json"))
-    tile = _tile(manifest)
-    integ = integrity(root, manifest, checks)
+    tile = tile_spec(manifest)
+    done = read_done(root)
+    integ = integrity(root, manifest, done, checks)
     frac = integ["empty_gt_fraction"]
     checks.append(
         Check(
@@ -166,7 +163,6 @@ def verify_store(
         )
     )
 
-    done = read_done(root)
     cities = [str(c) for c in root["city"][:].tolist()]
     rng = np.random.default_rng(seed)
     candidates = np.flatnonzero(done)
