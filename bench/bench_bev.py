@@ -15,10 +15,14 @@ from torch.utils.data import DataLoader
 
 
 def dataset_rates(store: Path) -> None:
-    """SD + GT samples/s: naive per-sample zarr reads vs StoreDataset + ShardSampler, 2 workers."""
+    """SD + GT samples/s, 2 workers, batches of 32, three ways.
+
+    Naive per-sample zarr reads; per-sample items from decoded shards + default_collate; make_loader
+    (whole batches into shared memory).
+    """
     import zarr
 
-    from sdprep.bev.dataset import ShardBatchSampler, StoreDataset
+    from sdprep.bev.dataset import ShardBatchSampler, StoreDataset, make_loader
 
     class Naive(torch.utils.data.Dataset):  # type: ignore[type-arg]
         def __init__(self, path: Path) -> None:
@@ -34,13 +38,14 @@ def dataset_rates(store: Path) -> None:
             return {"sd": torch.from_numpy(self.root["sd"][i]), "gt": torch.from_numpy(self.root["gt"][i])}
 
     ds = StoreDataset(store)
+    print(f"  (tile arrays decoded shard-wise directly: {ds.direct_reads})")
     for name, loader in (
         (
             "naive: one zarr read per sample",
             DataLoader(Naive(store), batch_size=32, num_workers=2, shuffle=True, persistent_workers=True),
         ),
         (
-            "StoreDataset + ShardBatchSampler",
+            "per-sample items + default_collate",
             DataLoader(
                 ds,
                 batch_sampler=ShardBatchSampler(ds, 32, num_workers=2),
@@ -48,6 +53,7 @@ def dataset_rates(store: Path) -> None:
                 persistent_workers=True,
             ),
         ),
+        ("make_loader (the training path)", make_loader(ds, 32, num_workers=2)),
     ):
         sum(len(b["gt"]) for b in loader)  # epoch 0 starts the workers
         t = time.perf_counter()
@@ -58,8 +64,8 @@ def dataset_rates(store: Path) -> None:
         )
 
 
-def model_figures() -> None:
-    """Params, FLOPs and latency ratio to lss per variant."""
+def model_figures(width: int = 64) -> None:
+    """Params, FLOPs and latency ratio to lss per variant (``width`` 64: the paper's sizes)."""
     from torch.utils.flop_counter import FlopCounterMode
 
     from sdprep.bev.model import VARIANTS, BlosBev, ModelConfig
@@ -73,7 +79,7 @@ def model_figures() -> None:
     torch.set_num_threads(2)
     rows = []
     for v in VARIANTS:
-        model = BlosBev(ModelConfig(variant=v)).eval()
+        model = BlosBev(ModelConfig(variant=v, width=width)).eval()
         params = sum(p.numel() for p in model.parameters())
         with torch.no_grad():
             counter = FlopCounterMode(display=False)
@@ -118,8 +124,10 @@ def main() -> None:
         )
         print("Dataset (default tile, SD + GT):")
         dataset_rates(store)
-    print("Model at the paper's settings (batch 1, 2 CPU threads):")
-    model_figures()
+    print("Model at the paper's settings (batch 1, 2 CPU threads), width 64:")
+    model_figures(64)
+    print("The same, width 16 (the CPU experiments of bench/experiment_miniature.py):")
+    model_figures(16)
 
 
 if __name__ == "__main__":

@@ -3,11 +3,13 @@
 Builds a 10-scene world (8 train / 2 val scenes, cameras rendered at 352 px), aligns, rasterizes,
 trains each variant for ``--minutes`` of CPU and prints the IoU tables on the held-out scenes.
 Usage: python bench/experiment_miniature.py --minutes 3 --variants sd_only concat lss
+(``--workdir DIR`` keeps the world and stores there and reuses them on the next run).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
 from pathlib import Path
 
@@ -15,28 +17,59 @@ from pathlib import Path
 def main() -> None:
     """Run the experiment."""
     parser = argparse.ArgumentParser()
-    parser.add_argument("--minutes", type=float, default=3.0)
+    parser.add_argument("--minutes", type=float, default=3.0, help="CPU training minutes of sd_only")
+    parser.add_argument(
+        "--camera-minutes", type=float, default=None, help="minutes of camera variants (default: --minutes)"
+    )
     parser.add_argument("--variants", nargs="+", default=["sd_only", "concat", "lss"])
     parser.add_argument("--keyframes", type=int, default=40)
+    parser.add_argument("--batch-size", type=int, default=4)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--width", type=int, default=64)
+    parser.add_argument("--workdir", type=Path, default=None)
+    parser.add_argument(
+        "--osm-jitter", type=float, default=0.0, help="OSM node tracing error, metres (Gaussian sigma)"
+    )
+    parser.add_argument("--noise", action="store_true", help="train with SD-position augmentation")
+    parser.add_argument(
+        "--init-branches",
+        action="store_true",
+        help="start fused variants from the workdir's newest lss and sd_only runs (camera and SD branch)",
+    )
+    parser.add_argument("--blocks", type=int, nargs=2, default=(2, 2), help="districts of the world")
+    parser.add_argument(
+        "--sd-channels", nargs="+", default=["primary", "secondary", "tertiary", "minor", "service"]
+    )
     args = parser.parse_args()
+    if args.workdir is not None:
+        args.workdir.mkdir(parents=True, exist_ok=True)
+        run(args, args.workdir)
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            run(args, Path(tmp))
 
+
+def run(args: argparse.Namespace, t: Path) -> None:
+    """Build (or reuse) the world and stores under ``t``, train and evaluate each variant."""
     from sdprep.align import AlignConfig, align_city
     from sdprep.bev.metrics import format_table
     from sdprep.bev.train import TrainConfig, evaluate, train
     from sdprep.raster.job import RasterConfig, rasterize
     from sdprep.synthetic import Misalignment, WorldConfig, build_world
 
-    with tempfile.TemporaryDirectory() as tmp:
-        t = Path(tmp)
+    world_dir = t / "w"
+    if not (t / "stores.done").exists():
         world = build_world(
             WorldConfig(
                 seed=9,
                 n_scenes=10,
+                blocks=tuple(args.blocks),
+                osm_jitter_m=args.osm_jitter,
                 keyframes_per_scene=args.keyframes,
                 image_width_px=352,
                 misalignment=Misalignment(4.0, -3.0, 0.3),
             ),
-            t / "w",
+            world_dir,
         )
         align_city(
             AlignConfig(
@@ -48,35 +81,89 @@ def main() -> None:
                 refine=True,
             )
         )
-        stores = {}
         for split in ("mini_train", "mini_val"):
-            stores[split] = t / f"{split}.zarr"
             rasterize(
                 RasterConfig(
                     dataset="nuscenes",
                     dataroot=world.dataroot,
                     align_dir=t / "a",
-                    store=stores[split],
+                    store=t / f"{split}.zarr",
                     split=split,
+                    sd_channels=tuple(args.sd_channels),
+                    sd_margin_px=16,
                     workers=2,
                 )
             )
-        for variant in args.variants:
-            train(
-                TrainConfig(
-                    store=stores["mini_train"],
-                    out=t / variant,
-                    variant=variant,
-                    epochs=1000,
-                    batch_size=4,
-                    workers=2,
-                    max_minutes=args.minutes,
-                ),
-                log=lambda s: None,
-            )
-            result = evaluate(stores["mini_val"], t / variant / "checkpoint.pt")
-            print(f"\n{variant} ({args.minutes:g} min of CPU training), held-out scenes:")
-            print(format_table(result["iou"]))
+        (t / "stores.done").write_text("ok\n")
+    results = {}
+    for variant in args.variants:
+        minutes = args.minutes if variant == "sd_only" else (args.camera_minutes or args.minutes)
+        init: tuple[Path, ...] = ()
+        if args.init_branches and variant in ("add", "concat", "cross_attn"):
+            init = tuple(newest(t, v) for v in ("lss", "sd_only"))
+        tag = f"{variant}-w{args.width}-b{args.batch_size}-lr{args.lr:g}-{minutes:g}min" + (
+            "-from-branches" if init else ""
+        )
+        out = t / (tag + ("-noise" if args.noise else ""))
+        train(
+            TrainConfig(
+                store=t / "mini_train.zarr",
+                out=out,
+                variant=variant,
+                epochs=1000,
+                batch_size=args.batch_size,
+                lr=args.lr,
+                width=args.width,
+                noise=args.noise,
+                init_weights=init,
+                workers=2,
+                max_minutes=minutes,
+            ),
+            log=lambda s, v=variant: print(f"  {v}: {s}", flush=True),
+        )
+        result = evaluate(t / "mini_val.zarr", out / "checkpoint.pt", out=out / "eval.json")
+        noisy = evaluate(t / "mini_val.zarr", out / "checkpoint.pt", out=out / "eval-noise.json", noise=True)
+        results[variant] = {"clean": result["iou"], "noise": noisy["iou"]}
+        print(f"\n{variant} ({minutes:g} min of CPU training), held-out scenes:", flush=True)
+        print(format_table(result["iou"]), flush=True)
+        print(f"{variant}, same scenes, SD shifted <= 10 m / rotated <= 10 deg (seed 0):", flush=True)
+        print(format_table(noisy["iou"]), flush=True)
+    claims(results)
+    (t / "results.json").write_text(json.dumps(results, indent=1))
+    print(f"tables: {t / 'results.json'}")
+
+
+def newest(t: Path, variant: str) -> Path:
+    """The most recent checkpoint of ``variant`` under ``t``."""
+    runs = sorted(t.glob(f"{variant}-w*/checkpoint.pt"), key=lambda p: p.stat().st_mtime)
+    if not runs:
+        raise SystemExit(f"--init-branches: no {variant} run in {t}; train it first")
+    return runs[-1]
+
+
+def claims(results: dict[str, dict[str, dict[str, dict[str, float | None]]]]) -> None:
+    """The issue's acceptance points, checked on the clean held-out tables."""
+
+    def iou(variant: str, cls: str, band: str) -> float:
+        return float(results[variant]["clean"][cls][band] or 0.0)
+
+    print("\nclaims (clean held-out tables):")
+    if "sd_only" in results:
+        v = iou("sd_only", "road_segment", "all")
+        print(f"  sd_only road_segment IoU {100 * v:.1f} >= 80: {'yes' if v >= 0.8 else 'NO'}")
+    for fused in ("add", "concat", "cross_attn"):
+        if fused not in results:
+            continue
+        if "lss" in results:
+            for band in ("100-150m", "150-200m"):
+                a, b = iou(fused, "mean", band), iou("lss", "mean", band)
+                verdict = "yes" if a > b else "NO"
+                print(f"  {fused} > lss, mean IoU {band}: {100 * a:.1f} vs {100 * b:.1f}: {verdict}")
+        if "sd_only" in results:
+            for cls in ("lane_divider", "road_divider"):
+                a, b = iou(fused, cls, "0-50m"), iou("sd_only", cls, "0-50m")
+                verdict = "yes" if a > b else "NO"
+                print(f"  {fused} > sd_only, {cls} 0-50m: {100 * a:.1f} vs {100 * b:.1f}: {verdict}")
 
 
 if __name__ == "__main__":

@@ -71,7 +71,7 @@ def align(
     max_scale: float,
     out_dir: Path,
 ) -> None:
-    r"""Import an OSM extract, place it in a city's map frame and measure how well it fits.
+    """Import an OSM extract, place it in a city's map frame and measure how well it fits.
 
     The residual is the distance of OSM centreline points (every 2 m, junctions excluded) to the
     centre of the HD road surface across them: about 0 for a well aligned multi-lane road. It is

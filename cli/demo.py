@@ -148,7 +148,8 @@ def demo(
     from sdprep.bev.train import TrainConfig, evaluate, train
 
     click.echo(
-        f"[5/5] sdprep train --model concat (about {train_minutes:g} min of CPU) and evaluate on mini_val ..."
+        f"[5/5] sdprep train --model concat --width 16 (about {train_minutes:g} min of CPU) and evaluate"
+        " on mini_val ..."
     )
     run_dir = out_dir / "train"
     if run_dir.exists():
@@ -161,7 +162,9 @@ def demo(
             out=run_dir,
             variant="concat",
             epochs=50,
-            batch_size=2,
+            batch_size=4,
+            lr=2e-3,
+            width=16,
             workers=0,
             max_minutes=train_minutes,
         ),

@@ -19,7 +19,7 @@ from sdprep import __version__
 @click.option("-v", "--verbose", count=True, help="More log output (repeat for debug).")
 @click.option("-q", "--quiet", count=True, help="Less log output.")
 def cli(verbose: int, quiet: int) -> None:
-    r"""Prepare OpenStreetMap SD-map priors for BEV segmentation (BLOS-BEV) on nuScenes and Argoverse 2.
+    """Prepare OpenStreetMap SD-map priors for BEV segmentation (BLOS-BEV) on nuScenes and Argoverse 2.
 
     \b
     Pipeline:

@@ -38,7 +38,7 @@ from sdprep_cli.options import city_option, dataset_option, handle_errors
 def osm_bbox(
     dataset: str, city: str, margin: float, dataroot: Path | None, url: str | None, out_file: Path | None
 ) -> None:
-    r"""Print a city's WGS84 bbox (with margin), the Overpass query and the `osmium extract` line.
+    """Print a city's WGS84 bbox (with margin), the Overpass query and the `osmium extract` line.
 
     \b
     Example:

@@ -120,7 +120,7 @@ def rasterize(
     scheduler: str | None,
     resume: bool,
 ) -> None:
-    r"""Rasterize ego-centred SD tiles (OSM) and GT masks (HD map) of a split into a zarr v3 store.
+    """Rasterize ego-centred SD tiles (OSM) and GT masks (HD map) of a split into a zarr v3 store.
 
     \b
     GT channels: nuScenes lane, road_segment, lane_divider, road_divider;
@@ -130,7 +130,7 @@ def rasterize(
 
     \b
     Example:
-      sdprep rasterize --dataset nuscenes --dataroot /data/nuscenes --version v1.0-trainval \
+      sdprep rasterize --dataset nuscenes --dataroot /data/nuscenes --version v1.0-trainval \\
                        --split train --align align/ --store train.zarr --workers 8
     """
     from tqdm import tqdm

@@ -32,7 +32,14 @@ VARIANT_CHOICE = click.Choice(["lss", "sd_only", "add", "concat", "cross_attn"])
 )
 @click.option("--epochs", type=int, default=10, show_default=True)
 @click.option("--batch-size", type=int, default=4, show_default=True)
-@click.option("--lr", type=float, default=1e-3, show_default=True)
+@click.option("--lr", type=float, default=1e-3, show_default=True, help="Peak learning rate (AdamW).")
+@click.option(
+    "--schedule",
+    type=click.Choice(["cosine", "constant"]),
+    default="cosine",
+    show_default=True,
+    help="cosine: decay to 2 % of --lr over --epochs (or over --max-minutes, whichever ends first).",
+)
 @click.option(
     "--device",
     type=click.Choice(["cpu", "cuda"]),
@@ -50,6 +57,21 @@ VARIANT_CHOICE = click.Choice(["lss", "sd_only", "add", "concat", "cross_attn"])
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--resume", is_flag=True, help="Continue from OUT/checkpoint.pt.")
 @click.option("--max-minutes", type=float, default=None, help="Stop after this much training time.")
+@click.option(
+    "--width",
+    type=int,
+    default=64,
+    show_default=True,
+    help="Channels of the BEV and SD encoders (64: the paper's model; 16 trains ~10x faster on a CPU).",
+)
+@click.option(
+    "--init-weights",
+    type=click.Path(dir_okay=False, path_type=Path),
+    multiple=True,
+    help="Start from local weights (checkpoint.pt or a state dict): every tensor whose name and shape"
+    " fit is copied; repeat to combine, e.g. an lss run's camera branch and an sd_only run's SD"
+    " branch. Nothing is downloaded.",
+)
 @handle_errors
 def train(
     store: Path,
@@ -59,14 +81,23 @@ def train(
     epochs: int,
     batch_size: int,
     lr: float,
+    schedule: str,
     device: str,
     workers: int,
     noise: bool,
     seed: int,
     resume: bool,
     max_minutes: float | None,
+    width: int,
+    init_weights: tuple[Path, ...],
 ) -> None:
-    """Train a BLOS-BEV variant on a store (checkpoint and log every epoch)."""
+    """Train a BLOS-BEV variant on a store (checkpoint and log every epoch).
+
+    \b
+    Example (CPU, a few minutes, on the stores `sdprep demo` writes):
+      sdprep train --store sdprep-demo/mini_train.zarr --val-store sdprep-demo/mini_val.zarr \\
+        --model concat --width 16 --batch-size 8 --lr 2e-3 --max-minutes 5 --out runs/concat
+    """
     from sdprep.bev.train import TrainConfig
     from sdprep.bev.train import train as run
 
@@ -78,12 +109,15 @@ def train(
         epochs=epochs,
         batch_size=batch_size,
         lr=lr,
+        schedule=schedule,
         device=device,
         workers=workers,
         noise=noise,
         seed=seed,
         resume=resume,
         max_minutes=max_minutes,
+        width=width,
+        init_weights=init_weights,
     )
     run(cfg, log=click.echo)
     click.echo(f"wrote {out_dir / 'checkpoint.pt'} and {out_dir / 'log.jsonl'}")

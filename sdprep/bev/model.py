@@ -40,14 +40,19 @@ class ModelConfig:
     y_min_m: float = -48.0
     image_hw: tuple[int, int] = (128, 352)
     depth_m: tuple[float, float, float] = (4.0, 45.0, 1.0)  # LSS: 4-45 m in 1 m bins
-    cam_channels: int = 64
-    width: int = 64
+    cam_channels: int | None = None  # context channels lifted into the BEV grid; None: ``width``
+    width: int = 64  # BEV / SD encoder and image-trunk channels scale with it (64: the paper's sizes)
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ConfigError(f"unknown model {self.variant!r}; known: {', '.join(VARIANTS)}")
         if self.bev_hw[0] % 8 or self.bev_hw[1] % 8:
             raise ConfigError(f"the BEV grid {self.bev_hw} must be divisible by 8")
+
+    @property
+    def lifted_channels(self) -> int:
+        """Context channels per frustum cell (``cam_channels``, default ``width``)."""
+        return self.width if self.cam_channels is None else self.cam_channels
 
     @property
     def uses_cameras(self) -> bool:
@@ -68,23 +73,28 @@ def conv_bn(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
 
 
 class ImageTrunk(nn.Module):
-    """A small residual-free conv trunk, stride 16 (plain torch, in place of LSS's EfficientNet)."""
+    """A small residual-free conv trunk, stride 16 (plain torch, in place of LSS's EfficientNet).
 
-    def __init__(self, out: int = 256) -> None:
+    Channels ``width / 2`` at stride 2 up to ``4 width`` at stride 16 (32 ... 256 at width 64).
+    """
+
+    def __init__(self, width: int = 64) -> None:
         super().__init__()
+        c = [width // 2, width, 2 * width, 4 * width]
+        self.out_channels = c[-1]
         self.net = nn.Sequential(
-            conv_bn(3, 32, 2),
-            conv_bn(32, 32),
-            conv_bn(32, 64, 2),
-            conv_bn(64, 64),
-            conv_bn(64, 128, 2),
-            conv_bn(128, 128),
-            conv_bn(128, out, 2),
-            conv_bn(out, out),
+            conv_bn(3, c[0], 2),
+            conv_bn(c[0], c[0]),
+            conv_bn(c[0], c[1], 2),
+            conv_bn(c[1], c[1]),
+            conv_bn(c[1], c[2], 2),
+            conv_bn(c[2], c[2]),
+            conv_bn(c[2], c[3], 2),
+            conv_bn(c[3], c[3]),
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(B*K, 3, H, W) -> (B*K, out, H/16, W/16)."""
+        """(B*K, 3, H, W) -> (B*K, 4 width, H/16, W/16)."""
         out: torch.Tensor = self.net(x)
         return out
 
@@ -97,8 +107,8 @@ class LiftSplat(nn.Module):
         self.cfg = cfg
         d0, d1, dd = cfg.depth_m
         self.depths = torch.arange(d0, d1, dd)
-        self.trunk = ImageTrunk(256)
-        self.head = nn.Conv2d(256, len(self.depths) + cfg.cam_channels, 1)
+        self.trunk = ImageTrunk(cfg.width)
+        self.head = nn.Conv2d(self.trunk.out_channels, len(self.depths) + cfg.lifted_channels, 1)
         fh, fw = cfg.image_hw[0] // 16, cfg.image_hw[1] // 16
         v, u = torch.meshgrid((torch.arange(fh) + 0.5) * 16, (torch.arange(fw) + 0.5) * 16, indexing="ij")
         self.register_buffer("pixels", torch.stack([u, v, torch.ones_like(u)], dim=-1), persistent=False)
@@ -218,7 +228,7 @@ class BlosBev(nn.Module):
         self.cfg = cfg
         w = cfg.width
         self.lift = LiftSplat(cfg) if cfg.uses_cameras else None
-        self.bev = BevEncoder(cfg.cam_channels, w) if cfg.uses_cameras else None
+        self.bev = BevEncoder(cfg.lifted_channels, w) if cfg.uses_cameras else None
         self.sd = SdEncoder(cfg.sd_channels, w) if cfg.uses_sd else None
         # cross-attention at H/2 attends to BEV keys pooled to H/8 (48 x 200 queries x 600 keys)
         self.fuse2 = Fusion(cfg.variant, w, kv_pool=4)

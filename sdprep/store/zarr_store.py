@@ -1,12 +1,15 @@
 """The zarr v3 store of SPEC section 6: layout, creation, shard writes, done flags, the writer lock.
 
 Layout. Tile arrays (``sd``, ``gt``) have chunks of 8 samples (8, C, H, W), grouped into shards of
-``shard_size`` samples along N: a shard is one file, so a 34k-sample nuScenes store has ~130
-files per array and a million-frame av2 store ~3,900 (one file per sample per array would be a
-million). Chunks are compressed with Blosc(zstd, bit-shuffle): on 0/1 uint8 tiles bit-shuffle packs
-the bits before zstd, as np.packbits would, inside a standard codec. A single-sample read costs a
-shard-index lookup and one chunk decode (8 tiles). Workers always write whole shards (never two writers on
-one file), then set that shard's ``done`` flags; ``done`` is chunked by shard too.
+``shard_size`` (default 64) samples along N: a shard is one file, so a 34k-sample nuScenes store
+has ~530 files per array and a million-frame av2 store ~16k (one file per sample per array would
+be a million). Chunks are compressed with Blosc(zstd level 5, no shuffle): on 0/1 uint8 tiles that is
+~800 B per default sample (240x) and decodes at ~50,000 samples/s on one core, where bit-shuffle
+saved another third of the bytes but decoded 8x slower, the Dataset's bottleneck (measured in
+docs/rasterize.md). A single-sample read costs a shard-index lookup and one chunk decode (8 tiles);
+:class:`sdprep.store.shard_read.ShardReader` decodes whole shards without zarr's per-call cost.
+Workers always write whole shards (never two writers on one file), then set that shard's ``done``
+flags; ``done`` is chunked by shard too.
 
 Per-sample arrays: ``pose`` float64 (N, 3), ``sample_token`` / ``city`` str (N,), ``timestamp_us``
 int64 (N,), ``done`` bool (N,), ``empty_gt`` bool (N,) (no GT pixel in the tile, e.g. a pose outside
@@ -47,8 +50,9 @@ def tile_spec(manifest: dict[str, Any]) -> TileSpec:
     return TileSpec(r["x_min"], r["x_max"], r["y_min"], r["y_max"], manifest["resolution_m_per_px"])
 
 
-def _tile_codecs() -> list[Any]:
-    return [BloscCodec(cname="zstd", clevel=5, shuffle=BloscShuffle.bitshuffle, typesize=1)]
+def tile_compressors() -> list[Any]:
+    """The compressor of the tile arrays' chunks (inside the sharding codec)."""
+    return [BloscCodec(cname="zstd", clevel=5, shuffle=BloscShuffle.noshuffle, typesize=1)]
 
 
 def create_store(
@@ -72,7 +76,7 @@ def create_store(
             dtype="uint8",
             chunks=(math.gcd(SAMPLES_PER_CHUNK, min(shard_size, n)), *shape),
             shards=(min(shard_size, n), *shape),
-            compressors=_tile_codecs(),
+            compressors=tile_compressors(),
             fill_value=0,
             dimension_names=("sample", "channel", "row", "col"),
         )

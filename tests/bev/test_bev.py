@@ -9,7 +9,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from sdprep.bev.dataset import ShardBatchSampler, ShardSampler, StoreDataset  # noqa: E402
+from sdprep.bev.dataset import ShardBatchSampler, ShardSampler, StoreDataset, make_loader  # noqa: E402
 from sdprep.bev.model import VARIANTS, BlosBev, ModelConfig  # noqa: E402
 from sdprep.bev.noise import SdNoise, perturb_sd  # noqa: E402
 from sdprep.raster.job import RasterConfig, rasterize  # noqa: E402
@@ -117,3 +117,27 @@ def test_shard_batches_never_span_shards_and_each_shard_goes_to_one_worker(store
     assert sum(len(w) > 1 for w in worker_of_shard.values()) <= 1  # only where one lane ran out first
     loader = torch.utils.data.DataLoader(ds, batch_sampler=sampler, num_workers=2)
     assert sum(len(b["gt"]) for b in loader) == len(ds)
+
+
+def test_batches_equal_collated_items_and_reach_workers_with_their_epoch(store):
+    ds = StoreDataset(store, cameras=True, noise=SdNoise(seed=5))
+    assert ds.direct_reads
+    positions = [6, 2, 7]
+    batch = ds.batch(positions, epoch=1)
+    ds.epoch = 1
+    expected = torch.utils.data.default_collate([ds[p] for p in positions])
+    assert batch.keys() == expected.keys()
+    for key in batch:
+        assert batch[key].dtype == expected[key].dtype and torch.equal(batch[key], expected[key]), key
+
+    tiles = StoreDataset(store, noise=SdNoise(seed=5))
+    loader = make_loader(tiles, batch_size=3, num_workers=2, seed=4)
+    seen = {}
+    for epoch in (0, 1):
+        loader.sampler.set_epoch(epoch)
+        for b in loader:  # persistent workers: the epoch travels with each batch
+            for k, i in enumerate(b["index"].tolist()):
+                seen[epoch, i] = b["sd"][k]
+                assert torch.equal(b["sd"][k], tiles.batch([i], epoch=epoch)["sd"][0])
+    assert {i for _, i in seen} == set(range(len(tiles)))
+    assert any(not torch.equal(seen[0, i], seen[1, i]) for i in range(len(tiles)))

@@ -120,3 +120,43 @@ def test_cli_train_and_evaluate(stores, tmp_path):
         cli, ["evaluate", "--store", str(stores["mini_val"]), "--checkpoint", str(tmp_path / "nope.pt")]
     )
     assert missing.exit_code == 2 and "not found" in missing.output
+
+
+def test_width_and_local_initial_weights(stores, tmp_path):
+    from sdprep.bev.train import load_checkpoint
+    from sdprep.errors import ConfigError
+
+    def run(out, variant, **kw):
+        cfg = TrainConfig(
+            store=stores["mini_train"],
+            out=tmp_path / out,
+            variant=variant,
+            epochs=1,
+            batch_size=4,
+            workers=0,
+            width=8,
+            **kw,
+        )
+        train(cfg, log=lambda s: None)
+        return tmp_path / out / "checkpoint.pt"
+
+    lss, sd = run("lss", "lss"), run("sd", "sd_only")
+    assert load_checkpoint(lss).cfg.width == 8 and load_checkpoint(lss).lift.trunk.out_channels == 32
+    # a fused model starts from the lss run's camera branch and the sd_only run's SD branch
+    fused = run("fused", "concat", init_weights=(lss, sd), lr=1e-12)
+    got = torch.load(fused, weights_only=False)["model"]
+    cam, sd_w = "lift.trunk.net.0.0.weight", "sd.b1.0.0.weight"
+    assert torch.allclose(got[cam], load_checkpoint(lss).state_dict()[cam], atol=1e-6)
+    assert torch.allclose(got[sd_w], load_checkpoint(sd).state_dict()[sd_w], atol=1e-6)
+    with pytest.raises(ConfigError, match="width 16"):
+        train(
+            TrainConfig(
+                store=stores["mini_train"],
+                out=tmp_path / "x",
+                variant="lss",
+                workers=0,
+                width=16,
+                init_weights=(lss,),
+            ),
+            log=lambda s: None,
+        )

@@ -23,6 +23,18 @@ def test_help_lists_every_command(runner):
         assert f"  {name}" in result.output
 
 
+@pytest.mark.parametrize(
+    "command", [[], ["align"], ["osm-bbox"], ["rasterize"], ["verify"], ["train"], ["demo"]]
+)
+def test_help_keeps_its_example_blocks_unwrapped(runner, command):
+    result = runner.invoke(cli, [*command, "--help"])
+    assert result.exit_code == 0
+    assert "\\b" not in result.output  # a raw docstring shows click's no-rewrap marker as text
+    if command in (["align"], ["rasterize"], ["train"]):
+        example = result.output.split("Example")[1].splitlines()[1]
+        assert example.strip().startswith(f"sdprep {command[0]} --") and example.rstrip().endswith("\\")
+
+
 def test_version(runner):
     result = runner.invoke(cli, ["--version"])
     assert result.exit_code == 0 and __version__ in result.output

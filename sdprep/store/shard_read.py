@@ -1,0 +1,111 @@
+"""Whole-shard reads of the tile arrays, decoded directly (the Dataset's fast path).
+
+A zarr read call costs ~1 ms of event-loop and thread hand-offs whatever it decodes, which capped a
+two-worker Dataset at ~3,000 samples/s, while the decode itself runs at ~50,000 default tiles/s.
+For the layout :func:`sdprep.store.zarr_store.create_store` writes (shards along the sample axis of
+``sharding_indexed`` with the index at the end, ``bytes`` + ``blosc`` inside, ``bytes`` + ``crc32c``
+on the index, a local folder) :class:`ShardReader` reads the shard file once, checks the index
+checksum and decodes each chunk with Blosc straight into the output. Any other layout (a store
+written by another tool, a remote store) is read through zarr; :attr:`ShardReader.direct` says
+which. Tests hold both paths to identical arrays, missing chunks and shards included.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import google_crc32c
+import numcodecs.blosc
+import numpy as np
+from numpy.typing import NDArray
+from zarr.codecs import BloscCodec, BytesCodec, Crc32cCodec, ShardingCodec
+from zarr.codecs.sharding import ShardingCodecIndexLocation
+from zarr.storage import LocalStore
+
+from sdprep.errors import InputFileError
+
+_MISSING = np.uint64(2**64 - 1)
+
+
+def _direct_layout(array: Any) -> tuple[Path, int, int] | None:
+    """(array folder, samples per chunk, chunks per shard) when the fast path applies, else None."""
+    if not isinstance(array.store, LocalStore) or array.metadata.zarr_format != 3:
+        return None
+    codecs = array.metadata.codecs
+    if len(codecs) != 1 or not isinstance(codecs[0], ShardingCodec):
+        return None
+    sharding = codecs[0]
+    inner, index = sharding.codecs, sharding.index_codecs
+    if (
+        sharding.index_location != ShardingCodecIndexLocation.end
+        or [type(c) for c in inner] != [BytesCodec, BloscCodec]
+        or [type(c) for c in index] != [BytesCodec, Crc32cCodec]
+        or array.dtype != np.uint8
+    ):
+        return None
+    shape, shard, chunk = array.shape, array.shards, sharding.chunk_shape
+    if tuple(shard[1:]) != tuple(shape[1:]) or tuple(chunk[1:]) != tuple(shape[1:]) or shard[0] % chunk[0]:
+        return None
+    return Path(array.store.root) / array.path, int(chunk[0]), int(shard[0] // chunk[0])
+
+
+class ShardReader:
+    """Reads shard ``s`` (samples ``s * shard .. (s + 1) * shard``) of one array of a store."""
+
+    def __init__(self, array: Any) -> None:
+        self.array = array
+        self.shard = int(array.shards[0]) if array.shards else int(array.chunks[0])
+        self._layout = _direct_layout(array)
+
+    @property
+    def direct(self) -> bool:
+        """Whether shards are decoded directly (else through zarr)."""
+        return self._layout is not None
+
+    def read(self, s: int) -> NDArray[Any]:
+        """The samples of shard ``s`` as one array (fill value where a chunk or the shard is absent)."""
+        n = self.array.shape[0]
+        lo, hi = s * self.shard, min((s + 1) * self.shard, n)
+        if not 0 <= lo < n:
+            raise IndexError(f"shard {s} out of range for {n} samples")
+        if self._layout is None:
+            return np.asarray(self.array[lo:hi])
+        folder, per_chunk, n_chunks = self._layout
+        rest = tuple(self.array.shape[1:])
+        out = np.full((hi - lo, *rest), self.array.fill_value, np.uint8)
+        key = self.array.metadata.encode_chunk_key((s,) + (0,) * len(rest))
+        path = folder / key
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:  # zarr writes no shard whose chunks are all fill value
+            return out
+        index_len = 16 * n_chunks
+        if len(data) < index_len + 4:
+            raise InputFileError(
+                f"{path}: truncated shard ({len(data)} bytes); rerun rasterize with --resume"
+            )
+        index_bytes = data[-index_len - 4 : -4]
+        if np.uint32(google_crc32c.value(index_bytes)).tobytes() != data[-4:]:
+            raise InputFileError(f"{path}: shard index checksum mismatch (corrupt file)")
+        index = np.frombuffer(index_bytes, "<u8").reshape(n_chunks, 2)
+        chunk_bytes = per_chunk * int(np.prod(rest))
+        for c, (offset, length) in enumerate(index):
+            c0, c1 = c * per_chunk, min((c + 1) * per_chunk, hi - lo)
+            if offset == _MISSING or c0 >= c1:
+                continue
+            src = data[int(offset) : int(offset + length)]
+            size = int.from_bytes(src[4:8], "little") if len(src) >= 16 else -1  # Blosc header: nbytes
+            if size != chunk_bytes:
+                raise InputFileError(
+                    f"{path}: chunk {c} holds {size} bytes, not {chunk_bytes} (corrupt file)"
+                )
+            if c1 - c0 == per_chunk:
+                numcodecs.blosc.decompress(src, out[c0:c1])
+            else:  # the array's last chunk is stored at full chunk size
+                full = np.frombuffer(numcodecs.blosc.decompress(src), np.uint8)
+                out[c0:c1] = full.reshape(per_chunk, *rest)[: c1 - c0]
+        return out
+
+
+__all__ = ["ShardReader"]

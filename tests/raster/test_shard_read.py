@@ -1,0 +1,67 @@
+"""ShardReader: the Dataset's direct shard decoding equals zarr's reads, and refuses corrupt shards."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import zarr
+from zarr.codecs import ZstdCodec
+
+from sdprep.errors import InputFileError
+from sdprep.store.shard_read import ShardReader
+from sdprep.store.zarr_store import tile_compressors
+
+
+def tile_array(tmp_path, compressors, n=37, shard=16, chunk=8):
+    """0/1 tiles with an all-empty chunk, an all-empty shard and a partial last shard and chunk."""
+    root = zarr.open_group(str(tmp_path / "t.zarr"), mode="w", zarr_format=3)
+    arr = root.create_array(
+        "gt",
+        shape=(n, 2, 12, 20),
+        dtype="uint8",
+        chunks=(chunk, 2, 12, 20),
+        shards=(shard, 2, 12, 20),
+        compressors=compressors,
+        fill_value=0,
+    )
+    rng = np.random.default_rng(0)
+    data = (rng.uniform(size=arr.shape) < 0.1).astype(np.uint8)
+    data[8:16] = 0  # one chunk of shard 0 holds only the fill value: zarr leaves it out of the shard
+    data[16:32] = 0  # shard 1: no file at all
+    arr[:] = data
+    return arr, data
+
+
+def test_direct_reads_equal_zarr_including_absent_chunks_shards_and_the_ragged_end(tmp_path):
+    arr, data = tile_array(tmp_path, tile_compressors())
+    reader = ShardReader(arr)
+    assert reader.direct
+    assert not (tmp_path / "t.zarr" / "gt" / "c" / "1" / "0" / "0" / "0").exists()
+    for s in range(3):
+        np.testing.assert_array_equal(reader.read(s), data[16 * s : 16 * (s + 1)])
+    assert reader.read(2).shape == (5, 2, 12, 20)
+    with pytest.raises(IndexError):
+        reader.read(3)
+
+
+def test_other_layouts_are_read_through_zarr(tmp_path):
+    arr, data = tile_array(tmp_path, [ZstdCodec(level=3)])
+    reader = ShardReader(arr)
+    assert not reader.direct
+    np.testing.assert_array_equal(reader.read(2), data[32:])
+
+
+@pytest.mark.parametrize("damage", ["index", "truncate", "chunk"])
+def test_a_damaged_shard_is_an_error_naming_the_file(tmp_path, damage):
+    arr, _ = tile_array(tmp_path, tile_compressors())
+    path = tmp_path / "t.zarr" / "gt" / "c" / "0" / "0" / "0" / "0"
+    raw = bytearray(path.read_bytes())
+    if damage == "index":
+        raw[-10] ^= 0xFF
+    elif damage == "truncate":
+        raw = raw[:10]
+    else:  # a chunk's Blosc header claims another size
+        raw[4] ^= 0x01
+    path.write_bytes(bytes(raw))
+    with pytest.raises(InputFileError, match=str(path)):
+        ShardReader(arr).read(0)
