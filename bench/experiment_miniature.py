@@ -3,7 +3,9 @@
 Builds a 10-scene world (8 train / 2 val scenes, cameras rendered at 352 px), aligns, rasterizes,
 trains each variant for ``--minutes`` of CPU and prints the IoU tables on the held-out scenes.
 Usage: python bench/experiment_miniature.py --minutes 3 --variants sd_only concat lss
-(``--workdir DIR`` keeps the world and stores there and reuses them on the next run).
+(``--workdir DIR`` keeps the world and stores there and reuses them on the next run;
+``--variants --unseen-seed 10`` evaluates every run in DIR on a world of another seed; the runs
+and tables of docs/model.md are listed there).
 """
 
 from __future__ import annotations
@@ -21,7 +23,13 @@ def main() -> None:
     parser.add_argument(
         "--camera-minutes", type=float, default=None, help="minutes of camera variants (default: --minutes)"
     )
-    parser.add_argument("--variants", nargs="+", default=["sd_only", "concat", "lss"])
+    parser.add_argument("--variants", nargs="*", default=["sd_only", "concat", "lss"])
+    parser.add_argument(
+        "--unseen-seed",
+        type=int,
+        default=None,
+        help="also evaluate every run in the workdir on both splits of a world of this seed",
+    )
     parser.add_argument("--keyframes", type=int, default=40)
     parser.add_argument("--batch-size", type=int, default=4)
     parser.add_argument("--lr", type=float, default=1e-3)
@@ -51,50 +59,10 @@ def main() -> None:
 
 def run(args: argparse.Namespace, t: Path) -> None:
     """Build (or reuse) the world and stores under ``t``, train and evaluate each variant."""
-    from sdprep.align import AlignConfig, align_city
     from sdprep.bev.metrics import format_table
     from sdprep.bev.train import TrainConfig, evaluate, train
-    from sdprep.raster.job import RasterConfig, rasterize
-    from sdprep.synthetic import Misalignment, WorldConfig, build_world
 
-    world_dir = t / "w"
-    if not (t / "stores.done").exists():
-        world = build_world(
-            WorldConfig(
-                seed=9,
-                n_scenes=10,
-                blocks=tuple(args.blocks),
-                osm_jitter_m=args.osm_jitter,
-                keyframes_per_scene=args.keyframes,
-                image_width_px=352,
-                misalignment=Misalignment(4.0, -3.0, 0.3),
-            ),
-            world_dir,
-        )
-        align_city(
-            AlignConfig(
-                dataset="nuscenes",
-                city="boston",
-                dataroot=world.dataroot,
-                osm=world.osm_paths[-1],
-                out=t / "a",
-                refine=True,
-            )
-        )
-        for split in ("mini_train", "mini_val"):
-            rasterize(
-                RasterConfig(
-                    dataset="nuscenes",
-                    dataroot=world.dataroot,
-                    align_dir=t / "a",
-                    store=t / f"{split}.zarr",
-                    split=split,
-                    sd_channels=tuple(args.sd_channels),
-                    sd_margin_px=16,
-                    workers=2,
-                )
-            )
-        (t / "stores.done").write_text("ok\n")
+    build(args, t, seed=9)
     results = {}
     for variant in args.variants:
         minutes = args.minutes if variant == "sd_only" else (args.camera_minutes or args.minutes)
@@ -129,8 +97,79 @@ def run(args: argparse.Namespace, t: Path) -> None:
         print(f"{variant}, same scenes, SD shifted <= 10 m / rotated <= 10 deg (seed 0):", flush=True)
         print(format_table(noisy["iou"]), flush=True)
     claims(results)
-    (t / "results.json").write_text(json.dumps(results, indent=1))
-    print(f"tables: {t / 'results.json'}")
+    if results:
+        (t / "results.json").write_text(json.dumps(results, indent=1))
+        print(f"tables: {t / 'results.json'}")
+    if args.unseen_seed is not None:
+        unseen(args, t)
+
+
+def build(args: argparse.Namespace, t: Path, seed: int) -> None:
+    """The world of ``seed``, aligned and rasterized into ``t`` (reused when already there)."""
+    from sdprep.align import AlignConfig, align_city
+    from sdprep.raster.job import RasterConfig, rasterize
+    from sdprep.synthetic import Misalignment, WorldConfig, build_world
+
+    world_dir = t / "w"
+    if not (t / "stores.done").exists():
+        world = build_world(
+            WorldConfig(
+                seed=seed,
+                n_scenes=10,
+                blocks=tuple(args.blocks),
+                osm_jitter_m=args.osm_jitter,
+                keyframes_per_scene=args.keyframes,
+                image_width_px=352,
+                misalignment=Misalignment(4.0, -3.0, 0.3),
+            ),
+            world_dir,
+        )
+        align_city(
+            AlignConfig(
+                dataset="nuscenes",
+                city="boston",
+                dataroot=world.dataroot,
+                osm=world.osm_paths[-1],
+                out=t / "a",
+                refine=True,
+            )
+        )
+        for split in ("mini_train", "mini_val"):
+            rasterize(
+                RasterConfig(
+                    dataset="nuscenes",
+                    dataroot=world.dataroot,
+                    align_dir=t / "a",
+                    store=t / f"{split}.zarr",
+                    split=split,
+                    sd_channels=tuple(args.sd_channels),
+                    sd_margin_px=16,
+                    workers=2,
+                )
+            )
+        (t / "stores.done").write_text("ok\n")
+
+
+def unseen(args: argparse.Namespace, t: Path) -> None:
+    """Every run under ``t`` evaluated on both splits of the world of ``--unseen-seed``."""
+    from sdprep.bev.train import evaluate
+
+    u = t / f"unseen-{args.unseen_seed}"
+    build(args, u, seed=args.unseen_seed)
+    print(f"\nruns on the unseen world of seed {args.unseen_seed} (clean SD):")
+    for ckpt in sorted(t.glob("*/checkpoint.pt")):
+        for split in ("mini_train", "mini_val"):
+            r = evaluate(u / f"{split}.zarr", ckpt, out=u / f"{ckpt.parent.name}-{split}.json")["iou"]
+
+            def g(cls: str, band: str, r: dict[str, dict[str, float | None]] = r) -> str:
+                return f"{100 * (r[cls][band] or 0.0):5.1f}"
+
+            print(
+                f"  {ckpt.parent.name:<44} {split:<10} road_segment {g('road_segment', 'all')}"
+                f"  lane_div 0-50 {g('lane_divider', '0-50m')}  road_div 0-50 {g('road_divider', '0-50m')}"
+                f"  mean 100-150 {g('mean', '100-150m')}  150-200 {g('mean', '150-200m')}",
+                flush=True,
+            )
 
 
 def newest(t: Path, variant: str) -> Path:

@@ -119,8 +119,11 @@ def train(
         width=width,
         init_weights=init_weights,
     )
+    import os
+
     run(cfg, log=click.echo)
-    click.echo(f"wrote {out_dir / 'checkpoint.pt'} and {out_dir / 'log.jsonl'}")
+    if int(os.environ.get("RANK", "0")) == 0:  # under torchrun only rank 0 writes
+        click.echo(f"wrote {out_dir / 'checkpoint.pt'} and {out_dir / 'log.jsonl'}")
 
 
 @click.command()

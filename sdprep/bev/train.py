@@ -13,11 +13,13 @@ import json
 import math
 import os
 import time
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
+from torch.distributed.algorithms.join import Join
 
 from sdprep.atomic import atomic_path
 from sdprep.bev.dataset import EpochBatches, StoreDataset, make_loader
@@ -141,9 +143,8 @@ def train(cfg: TrainConfig, log: Any = print) -> dict[str, Any]:
         _load(model, ckpt, "--resume", state["model"])
         opt.load_state_dict(state["optimizer"])
         start = int(state["epoch"]) + 1
-    net: torch.nn.Module = model
-    if distributed:
-        net = torch.nn.parallel.DistributedDataParallel(model)
+    ddp = torch.nn.parallel.DistributedDataParallel(model) if distributed else None
+    net: torch.nn.Module = model if ddp is None else ddp
     scaler = torch.amp.GradScaler("cuda", enabled=cfg.device == "cuda")
     loader = make_loader(
         ds, cfg.batch_size, cfg.workers, shuffle=True, seed=cfg.seed, pin_memory=cfg.device == "cuda"
@@ -158,22 +159,24 @@ def train(cfg: TrainConfig, log: Any = print) -> dict[str, Any]:
         loader.sampler.set_epoch(epoch)
         model.train()
         total, n = 0.0, 0
-        for batch in loader:
-            lr = learning_rate(cfg, step / (cfg.epochs * steps_per_epoch), time.perf_counter() - t0)
-            for group in opt.param_groups:
-                group["lr"] = lr
-            step += 1
-            batch = _to(batch, device)
-            with torch.autocast("cuda", enabled=cfg.device == "cuda"):
-                loss = model.loss(net(batch), batch["gt"])
-            opt.zero_grad(set_to_none=True)
-            scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
-            scaler.step(opt)
-            scaler.update()
-            total += float(loss.detach()) * len(batch["gt"])
-            n += len(batch["gt"])
-            if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
-                break
+        # ranks hold different shard counts: Join lets a rank that ran out shadow the others' collectives
+        with Join([ddp]) if ddp is not None else nullcontext():
+            for batch in loader:
+                lr = learning_rate(cfg, step / (cfg.epochs * steps_per_epoch), time.perf_counter() - t0)
+                for group in opt.param_groups:
+                    group["lr"] = lr
+                step += 1
+                batch = _to(batch, device)
+                with torch.autocast("cuda", enabled=cfg.device == "cuda"):
+                    loss = model.loss(net(batch), batch["gt"])
+                opt.zero_grad(set_to_none=True)
+                scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
+                scaler.step(opt)
+                scaler.update()
+                total += float(loss.detach()) * len(batch["gt"])
+                n += len(batch["gt"])
+                if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
+                    break
         record = {
             "epoch": epoch,
             "loss": total / max(n, 1),
@@ -204,7 +207,12 @@ def train(cfg: TrainConfig, log: Any = print) -> dict[str, Any]:
                     else ""
                 )
             )
-        if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
+        out_of_time = cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes
+        if distributed:  # every rank stops after the same epoch (rank clocks differ)
+            flag = torch.tensor([float(out_of_time)], device=device)
+            torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)
+            out_of_time = bool(flag.item())
+        if out_of_time:
             break
     if distributed:
         torch.distributed.destroy_process_group()
