@@ -260,6 +260,22 @@ def make_loader(
     )
 
 
+def _shard_groups(dataset: StoreDataset, shuffle: bool, seed: int, epoch: int) -> list[list[int]]:
+    """Dataset positions grouped by shard; shards and positions within each shuffled per (seed, epoch)."""
+    rng = np.random.default_rng([seed, epoch])
+    by_shard: dict[int, list[int]] = {}
+    for pos, i in enumerate(dataset.indices):
+        by_shard.setdefault(i // dataset.shard, []).append(pos)
+    shards = list(by_shard)
+    if shuffle:
+        rng.shuffle(shards)
+    groups = [by_shard[s] for s in shards]
+    if shuffle:
+        for members in groups:
+            rng.shuffle(members)
+    return groups
+
+
 class ShardSampler(Sampler[int]):
     """Dataset positions shard by shard, shards and samples within each shuffled (seeded per epoch)."""
 
@@ -276,17 +292,7 @@ class ShardSampler(Sampler[int]):
         self.dataset.epoch = epoch
 
     def __iter__(self) -> Iterator[int]:
-        rng = np.random.default_rng([self.seed, self.epoch])
-        by_shard: dict[int, list[int]] = {}
-        for pos, i in enumerate(self.dataset.indices):
-            by_shard.setdefault(i // self.dataset.shard, []).append(pos)
-        shards = list(by_shard)
-        if self.shuffle:
-            rng.shuffle(shards)
-        for s in shards:
-            members = by_shard[s]
-            if self.shuffle:
-                rng.shuffle(members)
+        for members in _shard_groups(self.dataset, self.shuffle, self.seed, self.epoch):
             yield from members
 
     def __len__(self) -> int:
@@ -324,18 +330,8 @@ class ShardBatchSampler(Sampler[list[int]]):
         self.dataset.epoch = epoch
 
     def _batches(self) -> list[list[list[int]]]:
-        rng = np.random.default_rng([self.seed, self.epoch])
-        by_shard: dict[int, list[int]] = {}
-        for pos, i in enumerate(self.dataset.indices):
-            by_shard.setdefault(i // self.dataset.shard, []).append(pos)
-        shards = list(by_shard)
-        if self.shuffle:
-            rng.shuffle(shards)
         lanes: list[list[list[int]]] = [[] for _ in range(self.lanes)]
-        for k, s in enumerate(shards):
-            members = list(by_shard[s])
-            if self.shuffle:
-                rng.shuffle(members)
+        for k, members in enumerate(_shard_groups(self.dataset, self.shuffle, self.seed, self.epoch)):
             lanes[k % self.lanes].extend(
                 members[j : j + self.batch_size] for j in range(0, len(members), self.batch_size)
             )
