@@ -7,7 +7,7 @@ STAMP := $(VENV)/.sdprep-installed
 TORCH ?= torch==2.13.0
 PIP := $(BIN)/python -m pip
 
-.PHONY: install demo test lint bench constraints clean
+.PHONY: install demo test lint bench gpu-check figures constraints clean
 
 install: $(STAMP)
 
@@ -33,6 +33,21 @@ bench: install
 	$(BIN)/python bench/bench_osm_import.py
 	$(BIN)/python bench/bench_rasterize.py
 	$(BIN)/python bench/bench_bev.py
+	$(BIN)/python bench/bench_cameras.py
+
+# Train (AMP), torchrun over every GPU (NCCL), evaluate and per-variant FPS on CUDA, in under 5 minutes;
+# one JSON report (gpu_check.json), exit 1 on a failure; without CUDA one line and exit 0 (docs/model.md).
+gpu-check: install
+	$(BIN)/python bench/gpu_check.py --out gpu_check.json
+
+# The docs' figures from generated worlds (model_predictions.png needs an experiment workdir:
+# python docs/figures/make_model_figure.py WORKDIR).
+figures: install
+	$(BIN)/python docs/figures/make_frames_figure.py
+	$(BIN)/python docs/figures/make_synthetic_figure.py
+	$(BIN)/python docs/figures/make_align_figure.py
+	$(BIN)/python docs/figures/make_tiles_figure.py
+	$(BIN)/python docs/figures/make_verify_figures.py
 
 lint: install
 	$(BIN)/ruff check sdprep cli tests docs bench

@@ -20,21 +20,20 @@ def dataset_rates(store: Path) -> None:
     Naive per-sample zarr reads; per-sample items from decoded shards + default_collate; make_loader
     (whole batches into shared memory).
     """
-    import zarr
-
     from sdprep.bev.dataset import ShardBatchSampler, StoreDataset, make_loader
+    from sdprep.store import open_store
 
     class Naive(torch.utils.data.Dataset):  # type: ignore[type-arg]
         def __init__(self, path: Path) -> None:
-            self.path, self.root = str(path), None
-            self.n = zarr.open_group(self.path, mode="r").attrs["sdprep"]["n_samples"]
+            self.path, self.root = path, None
+            self.n = open_store(path).manifest.n_samples
 
         def __len__(self) -> int:
             return int(self.n)
 
         def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
             if self.root is None:
-                self.root = zarr.open_group(self.path, mode="r")
+                self.root = open_store(self.path).root
             return {"sd": torch.from_numpy(self.root["sd"][i]), "gt": torch.from_numpy(self.root["gt"][i])}
 
     ds = StoreDataset(store)
@@ -101,29 +100,14 @@ def model_figures(width: int = 64) -> None:
 
 def main() -> None:
     """Build a store, then time the Dataset and the model."""
-    from sdprep.align import AlignConfig, align_city
-    from sdprep.raster.job import RasterConfig, rasterize
-    from sdprep.synthetic import WorldConfig, build_world
+    from sdprep.pipeline import build_and_prepare
+    from sdprep.synthetic import WorldConfig
 
     with tempfile.TemporaryDirectory() as tmp:
-        world = build_world(
-            WorldConfig(seed=2, n_scenes=10, keyframes_per_scene=120, image_width_px=64), Path(tmp) / "w"
-        )
-        align_city(
-            AlignConfig(
-                dataset="nuscenes",
-                city="boston",
-                dataroot=world.dataroot,
-                osm=world.osm_paths[-1],
-                out=Path(tmp) / "a",
-            )
-        )
-        store = Path(tmp) / "s.zarr"
-        rasterize(
-            RasterConfig(dataset="nuscenes", dataroot=world.dataroot, align_dir=Path(tmp) / "a", store=store)
-        )
+        world = WorldConfig(seed=2, n_scenes=10, keyframes_per_scene=120, image_width_px=64)
+        _, prepared = build_and_prepare(world, Path(tmp), ["mini_train"], refine=False)
         print("Dataset (default tile, SD + GT):")
-        dataset_rates(store)
+        dataset_rates(prepared.stores["mini_train"])
     print("Model at the paper's settings (batch 1, 2 CPU threads), width 64:")
     model_figures(64)
     print("The same, width 16 (the CPU experiments of bench/experiment_miniature.py):")

@@ -14,104 +14,102 @@ import resource
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from sdprep.align import AlignConfig
+    from sdprep.synthetic import World
+
+VERSION = "v1.0-trainval"
+SPLIT = "train"
 
 
 def main() -> None:
     """Build the world, time both GT paths and the store, print the table."""
-    from nuscenes.map_expansion.map_api import NuScenesMap
-
-    from sdprep.align import AlignConfig, align_city
-    from sdprep.datasets.nuscenes import load_samples
-    from sdprep.frames import TileSpec
-    from sdprep.raster.job import RasterConfig, rasterize
-    from sdprep.raster.layers import nuscenes_gt_layers
-    from sdprep.raster.tiles import TileRasterizer
-    from sdprep.synthetic import Misalignment, WorldConfig, build_world
+    from sdprep.pipeline import build_and_prepare, world_align_config
+    from sdprep.synthetic import Misalignment, WorldConfig
 
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        world = build_world(
-            WorldConfig(
-                seed=1,
-                n_scenes=40,
-                keyframes_per_scene=50,
-                version="v1.0-trainval",
-                blocks=(3, 2),
-                origin_m=(100.0, 100.0),
-                image_width_px=64,
-                misalignment=Misalignment(3.0, -2.0, 0.2),
-            ),
-            Path(tmp) / "w",
+        city_sized = WorldConfig(
+            seed=1,
+            n_scenes=40,
+            keyframes_per_scene=50,
+            version=VERSION,
+            blocks=(3, 2),
+            origin_m=(100.0, 100.0),
+            image_width_px=64,
+            misalignment=Misalignment(3.0, -2.0, 0.2),
         )
-        align = Path(tmp) / "align"
-        align_city(
-            AlignConfig(
-                dataset="nuscenes",
-                city="boston",
-                dataroot=world.dataroot,
-                osm=world.osm_paths[-1],
-                out=align,
-                refine=True,
-            )
-        )
+        world, _ = build_and_prepare(city_sized, Path(tmp), ())  # aligned: the stores are timed below
+        align = world_align_config(world, Path(tmp))  # what build_and_prepare aligned with
         print(
             f"world: {world.truth['n_samples']} keyframes, {len(world.truth['roads'])} roads, built, aligned "
             f"in {time.perf_counter() - t:.0f} s"
         )
-        samples = load_samples(world.dataroot, "v1.0-trainval", "train")
-        tile = TileSpec()
-        nmap = NuScenesMap(dataroot=str(world.dataroot), map_name="boston-seaport")
-        layers = ["lane", "road_segment", "lane_divider", "road_divider"]
-        print(f"HD map records: {sum(len(getattr(nmap, k)) for k in layers)} in the four layers")
-        ours = TileRasterizer(tile, nuscenes_gt_layers(world.dataroot, "boston-seaport", 2.0).layers)
+        gt_only(world)
+        end_to_end(align, Path(tmp))
+    me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    print(f"peak RSS: this process {me:.0f} MB, largest worker {kids:.0f} MB")
+
+
+def gt_only(world: World) -> None:
+    """GT masks per sample: sdprep's TileRasterizer on every sample, the devkit's on about 150."""
+    from nuscenes.map_expansion.map_api import NuScenesMap
+
+    from sdprep.datasets import get_adapter
+    from sdprep.frames import TileSpec
+    from sdprep.raster.tiles import TileRasterizer
+
+    adapter = get_adapter("nuscenes")
+    samples = adapter.load_samples(world.dataroot, SPLIT, VERSION, None, 1)
+    tile = TileSpec()
+    nmap = NuScenesMap(dataroot=str(world.dataroot), map_name=world.city)
+    layers = ["lane", "road_segment", "lane_divider", "road_divider"]
+    print(f"HD map records: {sum(len(getattr(nmap, k)) for k in layers)} in the four layers")
+    ours = TileRasterizer(tile, adapter.gt_layers(world.dataroot, world.city, 2.0).layers)
+    t = time.perf_counter()
+    for s in samples:
+        ours.render(s.pose)
+    ours_ms = (time.perf_counter() - t) / len(samples) * 1000
+    sub = samples[:: max(1, len(samples) // 150)]
+    failures = 0
+    t = time.perf_counter()
+    for s in sub:
+        patch, angle = tile.devkit_patch(np.array(s.pose))
+        try:
+            nmap.get_map_mask(patch, angle, layers, canvas_size=tile.shape)
+        except TypeError:
+            failures += 1
+    dev_ms = (time.perf_counter() - t) / len(sub) * 1000
+    print(
+        f"GT only, per sample: sdprep {ours_ms:.2f} ms ({len(samples)} samples), devkit get_map_mask "
+        f"{dev_ms:.1f} ms ({len(sub)} samples, {failures} raised TypeError): {dev_ms / ours_ms:.0f}x"
+    )
+
+
+def end_to_end(align: AlignConfig, tmp: Path) -> None:
+    """The split from ``align``'s folder into a store with 1 and then 2 worker processes."""
+    from sdprep.pipeline import rasterize_splits
+
+    print(
+        f"{'end to end':<22}{'samples':>8}{'total s':>9}{'samples/s':>11}{'render s':>10}{'render/s':>10}"
+        f"{'KB/sample':>11}{'files':>7}"
+    )
+    for workers in (1, 2):
         t = time.perf_counter()
-        for s in samples:
-            ours.render(s.pose)
-        ours_ms = (time.perf_counter() - t) / len(samples) * 1000
-        sub = samples[:: max(1, len(samples) // 150)]
-        failures = 0
-        t = time.perf_counter()
-        for s in sub:
-            patch, angle = tile.devkit_patch(np.array(s.pose))
-            try:
-                nmap.get_map_mask(patch, angle, layers, canvas_size=tile.shape)
-            except TypeError:
-                failures += 1
-        dev_ms = (time.perf_counter() - t) / len(sub) * 1000
+        (summary,) = rasterize_splits(
+            align, [SPLIT], tmp / f"w{workers}", version=VERSION, workers=workers, shard_size=64
+        ).values()
+        total = time.perf_counter() - t
+        n = summary.n_samples
         print(
-            f"GT only, per sample: sdprep {ours_ms:.2f} ms ({len(samples)} samples), devkit get_map_mask "
-            f"{dev_ms:.1f} ms ({len(sub)} samples, {failures} raised TypeError): {dev_ms / ours_ms:.0f}x"
+            f"{f'--workers {workers}':<22}{n:>8}{total:>9.1f}{n / total:>11.0f}{summary.seconds:>10.1f}"
+            f"{n / summary.seconds:>10.0f}{summary.bytes_per_sample / 1024:>11.1f}{summary.n_files:>7}"
         )
-        print(
-            f"{'end to end':<22}{'samples':>8}{'total s':>9}{'samples/s':>11}{'render s':>10}{'render/s':>10}"
-            f"{'KB/sample':>11}{'files':>7}"
-        )
-        for workers in (1, 2):
-            store = Path(tmp) / f"w{workers}.zarr"
-            t = time.perf_counter()
-            summary = rasterize(
-                RasterConfig(
-                    dataset="nuscenes",
-                    dataroot=world.dataroot,
-                    align_dir=align,
-                    store=store,
-                    version="v1.0-trainval",
-                    split="train",
-                    workers=workers,
-                    shard_size=64,
-                )
-            )
-            total = time.perf_counter() - t
-            n = summary.n_samples
-            print(
-                f"{f'--workers {workers}':<22}{n:>8}{total:>9.1f}{n / total:>11.0f}{summary.seconds:>10.1f}"
-                f"{n / summary.seconds:>10.0f}{summary.bytes_per_sample / 1024:>11.1f}{summary.n_files:>7}"
-            )
-        me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-        print(f"peak RSS: this process {me:.0f} MB, largest worker {kids:.0f} MB")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""The miniature of the paper's claim on a generated world (issue 6 acceptance), CPU.
+"""The miniature of the paper's claim on a generated world, CPU (the tables of docs/model.md).
 
 Builds a 10-scene world (8 train / 2 val scenes, cameras rendered at 352 px), aligns, rasterizes,
 trains each variant for ``--minutes`` of CPU and prints the IoU tables on the held-out scenes.
@@ -105,49 +105,24 @@ def run(args: argparse.Namespace, t: Path) -> None:
 
 
 def build(args: argparse.Namespace, t: Path, seed: int) -> None:
-    """The world of ``seed``, aligned and rasterized into ``t`` (reused when already there)."""
-    from sdprep.align import AlignConfig, align_city
-    from sdprep.raster.job import RasterConfig, rasterize
-    from sdprep.synthetic import Misalignment, WorldConfig, build_world
+    """The world of ``seed``, aligned (``--refine``) and rasterized into ``t`` (reused when already there)."""
+    from sdprep.pipeline import build_and_prepare
+    from sdprep.synthetic import Misalignment, WorldConfig
 
-    world_dir = t / "w"
-    if not (t / "stores.done").exists():
-        world = build_world(
-            WorldConfig(
-                seed=seed,
-                n_scenes=10,
-                blocks=tuple(args.blocks),
-                osm_jitter_m=args.osm_jitter,
-                keyframes_per_scene=args.keyframes,
-                image_width_px=352,
-                misalignment=Misalignment(4.0, -3.0, 0.3),
-            ),
-            world_dir,
-        )
-        align_city(
-            AlignConfig(
-                dataset="nuscenes",
-                city="boston",
-                dataroot=world.dataroot,
-                osm=world.osm_paths[-1],
-                out=t / "a",
-                refine=True,
-            )
-        )
-        for split in ("mini_train", "mini_val"):
-            rasterize(
-                RasterConfig(
-                    dataset="nuscenes",
-                    dataroot=world.dataroot,
-                    align_dir=t / "a",
-                    store=t / f"{split}.zarr",
-                    split=split,
-                    sd_channels=tuple(args.sd_channels),
-                    sd_margin_px=16,
-                    workers=2,
-                )
-            )
-        (t / "stores.done").write_text("ok\n")
+    if (t / "stores.done").exists():
+        return
+    world = WorldConfig(
+        seed=seed,
+        n_scenes=10,
+        blocks=tuple(args.blocks),
+        osm_jitter_m=args.osm_jitter,
+        keyframes_per_scene=args.keyframes,
+        image_width_px=352,
+        misalignment=Misalignment(4.0, -3.0, 0.3),
+    )
+    splits = ("mini_train", "mini_val")
+    build_and_prepare(world, t, splits, sd_channels=tuple(args.sd_channels), sd_margin_px=16, workers=2)
+    (t / "stores.done").write_text("ok\n")
 
 
 def unseen(args: argparse.Namespace, t: Path) -> None:
@@ -181,7 +156,7 @@ def newest(t: Path, variant: str) -> Path:
 
 
 def claims(results: dict[str, dict[str, dict[str, dict[str, float | None]]]]) -> None:
-    """The issue's acceptance points, checked on the clean held-out tables."""
+    """The paper's claims, checked on the clean held-out tables."""
 
     def iou(variant: str, cls: str, band: str) -> float:
         return float(results[variant]["clean"][cls][band] or 0.0)

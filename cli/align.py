@@ -5,7 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from sdprep_cli.options import city_option, dataset_option, handle_errors
+from sdprep_cli.options import city_option, config_option, dataset_option, handle_errors
+
+from sdprep.align.local import CORRECTIONS
+from sdprep.align.pipeline import AlignConfig
+from sdprep.align.register import Bounds
+from sdprep.frames.projection import METHODS
 
 
 @click.command()
@@ -25,31 +30,56 @@ from sdprep_cli.options import city_option, dataset_option, handle_errors
     help="OSM extract: .osm, .osm.pbf, .osm.gz or .osm.bz2; a regional file is fine (only the city "
     "is kept). `sdprep osm-bbox` says which bbox to export.",
 )
-@click.option(
+@config_option(
     "--method",
-    type=click.Choice(["mercator", "paper", "local", "naive"]),
-    default="mercator",
-    show_default=True,
+    config=AlignConfig,
+    field="method",
+    type=click.Choice(METHODS),
     help="nuScenes projection: mercator = EPSG:3857 / (1/cos lat0) (exact k); paper = the BLOS-BEV "
     "paper's constants (1.35 Boston, 1.0 Singapore); local = true metres on the WGS84 ellipsoid; "
     "naive = 3857 metres as map metres (k = 1, a baseline to compare against). "
     "av2 always uses UTM.",
 )
-@click.option(
+@config_option(
     "--refine/--no-refine",
-    default=False,
-    show_default=True,
+    config=AlignConfig,
+    field="refine",
     help="Estimate the residual offset / rotation / scale of OSM against the HD road surface and apply "
     "it when it is within bounds and improves the residual.",
 )
-@click.option(
-    "--max-shift", type=float, default=30.0, show_default=True, help="Refinement bound on |t|, metres."
+@config_option(
+    "--correction",
+    config=AlignConfig,
+    field="correction",
+    type=click.Choice(CORRECTIONS),
+    help="What --refine fits: similarity = one offset / rotation / scale per city; local = that, then a "
+    "smooth displacement field on top, applied where it lowers the residual of held-out OSM points "
+    "(docs/align.md).",
 )
-@click.option(
-    "--max-yaw", type=float, default=2.0, show_default=True, help="Refinement bound on |yaw|, degrees."
+@config_option(
+    "--max-shift", config=Bounds, field="max_shift_m", type=float, help="Refinement bound on |t|, metres."
 )
-@click.option(
-    "--max-scale", type=float, default=0.01, show_default=True, help="Refinement bound on |scale - 1|."
+@config_option(
+    "--max-yaw", config=Bounds, field="max_yaw_deg", type=float, help="Refinement bound on |yaw|, degrees."
+)
+@config_option(
+    "--max-scale", config=Bounds, field="max_scale_dev", type=float, help="Refinement bound on |scale - 1|."
+)
+@config_option(
+    "--margin",
+    "margin_m",
+    config=AlignConfig,
+    field="margin_m",
+    type=click.FloatRange(min=0),
+    help="Metres beyond the HD map within which OSM ways are kept.",
+)
+@config_option(
+    "--spacing",
+    "spacing_m",
+    config=AlignConfig,
+    field="spacing_m",
+    type=click.FloatRange(min=0, min_open=True),
+    help="Metres between the OSM centreline points the residual is measured at.",
 )
 @click.option(
     "--out",
@@ -66,14 +96,17 @@ def align(
     osm_path: Path,
     method: str,
     refine: bool,
+    correction: str,
     max_shift: float,
     max_yaw: float,
     max_scale: float,
+    margin_m: float,
+    spacing_m: float,
     out_dir: Path,
 ) -> None:
     """Import an OSM extract, place it in a city's map frame and measure how well it fits.
 
-    The residual is the distance of OSM centreline points (every 2 m, junctions excluded) to the
+    The residual is the distance of OSM centreline points (every --spacing m, junctions excluded) to the
     centre of the HD road surface across them: about 0 for a well aligned multi-lane road. It is
     reported before and after --refine; a large one prints a warning.
 
@@ -82,7 +115,7 @@ def align(
       sdprep align --dataset nuscenes --city boston --dataroot /data/nuscenes \\
                    --osm massachusetts-latest.osm.pbf --refine --out align/
     """
-    from sdprep.align import AlignConfig, Bounds, align_city
+    from sdprep.align import align_city
 
     cfg = AlignConfig(
         dataset=dataset,
@@ -92,7 +125,10 @@ def align(
         out=out_dir,
         method=method,  # type: ignore[arg-type]
         refine=refine,
+        correction=correction,  # type: ignore[arg-type]
         bounds=Bounds(max_shift, max_yaw, max_scale),
+        margin_m=margin_m,
+        spacing_m=spacing_m,
     )
     result = align_city(cfg)
     for line in result.summary_lines():

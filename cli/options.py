@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 from collections.abc import Callable
@@ -9,9 +10,32 @@ from typing import Any, TypeVar
 
 import click
 
+from sdprep.datasets.base import DATASET_NAMES
 from sdprep.errors import SdprepError
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+
+def default_of(config: type[Any], name: str) -> Any:
+    """The default of field ``name`` of the config dataclass ``config``, for an option's ``default=``.
+
+    The library's config is the one place a default lives; the CLI reads it from there. A default made
+    by a ``default_factory`` is built once here; a field without a default is an error.
+    """
+    for f in dataclasses.fields(config):
+        if f.name != name:
+            continue
+        if f.default is not dataclasses.MISSING:
+            return f.default
+        if f.default_factory is not dataclasses.MISSING:
+            return f.default_factory()
+        raise TypeError(f"{config.__name__}.{name} has no default")
+    raise TypeError(f"{config.__name__} has no field {name!r}")
+
+
+def config_option(*decls: str, config: type[Any], field: str, **kwargs: Any) -> Callable[[F], F]:
+    """A click option defaulting to ``config``'s ``field`` default (:func:`default_of`), shown in --help."""
+    return click.option(*decls, default=default_of(config, field), show_default=True, **kwargs)
 
 
 def fail(message: str) -> None:
@@ -59,7 +83,7 @@ def dataset_option(fn: F) -> F:
     """``--dataset``: nuscenes or av2."""
     return click.option(
         "--dataset",
-        type=click.Choice(["nuscenes", "av2"]),
+        type=click.Choice(DATASET_NAMES),
         default="nuscenes",
         show_default=True,
         help="Dataset whose map frame and HD map to use.",

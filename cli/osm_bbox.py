@@ -5,14 +5,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from sdprep_cli.options import city_option, dataset_option, handle_errors
+from sdprep_cli.options import city_option, config_option, dataset_option, handle_errors
+
+from sdprep.align.pipeline import AlignConfig
 
 
 @click.command(name="osm-bbox")
 @dataset_option
 @city_option
-@click.option(
-    "--margin", type=float, default=300.0, show_default=True, help="Metres around the map's extent."
+@config_option(
+    "--margin", config=AlignConfig, field="margin_m", type=float, help="Metres around the map's extent."
 )
 @click.option(
     "--dataroot",
@@ -45,21 +47,17 @@ def osm_bbox(
       sdprep osm-bbox --city boston
       sdprep osm-bbox --city boston --download https://overpass.example/api/interpreter --out boston.osm
     """
-    from sdprep.align.pipeline import load_surface, lonlat_box, region_of
-    from sdprep.errors import ConfigError
-    from sdprep.frames import get_city, projection_for
-    from sdprep.frames.cities import NuScenesCity
+    from sdprep.align.pipeline import lonlat_box
+    from sdprep.datasets import get_adapter
+    from sdprep.frames import projection_for
     from sdprep.osm.fetch import download_overpass, osmium_extract_command, overpass_query
 
-    city_rec = get_city(dataset, city)
-    if not isinstance(city_rec, NuScenesCity):
-        if dataroot is None:
-            raise ConfigError(
-                "av2 cities have no fixed canvas: pass --dataroot so the log map archives define it"
-            )
-        region = region_of(city_rec, load_surface(city_rec, dataroot), margin)
-    else:
-        region = (-margin, -margin, city_rec.extent_m[0] + margin, city_rec.extent_m[1] + margin)
+    adapter = get_adapter(dataset)
+    city_rec = adapter.city(city)
+    surface = None
+    if dataroot is not None and not adapter.fixed_canvas:
+        surface = adapter.road_surface(dataroot, city_rec.name)
+    region = adapter.map_box(city_rec, surface, margin)
     bbox = lonlat_box(projection_for(city_rec), region)
     click.echo(
         f"{city_rec.name}: lon {bbox[0]:.6f}..{bbox[2]:.6f}, lat {bbox[1]:.6f}..{bbox[3]:.6f} "

@@ -3,101 +3,181 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import click
-from sdprep_cli.options import dataset_option, handle_errors
+from sdprep_cli.options import config_option, dataset_option, default_of, handle_errors
+
+from sdprep.frames.tile import TileSpec
+from sdprep.raster.config import CAMERA_DECODES, SD_CLASS_CHANNELS, RasterConfig
+
+Decorator = Callable[[Any], Any]
+_DEFAULT_TILE = TileSpec()  # the default tile grid (TileSpec's field defaults)
+
+
+def _channel_list(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
+    """``--sd-channels a,b``: the names, in order; RasterConfig checks them against the known channels."""
+    return tuple(c.strip() for c in value.split(","))
+
+
+def _options(options: list[Decorator]) -> Decorator:
+    """One decorator applying ``options`` (shown in ``--help`` in list order)."""
+
+    def apply(fn: Any) -> Any:
+        for option in reversed(options):
+            fn = option(fn)
+        return fn
+
+    return apply
+
+
+# What to read and where to write.
+_SOURCE_OPTIONS: list[Decorator] = [
+    click.option(
+        "--dataroot",
+        type=click.Path(path_type=Path),
+        required=True,
+        help="nuScenes dataroot (tables + maps/expansion) or av2 root holding <split>/<log_id>/.",
+    ),
+    click.option(
+        "--version",
+        "version",
+        default=default_of(RasterConfig, "version"),
+        show_default=True,
+        help="nuScenes table version (v1.0-mini, v1.0-trainval, v1.0-test).",
+    ),
+    click.option(
+        "--split",
+        default=default_of(RasterConfig, "split"),
+        show_default=True,
+        help="nuScenes: a devkit split of that version (mini_train, mini_val, train, val, test ...); "
+        "av2: the dataroot's split folder (train, val, test).",
+    ),
+    click.option(
+        "--split-file",
+        type=click.Path(dir_okay=False, path_type=Path),
+        default=None,
+        help="nuScenes: your own split, JSON {split: [scene names]} or one scene name a line.",
+    ),
+    click.option(
+        "--align",
+        "align_dir",
+        type=click.Path(file_okay=False, path_type=Path),
+        default=None,
+        help="The folder `sdprep align --out` wrote (alignment/<city>.json, skeleton/<city>.parquet).",
+    ),
+    click.option(
+        "--allow-missing-sd",
+        is_flag=True,
+        help="Write empty SD tiles for cities without an alignment instead of failing (recorded in the "
+        "manifest and printed).",
+    ),
+    click.option(
+        "--store", "store", type=click.Path(path_type=Path), required=True, help="The store, PATH.zarr."
+    ),
+]
+# The tile grid and the channels burnt into it.
+_TILE_OPTIONS: list[Decorator] = [
+    click.option(
+        "--range",
+        "tile_range",
+        nargs=4,
+        type=float,
+        default=(_DEFAULT_TILE.x_min_m, _DEFAULT_TILE.x_max_m, _DEFAULT_TILE.y_min_m, _DEFAULT_TILE.y_max_m),
+        show_default=True,
+        metavar="XMIN XMAX YMIN YMAX",
+        help="Tile range in the ego frame, metres.",
+    ),
+    click.option(
+        "--resolution",
+        type=float,
+        default=_DEFAULT_TILE.res_m_per_px,
+        show_default=True,
+        help="Metres per pixel.",
+    ),
+    click.option(
+        "--sd-channels",
+        default=",".join(default_of(RasterConfig, "sd_channels")),
+        show_default=True,
+        callback=_channel_list,
+        help=f"Comma-separated: 'road' (every way) and/or road classes ({', '.join(SD_CLASS_CHANNELS)}).",
+    ),
+    config_option(
+        "--sd-width",
+        config=RasterConfig,
+        field="sd_width_m",
+        type=float,
+        help="SD road line width, metres.",
+    ),
+    config_option(
+        "--divider-width",
+        config=RasterConfig,
+        field="divider_width_m",
+        type=float,
+        help="GT line width (dividers, boundaries), metres (2 m = the devkit's 2 px at 1 m/px).",
+    ),
+    config_option(
+        "--sd-margin",
+        config=RasterConfig,
+        field="sd_margin_px",
+        type=int,
+        help="Extra SD pixels on every side, for shift / rotation noise augmentation.",
+    ),
+]
+# How the shards are rendered.
+_RUN_OPTIONS: list[Decorator] = [
+    config_option(
+        "--shard-size",
+        config=RasterConfig,
+        field="shard_size",
+        type=int,
+        help="Samples per shard file.",
+    ),
+    config_option(
+        "--stride",
+        config=RasterConfig,
+        field="frame_stride",
+        type=int,
+        help="av2: keep every N-th pose (10 Hz logs).",
+    ),
+    config_option(
+        "--workers",
+        config=RasterConfig,
+        field="workers",
+        type=int,
+        help="Local worker processes.",
+    ),
+    click.option(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="A dask.distributed scheduler (tcp://host:8786); the store must be on a shared file system.",
+    ),
+    click.option("--resume", is_flag=True, help="Complete an interrupted store of the same configuration."),
+    click.option(
+        "--camera-cache/--no-camera-cache",
+        default=default_of(RasterConfig, "camera_cache"),
+        help="Store each camera image resized to the model's 128 x 352 input, so the Dataset decodes "
+        "no JPEG. Default: when the samples have cameras and their images exist.",
+    ),
+    click.option(
+        "--camera-decode",
+        type=click.Choice(CAMERA_DECODES),
+        default=default_of(RasterConfig, "camera_decode"),
+        show_default=True,
+        help="How the camera cache decodes each JPEG: full (the reference resize) or reduced_2 "
+        "(half-size decode first: faster, within the tolerance of docs/model.md).",
+    ),
+]
 
 
 @click.command()
 @dataset_option
-@click.option(
-    "--dataroot",
-    type=click.Path(path_type=Path),
-    required=True,
-    help="nuScenes dataroot (tables + maps/expansion) or av2 root holding <split>/<log_id>/.",
-)
-@click.option(
-    "--version",
-    "version",
-    default="v1.0-mini",
-    show_default=True,
-    help="nuScenes table version (v1.0-mini, v1.0-trainval, v1.0-test).",
-)
-@click.option(
-    "--split",
-    default="mini_train",
-    show_default=True,
-    help="nuScenes: a devkit split of that version (mini_train, mini_val, train, val, test ...); "
-    "av2: the dataroot's split folder (train, val, test).",
-)
-@click.option(
-    "--split-file",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="nuScenes: your own split, JSON {split: [scene names]} or one scene name a line.",
-)
-@click.option(
-    "--align",
-    "align_dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=None,
-    help="The folder `sdprep align --out` wrote (alignment/<city>.json, skeleton/<city>.parquet).",
-)
-@click.option(
-    "--allow-missing-sd",
-    is_flag=True,
-    help="Write empty SD tiles for cities without an alignment instead of failing (recorded in the "
-    "manifest and printed).",
-)
-@click.option(
-    "--store", "store", type=click.Path(path_type=Path), required=True, help="The store, PATH.zarr."
-)
-@click.option(
-    "--range",
-    "tile_range",
-    nargs=4,
-    type=float,
-    default=(-200.0, 200.0, -48.0, 48.0),
-    show_default=True,
-    metavar="XMIN XMAX YMIN YMAX",
-    help="Tile range in the ego frame, metres.",
-)
-@click.option("--resolution", type=float, default=1.0, show_default=True, help="Metres per pixel.")
-@click.option(
-    "--sd-channels",
-    default="road",
-    show_default=True,
-    help="Comma-separated: 'road' (every way) and/or road classes (motorway,trunk,primary,secondary,"
-    "tertiary,minor,service).",
-)
-@click.option("--sd-width", type=float, default=2.0, show_default=True, help="SD road line width, metres.")
-@click.option(
-    "--divider-width",
-    type=float,
-    default=2.0,
-    show_default=True,
-    help="GT line width (dividers, boundaries), metres (2 m = the devkit's 2 px at 1 m/px).",
-)
-@click.option(
-    "--sd-margin",
-    type=int,
-    default=0,
-    show_default=True,
-    help="Extra SD pixels on every side, for shift / rotation noise augmentation.",
-)
-@click.option("--shard-size", type=int, default=64, show_default=True, help="Samples per shard file.")
-@click.option(
-    "--stride", type=int, default=1, show_default=True, help="av2: keep every N-th pose (10 Hz logs)."
-)
-@click.option("--workers", type=int, default=1, show_default=True, help="Local worker processes.")
-@click.option(
-    "--scheduler",
-    default=None,
-    metavar="ADDRESS",
-    help="A dask.distributed scheduler (tcp://host:8786); the store must be on a shared file system.",
-)
-@click.option("--resume", is_flag=True, help="Complete an interrupted store of the same configuration.")
+@_options(_SOURCE_OPTIONS)
+@_options(_TILE_OPTIONS)
+@_options(_RUN_OPTIONS)
 @handle_errors
 def rasterize(
     dataset: str,
@@ -110,7 +190,7 @@ def rasterize(
     store: Path,
     tile_range: tuple[float, float, float, float],
     resolution: float,
-    sd_channels: str,
+    sd_channels: tuple[str, ...],
     sd_width: float,
     divider_width: float,
     sd_margin: int,
@@ -119,6 +199,8 @@ def rasterize(
     workers: int,
     scheduler: str | None,
     resume: bool,
+    camera_cache: bool | None,
+    camera_decode: str,
 ) -> None:
     """Rasterize ego-centred SD tiles (OSM) and GT masks (HD map) of a split into a zarr v3 store.
 
@@ -135,9 +217,7 @@ def rasterize(
     """
     from tqdm import tqdm
 
-    from sdprep.frames import TileSpec
-    from sdprep.raster.job import RasterConfig
-    from sdprep.raster.job import rasterize as run
+    from sdprep.raster import rasterize as run
 
     tile = TileSpec(tile_range[0], tile_range[1], tile_range[2], tile_range[3], resolution)
     cfg = RasterConfig(
@@ -149,7 +229,7 @@ def rasterize(
         split=split,
         split_file=split_file,
         tile=tile,
-        sd_channels=tuple(c.strip() for c in sd_channels.split(",")),
+        sd_channels=sd_channels,
         sd_width_m=sd_width,
         divider_width_m=divider_width,
         sd_margin_px=sd_margin,
@@ -159,9 +239,10 @@ def rasterize(
         scheduler=scheduler,
         resume=resume,
         allow_missing_sd=allow_missing_sd,
+        camera_cache=camera_cache,
+        camera_decode=camera_decode,
     )
-    bar = tqdm(unit="sample", desc="rasterize", disable=not sys.stderr.isatty(), file=sys.stderr)
-    summary = run(cfg, progress=bar.update)
-    bar.close()
+    with tqdm(unit="sample", desc="rasterize", disable=not sys.stderr.isatty(), file=sys.stderr) as bar:
+        summary = run(cfg, progress=bar.update)
     for line in summary.lines():
         click.echo(line)

@@ -1,13 +1,34 @@
-"""``sdprep train`` and ``sdprep evaluate``: BLOS-BEV from stores, the paper's IoU tables."""
+"""``sdprep train`` and ``sdprep evaluate``: BLOS-BEV from stores, the paper's IoU tables.
+
+Model names, choices and defaults come from :mod:`sdprep.bev.config` (importable without torch) and
+the SD noise's bounds from :class:`sdprep.bev.noise.SdNoise`; nothing here keeps its own copy.
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+from typing import cast
 
 import click
 from sdprep_cli.options import handle_errors
 
-VARIANT_CHOICE = click.Choice(["lss", "sd_only", "add", "concat", "cross_attn"])
+from sdprep.bev.config import (
+    DEVICES,
+    FINAL_LR_FRACTION,
+    SCHEDULES,
+    VARIANTS,
+    ModelConfig,
+    TrainConfig,
+    Variant,
+)
+from sdprep.bev.noise import SdNoise
+from sdprep.frames.tile import DISTANCE_BANDS_M
+
+_NOISE = SdNoise()
+_NOISE_HELP = f"shift <= {_NOISE.max_shift_m:g} m, yaw <= {_NOISE.max_yaw_deg:g} deg"
+_BANDS = ", ".join(f"{lo:g}-{hi:g}" for lo, hi in DISTANCE_BANDS_M) + " m"
+_D = TrainConfig.default
 
 
 @click.command()
@@ -18,8 +39,8 @@ VARIANT_CHOICE = click.Choice(["lss", "sd_only", "add", "concat", "cross_attn"])
 @click.option(
     "--model",
     "variant",
-    type=VARIANT_CHOICE,
-    default="concat",
+    type=click.Choice(VARIANTS),
+    default=_D("variant"),
     show_default=True,
     help="lss (cameras only), sd_only, or a fusion: add, concat, cross_attn.",
 )
@@ -30,39 +51,43 @@ VARIANT_CHOICE = click.Choice(["lss", "sd_only", "add", "concat", "cross_attn"])
     required=True,
     help="Writes checkpoint.pt (each epoch) and log.jsonl.",
 )
-@click.option("--epochs", type=int, default=10, show_default=True)
-@click.option("--batch-size", type=int, default=4, show_default=True)
-@click.option("--lr", type=float, default=1e-3, show_default=True, help="Peak learning rate (AdamW).")
+@click.option("--epochs", type=int, default=_D("epochs"), show_default=True)
+@click.option("--batch-size", type=int, default=_D("batch_size"), show_default=True)
+@click.option("--lr", type=float, default=_D("lr"), show_default=True, help="Peak learning rate (AdamW).")
 @click.option(
     "--schedule",
-    type=click.Choice(["cosine", "constant"]),
-    default="cosine",
+    type=click.Choice(SCHEDULES),
+    default=_D("schedule"),
     show_default=True,
-    help="cosine: decay to 2 % of --lr over --epochs (or over --max-minutes, whichever ends first).",
+    help=f"cosine: decay to {100 * FINAL_LR_FRACTION:g} % of --lr over --epochs (or over --max-minutes, "
+    "whichever ends first).",
 )
 @click.option(
     "--device",
-    type=click.Choice(["cpu", "cuda"]),
-    default="cpu",
+    type=click.Choice(DEVICES),
+    default=_D("device"),
     show_default=True,
     help="cuda trains with mixed precision; under torchrun each rank takes its share of the shards.",
 )
-@click.option("--workers", type=int, default=2, show_default=True, help="DataLoader workers.")
+@click.option("--workers", type=int, default=_D("workers"), show_default=True, help="DataLoader workers.")
 @click.option(
     "--noise/--no-noise",
-    default=False,
+    default=_D("noise"),
     show_default=True,
-    help="SD-position augmentation (shift <= 10 m, yaw <= 10 deg, new draw each epoch).",
+    help=f"SD-position augmentation ({_NOISE_HELP}, new draw each epoch).",
 )
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--resume", is_flag=True, help="Continue from OUT/checkpoint.pt.")
-@click.option("--max-minutes", type=float, default=None, help="Stop after this much training time.")
+@click.option("--seed", type=int, default=_D("seed"), show_default=True)
+@click.option("--resume", is_flag=True, default=_D("resume"), help="Continue from OUT/checkpoint.pt.")
+@click.option(
+    "--max-minutes", type=float, default=_D("max_minutes"), help="Stop after this much training time."
+)
 @click.option(
     "--width",
     type=int,
-    default=64,
+    default=_D("width"),
     show_default=True,
-    help="Channels of the BEV and SD encoders (64: the paper's model; 16 trains ~10x faster on a CPU).",
+    help=f"Channels of the BEV and SD encoders ({ModelConfig.width}: the paper's model; 16 trains ~10x "
+    "faster on a CPU).",
 )
 @click.option(
     "--init-weights",
@@ -70,7 +95,7 @@ VARIANT_CHOICE = click.Choice(["lss", "sd_only", "add", "concat", "cross_attn"])
     multiple=True,
     help="Start from local weights (checkpoint.pt or a state dict): every tensor whose name and shape"
     " fit is copied; repeat to combine, e.g. an lss run's camera branch and an sd_only run's SD"
-    " branch. Nothing is downloaded.",
+    " branch. Nothing is downloaded; files are read as data only (a file holding code is refused).",
 )
 @handle_errors
 def train(
@@ -98,13 +123,13 @@ def train(
       sdprep train --store sdprep-demo/mini_train.zarr --val-store sdprep-demo/mini_val.zarr \\
         --model concat --width 16 --batch-size 8 --lr 2e-3 --max-minutes 5 --out runs/concat
     """
-    from sdprep.bev.train import TrainConfig
+    from sdprep.bev.train import CHECKPOINT_NAME, LOG_NAME
     from sdprep.bev.train import train as run
 
     cfg = TrainConfig(
         store=store,
         out=out_dir,
-        variant=variant,  # type: ignore[arg-type]
+        variant=cast(Variant, variant),
         val_store=val_store,
         epochs=epochs,
         batch_size=batch_size,
@@ -119,20 +144,25 @@ def train(
         width=width,
         init_weights=init_weights,
     )
-    import os
-
     run(cfg, log=click.echo)
     if int(os.environ.get("RANK", "0")) == 0:  # under torchrun only rank 0 writes
-        click.echo(f"wrote {out_dir / 'checkpoint.pt'} and {out_dir / 'log.jsonl'}")
+        click.echo(f"wrote {out_dir / CHECKPOINT_NAME} and {out_dir / LOG_NAME}")
 
 
-@click.command()
+@click.command(help=f"IoU per class and distance band ({_BANDS}) and the mean.")
 @click.option("--store", type=click.Path(path_type=Path), required=True, help="Store to evaluate on.")
-@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path), required=True)
 @click.option(
-    "--noise", is_flag=True, help="Fixed, seeded per-sample SD shifts (the paper's robustness test)."
+    "--checkpoint",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="checkpoint.pt of `sdprep train` (read as data only: a file holding code is refused).",
 )
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option(
+    "--noise",
+    is_flag=True,
+    help=f"Fixed, seeded per-sample SD shifts ({_NOISE_HELP}; the paper's robustness test).",
+)
+@click.option("--seed", type=int, default=_NOISE.seed, show_default=True, help="Seed of the SD noise.")
 @click.option(
     "--out",
     "out_file",
@@ -142,7 +172,7 @@ def train(
 )
 @handle_errors
 def evaluate(store: Path, checkpoint: Path, noise: bool, seed: int, out_file: Path | None) -> None:
-    """IoU per class and distance band (0-50, 50-100, 100-150, 150-200 m) and the mean."""
+    """IoU per class and distance band and the mean (the help text, with the bands, is set above)."""
     from sdprep.bev.metrics import format_table
     from sdprep.bev.train import evaluate as run
 

@@ -3,9 +3,63 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any, Final
 
 import click
-from sdprep_cli.options import handle_errors
+from sdprep_cli.options import F, default_of, handle_errors
+
+from sdprep.errors import ConfigError
+from sdprep.verify.checks import Thresholds, check_threshold
+
+# option -> (the Thresholds field it sets, help); the defaults are the fields' defaults.
+THRESHOLD_OPTIONS: Final[tuple[tuple[str, str, str], ...]] = (
+    (
+        "--max-shift",
+        "max_sd_shift_m",
+        "Fail above this consistent shift (m) of the SD roads against the GT road centres.",
+    ),
+    (
+        "--max-centre-offset",
+        "max_centre_offset_m",
+        "Fail above this median distance (m) of SD centrelines to the GT road centre.",
+    ),
+    (
+        "--max-centre-offset-p90",
+        "max_centre_offset_p90_m",
+        "Fail above this p90 distance (m): an offset across some roads (others run along it) shows here.",
+    ),
+    (
+        "--min-centre-covered",
+        "min_gt_centre_covered",
+        "Fail below this fraction of GT road-centre pixels within 3 m of an SD road.",
+    ),
+    ("--min-on-road", "min_sd_on_road", "Fail below this fraction of SD road pixels on GT road."),
+    ("--max-residual", "max_residual_m", "Fail above this alignment residual median (m), from the manifest."),
+    ("--max-empty", "max_empty_fraction", "Fail above this fraction of samples with an empty GT tile."),
+)
+
+
+def _valid_threshold(ctx: click.Context, param: click.Parameter, value: float) -> float:
+    try:
+        check_threshold(str(param.name), value)
+    except ConfigError as exc:
+        raise click.BadParameter(str(exc)) from None
+    return value
+
+
+def threshold_options(fn: F) -> F:
+    """One float option per :class:`Thresholds` field of :data:`THRESHOLD_OPTIONS`, in that order."""
+    for flag, name, help_text in reversed(THRESHOLD_OPTIONS):
+        fn = click.option(
+            flag,
+            name,
+            type=float,
+            default=default_of(Thresholds, name),
+            show_default=True,
+            callback=_valid_threshold,
+            help=help_text,
+        )(fn)
+    return fn
 
 
 @click.command()
@@ -25,75 +79,26 @@ from sdprep_cli.options import handle_errors
     show_default=True,
     help="Samples (seeded random) the metrics are computed on.",
 )
-@click.option(
-    "--max-centre-offset",
-    type=float,
-    default=1.5,
-    show_default=True,
-    help="Fail above this median distance (m) of SD centrelines to the GT road centre.",
-)
-@click.option(
-    "--max-centre-offset-p90",
-    type=float,
-    default=3.0,
-    show_default=True,
-    help="Fail above this p90 distance (m): an offset across some roads (others run along it) shows here.",
-)
-@click.option(
-    "--min-centre-covered",
-    type=float,
-    default=0.6,
-    show_default=True,
-    help="Fail below this fraction of GT road-centre pixels within 3 m of an SD road.",
-)
-@click.option(
-    "--min-on-road",
-    type=float,
-    default=0.6,
-    show_default=True,
-    help="Fail below this fraction of SD road pixels on GT road.",
-)
-@click.option(
-    "--max-residual",
-    type=float,
-    default=1.0,
-    show_default=True,
-    help="Fail above this alignment residual median (m), from the manifest.",
-)
-@click.option(
-    "--max-empty",
-    type=float,
-    default=0.2,
-    show_default=True,
-    help="Fail above this fraction of samples with an empty GT tile.",
-)
+@threshold_options
 @click.option("--no-figures", is_flag=True, help="Metrics and checks only.")
 @handle_errors
 def verify(
-    store: Path,
-    out_dir: Path,
-    samples: int,
-    metric_samples: int,
-    max_centre_offset: float,
-    max_centre_offset_p90: float,
-    min_centre_covered: float,
-    min_on_road: float,
-    max_residual: float,
-    max_empty: float,
-    no_figures: bool,
+    store: Path, out_dir: Path, samples: int, metric_samples: int, no_figures: bool, **thresholds: Any
 ) -> None:
     """Check a store: integrity, OSM-to-HD alignment per distance band, overlay PNGs.
 
     Exit status 0 when every check passes, 1 when one fails (each failing check is printed with its
     measured value and threshold), 2 when the store cannot be used.
     """
-    from sdprep.verify import Thresholds, verify_store
+    from sdprep.verify import verify_store
 
-    th = Thresholds(
-        max_centre_offset, max_centre_offset_p90, min_centre_covered, min_on_road, max_residual, max_empty
-    )
     report = verify_store(
-        store, out_dir, samples=samples, metric_samples=metric_samples, thresholds=th, draw=not no_figures
+        store,
+        out_dir,
+        samples=samples,
+        metric_samples=metric_samples,
+        thresholds=Thresholds(**thresholds),
+        draw=not no_figures,
     )
     for check in report.checks:
         click.echo(check.line())

@@ -50,18 +50,9 @@ def av2_world(tmp_path_factory: pytest.TempPathFactory) -> World:
 
 @pytest.fixture(scope="session")
 def boston_align(boston_world, tmp_path_factory) -> Path:
-    """``sdprep align --refine`` of the Boston world's OSM extract."""
-    from sdprep.align import AlignConfig, align_city
+    """The align folder of ``sdprep align --refine`` of the Boston world's PBF extract."""
+    from sdprep.pipeline import prepare_world
 
     out = tmp_path_factory.mktemp("boston_align")
-    align_city(
-        AlignConfig(
-            dataset="nuscenes",
-            city="boston",
-            dataroot=boston_world.dataroot,
-            osm=boston_world.osm_paths[1],
-            out=out,
-            refine=True,
-        )
-    )
-    return out
+    pbf = next(p for p in boston_world.osm_paths if p.name.endswith(".osm.pbf"))
+    return prepare_world(boston_world, out, (), osm=pbf).align_dir

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from sdprep.frames import NUSCENES_CITIES, nuscenes_city, projection_for
-from sdprep.frames.cities import AV2_CITY_CODES, av2_city
+from sdprep.frames.cities import AV2_CITY_CODES, NuScenesCity, av2_city
 from sdprep.frames.projection import wgs84_to_mercator_offset
 
 OUT = Path(__file__).with_name("frames_boston.png")
@@ -20,11 +20,19 @@ OUT = Path(__file__).with_name("frames_boston.png")
 
 def main() -> None:
     city = nuscenes_city("boston")
+    fig, (ax, ax_k, ax_err) = plt.subplots(1, 3, figsize=(17, 5.6), gridspec_kw={"width_ratios": [1.5, 1, 1]})
+    draw_map_frame_in_mercator(ax, city)
+    draw_k_by_latitude(ax_k)
+    draw_paper_k_error(ax_err, city)
+    fig.tight_layout()
+    fig.savefig(OUT, dpi=110)
+    print(OUT)
+
+
+def draw_map_frame_in_mercator(ax: plt.Axes, city: NuScenesCity) -> None:
+    """Left: the map frame's 500 m grid, drawn where it lies in EPSG:3857 metres (relative to the origin)."""
     proj = projection_for(city, "mercator")
     w, h = city.extent_m
-    fig, (ax, ax_k, ax_err) = plt.subplots(1, 3, figsize=(17, 5.6), gridspec_kw={"width_ratios": [1.5, 1, 1]})
-
-    # Left: the map frame's 500 m grid, drawn where it lies in EPSG:3857 metres (relative to the origin).
     for x in np.arange(0, w + 1, 500):
         lat, lon = proj.map_to_wgs84(np.column_stack([np.full(2, x), [0, h]]))
         m = wgs84_to_mercator_offset(lat, lon, city.origin_lat, city.origin_lon)
@@ -65,7 +73,9 @@ def main() -> None:
     ax.legend(loc="lower right", fontsize=8, framealpha=0.95)
     ax.grid(alpha=0.2)
 
-    # Middle: k = 1/cos(lat) and the cities.
+
+def draw_k_by_latitude(ax_k: plt.Axes) -> None:
+    """Middle: k = 1/cos(lat) and the cities."""
     lat = np.linspace(0, 60, 200)
     ax_k.plot(lat, 1 / np.cos(np.radians(lat)), color="k", lw=1)
     for c in NUSCENES_CITIES:
@@ -89,7 +99,10 @@ def main() -> None:
     ax_k.set_title("EPSG:3857 stretch; nuScenes (blue), av2 (orange, UTM: no k)")
     ax_k.grid(alpha=0.3)
 
-    # Right: what the paper's rounded constant costs in Boston, by distance from the origin.
+
+def draw_paper_k_error(ax_err: plt.Axes, city: NuScenesCity) -> None:
+    """Right: what the paper's rounded constant costs in Boston, by distance from the origin."""
+    w, h = city.extent_m
     d = np.linspace(0, math.hypot(w, h), 100)
     ax_err.plot(d, d * (city.mercator_scale / city.paper_scale - 1), color="tab:green")
     far = math.hypot(w, h)
@@ -103,9 +116,6 @@ def main() -> None:
     ax_err.set_ylabel("position error [m]")
     ax_err.set_title("'paper' (k = 1.35) vs 'mercator' (k = 1.35282), Boston")
     ax_err.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(OUT, dpi=110)
-    print(OUT)
 
 
 if __name__ == "__main__":

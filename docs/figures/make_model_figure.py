@@ -18,6 +18,7 @@ import torch
 
 from sdprep.bev.dataset import StoreDataset
 from sdprep.bev.train import load_checkpoint
+from sdprep.store import open_store
 
 COLOURS = {  # BGR per GT class, painted in this order
     "road_segment": (90, 90, 90),
@@ -64,12 +65,13 @@ def main() -> None:
     store = args.workdir / "mini_val.zarr"
     plain = StoreDataset(store, cameras=True)
     item = plain[args.sample]
-    names = list(plain.manifest["gt_channels"])
+    manifest = open_store(store).manifest
+    names = list(manifest.gt_channels)
     sd = item["sd"].numpy().max(axis=0)
     sd_img = np.full((*sd.shape, 3), 25, np.uint8)
     sd_img[sd > 0] = (80, 200, 80)
     rows = [
-        panel(sd_img[::-1], f"SD input (OSM, {len(plain.manifest['sd_channels'])} class channels merged)"),
+        panel(sd_img[::-1], f"SD input (OSM, {len(manifest.sd_channels)} class channels merged)"),
         panel(paint(item["gt"].numpy(), names), "GT: road_segment, lane, lane_divider (white), road_divider"),
     ]
     batch = {k: v[None] for k, v in item.items()}

@@ -11,80 +11,61 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from sdprep.align import AlignConfig, align_city
-from sdprep.frames import TileSpec
-from sdprep.raster.job import RasterConfig, rasterize
+from sdprep.pipeline import build_and_prepare
 from sdprep.store import open_store
-from sdprep.synthetic import Misalignment, WorldConfig, build_world
+from sdprep.synthetic import Misalignment, World, WorldConfig
 from sdprep.verify.figures import paint  # the colours of sdprep verify's overlays
 
 OUT = Path(__file__).with_name("tiles.png")
+# 4 scenes x 8 keyframes, small cameras; OSM off by 5 / 2 m and 0.3 deg (align --refine undoes it)
+WORLD = WorldConfig(
+    seed=4, n_scenes=4, keyframes_per_scene=8, image_width_px=64, misalignment=Misalignment(5.0, 2.0, 0.3)
+)
 
 
 def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        world, prepared = build_and_prepare(WORLD, Path(tmp), ["mini_train"])
+        fig = draw_tiles(world, prepared.stores["mini_train"], picks=(2, 9, 20))
+    fig.savefig(OUT, dpi=100)
+    print(OUT)
+
+
+def draw_tiles(world: World, store: Path, picks: tuple[int, ...]) -> plt.Figure:
+    """One row per picked sample: the store's GT + SD tile, and the devkit's GT of the same patch."""
     from nuscenes.map_expansion.map_api import NuScenesMap
 
-    with tempfile.TemporaryDirectory() as tmp:
-        world = build_world(
-            WorldConfig(
-                seed=4,
-                n_scenes=4,
-                keyframes_per_scene=8,
-                image_width_px=64,
-                misalignment=Misalignment(5.0, 2.0, 0.3),
+    root, manifest = open_store(store)
+    names = list(manifest.gt_channels)
+    nmap = NuScenesMap(dataroot=str(world.dataroot), map_name=world.city)
+    tile = manifest.tile
+    fig, axes = plt.subplots(len(picks), 2, figsize=(16, 2.4 * len(picks)))
+    for row, i in enumerate(picks):
+        patch, angle = tile.devkit_patch(np.asarray(root["pose"][i]))
+        dev = nmap.get_map_mask(patch, angle, names, canvas_size=tile.shape)
+        panels = (
+            (
+                paint(root["gt"][i], root["sd"][i][0] > 0, names),
+                f"sdprep store: sample {i} GT + SD road (red)",
             ),
-            Path(tmp) / "w",
+            (
+                paint(dev, np.zeros(dev.shape[1:], bool), names),
+                "devkit get_map_mask, same patch (centre moved half a pixel)",
+            ),
         )
-        align_city(
-            AlignConfig(
-                dataset="nuscenes",
-                city="boston",
-                dataroot=world.dataroot,
-                osm=world.osm_paths[-1],
-                out=Path(tmp) / "a",
-                refine=True,
-            )
-        )
-        store = Path(tmp) / "s.zarr"
-        rasterize(
-            RasterConfig(dataset="nuscenes", dataroot=world.dataroot, align_dir=Path(tmp) / "a", store=store)
-        )
-        root = open_store(store)
-        names = root.attrs["sdprep"]["gt_channels"]
-        nmap = NuScenesMap(dataroot=str(world.dataroot), map_name="boston-seaport")
-        tile = TileSpec()
-        picks = [2, 9, 20]
-        fig, axes = plt.subplots(len(picks), 2, figsize=(16, 2.4 * len(picks)))
-        for row, i in enumerate(picks):
-            pose = np.asarray(root["pose"][i])
-            patch, angle = tile.devkit_patch(pose)
-            dev = nmap.get_map_mask(patch, angle, names, canvas_size=tile.shape)
-            for col, (img, title) in enumerate(
-                (
-                    (
-                        paint(root["gt"][i], root["sd"][i][0] > 0, names),
-                        f"sdprep store: sample {i} GT + SD road (red)",
-                    ),
-                    (
-                        paint(dev, np.zeros(dev.shape[1:], bool), names),
-                        "devkit get_map_mask, same patch (centre moved half a pixel)",
-                    ),
-                )
-            ):
-                ax = axes[row, col]
-                ax.imshow(img, extent=(-200, 200, -48, 48), interpolation="nearest")
-                ax.plot(0, 0, marker=">", color="lime", ms=9)
-                ax.set_title(title, fontsize=9)
-                ax.set_xticks(range(-200, 201, 50))
-                ax.tick_params(labelsize=7)
-        fig.suptitle(
-            "ego-centred tiles, 400 m x 96 m at 1 m/px; forward to the right, left up (rows flipped for "
-            "display); grey road_segment (junctions), blue lane, white lane_divider, yellow road_divider",
-            fontsize=10,
-        )
-        fig.tight_layout()
-        fig.savefig(OUT, dpi=100)
-    print(OUT)
+        for ax, (img, title) in zip(axes[row], panels, strict=True):
+            ax.imshow(img, extent=(-200, 200, -48, 48), interpolation="nearest")
+            ax.plot(0, 0, marker=">", color="lime", ms=9)
+            ax.set_title(title, fontsize=9)
+            ax.set_xticks(range(-200, 201, 50))
+            ax.tick_params(labelsize=7)
+    fig.suptitle(
+        "ego-centred tiles, 400 m x 96 m at 1 m/px; forward to the right, left up (rows flipped for "
+        "display); grey road_segment (junctions), blue lane, white lane_divider, yellow road_divider",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    return fig
 
 
 if __name__ == "__main__":

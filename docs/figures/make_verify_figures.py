@@ -1,4 +1,8 @@
-"""Makes docs/figures/verify_sample.png and verify_overview.png with `sdprep verify` on a generated store."""
+"""Makes docs/figures/verify_sample.png, verify_overview.png and verify_contact_sheet.png (`sdprep verify`).
+
+The store: a generated Boston world whose OSM extract carries an injected 8 m / 0.4 deg error, aligned
+with --refine and rasterized (sdprep.pipeline.prepare_world).
+"""
 
 from __future__ import annotations
 
@@ -6,8 +10,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from sdprep.align import AlignConfig, align_city
-from sdprep.raster.job import RasterConfig, rasterize
+from sdprep.pipeline import prepare_world
 from sdprep.synthetic import Misalignment, WorldConfig, build_world
 from sdprep.verify import verify_store
 
@@ -27,25 +30,13 @@ def main() -> None:
             ),
             t / "w",
         )
-        align_city(
-            AlignConfig(
-                dataset="nuscenes",
-                city="boston",
-                dataroot=world.dataroot,
-                osm=world.osm_paths[-1],
-                out=t / "a",
-                refine=True,
-            )
-        )
-        rasterize(
-            RasterConfig(dataset="nuscenes", dataroot=world.dataroot, align_dir=t / "a", store=t / "s.zarr")
-        )
-        report = verify_store(t / "s.zarr", t / "v", samples=4)
+        store = prepare_world(world, t / "p", ["mini_train"]).stores["mini_train"]
+        report = verify_store(store, t / "v", samples=4)
         sample = next(p for p in report.figures if p.parent.name == "samples")
         shutil.copy(sample, HERE / "verify_sample.png")
         shutil.copy(t / "v" / "overview_boston-seaport.png", HERE / "verify_overview.png")
         shutil.copy(t / "v" / "contact_sheet.png", HERE / "verify_contact_sheet.png")
-    print(HERE / "verify_sample.png", HERE / "verify_overview.png")
+    print(HERE / "verify_sample.png", HERE / "verify_overview.png", HERE / "verify_contact_sheet.png")
 
 
 if __name__ == "__main__":

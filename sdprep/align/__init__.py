@@ -1,5 +1,10 @@
-"""Alignment of OSM road skeletons to a dataset's map frame, with measured residuals (SPEC 2, 5)."""
+"""Alignment of OSM road skeletons to a dataset's map frame, with measured residuals.
 
+The city-wide similarity and the local correction on top of it: docs/contract.md sections 2 and 5,
+docs/align.md.
+"""
+
+from sdprep.align.local import GridField, LocalConfig
 from sdprep.align.pipeline import AlignConfig, AlignResult, align_city
 from sdprep.align.register import Bounds, Residual
 from sdprep.align.skeleton import Skeleton, read_skeleton
@@ -9,6 +14,8 @@ __all__ = [
     "AlignConfig",
     "AlignResult",
     "Bounds",
+    "GridField",
+    "LocalConfig",
     "Residual",
     "Similarity",
     "Skeleton",

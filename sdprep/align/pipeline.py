@@ -1,7 +1,11 @@
 """``sdprep align``: import an OSM extract, place it in a city's map frame, refine, measure, write.
 
+With ``refine`` the city-wide similarity is fitted (:mod:`sdprep.align.register`) and, with
+``correction="local"`` (the default), a smooth displacement field on top of it (:mod:`sdprep.align.local`).
+
 Outputs, under the align folder ``OUT``:
-- ``OUT/skeleton/<city>.parquet``: the aligned road skeleton (:mod:`sdprep.align.skeleton`);
+- ``OUT/skeleton/<city>.parquet``: the aligned road skeleton (:mod:`sdprep.align.skeleton`), every
+  applied correction included;
 - ``OUT/alignment/<city>.json``: the alignment record (schema ``schemas/alignment.schema.json``),
   written last, so that its presence means the city is complete.
 """
@@ -12,38 +16,52 @@ import datetime as dt
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 
 from sdprep import __version__
+from sdprep.align.local import CORRECTIONS, Correction, GridField, LocalConfig, LocalFit, fit_local, skipped
 from sdprep.align.register import (
     IDENTITY,
     Bounds,
     Residual,
+    Samples,
     coarse_search,
+    measure,
     refine,
     residual,
     sample_lines,
 )
 from sdprep.align.skeleton import write_skeleton
-from sdprep.align.surface import CentreField, RoadSurface, av2_surface, nuscenes_surface
+from sdprep.align.surface import CentreField, RoadSurface
 from sdprep.atomic import write_json_atomic
+from sdprep.datasets import get_adapter
 from sdprep.errors import AlignmentError, ConfigError
-from sdprep.frames.cities import Av2City, City, NuScenesCity, get_city
+from sdprep.frames.cities import City
 from sdprep.frames.projection import METHODS, CityProjection, Method, projection_for
 from sdprep.frames.similarity import Similarity
-from sdprep.osm.reader import ImportStats, read_road_ways, sha256_of
-from sdprep.schema import validate
+from sdprep.osm.reader import ImportStats, RoadWays, read_road_ways, sha256_of
+from sdprep.records import (
+    AlignmentRecord,
+    Coverage,
+    ImportCounts,
+    LocalCorrection,
+    RefineState,
+    ResidualStats,
+)
 
 MIN_POINTS_ON_MAP = 30
 
 
 @dataclass(frozen=True)
 class AlignConfig:
-    """One ``sdprep align`` run. ``margin_m``: how far beyond the map OSM ways are kept."""
+    """One ``sdprep align`` run. ``margin_m``: how far beyond the map OSM ways are kept.
+
+    ``correction`` says what ``refine`` fits: ``similarity`` (one per city) or ``local`` (that, then a
+    smooth field on top, configured by ``local``).
+    """
 
     dataset: str
     city: str
@@ -55,20 +73,28 @@ class AlignConfig:
     bounds: Bounds = field(default_factory=Bounds)
     margin_m: float = 300.0
     spacing_m: float = 2.0
-    warn_residual_m: float = 1.0
+    # 1.5 x the worst residual median of a real city after --refine (av2 PIT: 0.85 m; MIA 0.28 m), so an
+    # aligned real city stays quiet and one left as projected (PIT: 1.34 m) is told to --refine
+    warn_residual_m: float = 1.25
+    correction: Correction = "local"
+    local: LocalConfig = field(default_factory=LocalConfig)
 
     def __post_init__(self) -> None:
+        if self.correction not in CORRECTIONS:
+            raise ConfigError(f"unknown correction {self.correction!r}; known: {', '.join(CORRECTIONS)}")
         if self.method not in METHODS:
             raise ConfigError(f"unknown method {self.method!r}; known: {', '.join(METHODS)}")
-        if self.margin_m < 0 or self.spacing_m <= 0:
-            raise ConfigError("margin_m must be >= 0 and spacing_m > 0")
+        if not self.margin_m >= 0:
+            raise ConfigError(f"margin_m must be >= 0, got {self.margin_m!r}")
+        if not self.spacing_m > 0:
+            raise ConfigError(f"spacing_m must be > 0, got {self.spacing_m!r}")
 
 
 @dataclass
 class AlignResult:
     """The record written and where the outputs are."""
 
-    record: dict[str, Any]
+    record: AlignmentRecord
     record_path: Path
     skeleton_path: Path
     stats: ImportStats
@@ -76,37 +102,59 @@ class AlignResult:
     def summary_lines(self) -> list[str]:
         """The one-screen summary ``sdprep align`` prints."""
         r = self.record
-        ref = r["refinement"]
+        ref = r.refinement
         lines = [
-            f"city {r['city']} ({r['dataset']}), method {r['method']}, k = {r['scale']:.5f}",
-            f"OSM {Path(r['osm']['file']).name} (sha256 {r['osm']['sha256'][:12]}...)",
+            f"city {r.city} ({r.dataset}), method {r.method}, k = {r.projection_k:.5f}",
+            f"OSM {Path(r.osm_file).name} (sha256 {r.osm_sha256[:12]}...)",
         ]
         lines += self.stats.summary_lines()
-        state = r["refine"]
-        if state["requested"]:
-            verdict = "accepted" if state["accepted"] else "REJECTED"
-            lines.append(f"refinement {verdict}: {state['reason']}")
+        if r.refine.requested:
+            verdict = "accepted" if r.refine.accepted else "REJECTED"
+            lines.append(f"refinement {verdict}: {r.refine.reason}")
         lines.append(
-            f"refinement dx {ref['dx_m']:+.3f} m, dy {ref['dy_m']:+.3f} m, yaw {ref['yaw_deg']:+.4f} deg, "
-            f"scale {ref['scale']:.6f}"
+            f"refinement dx {ref.dx_m:+.3f} m, dy {ref.dy_m:+.3f} m, yaw {ref.yaw_deg:+.4f} deg, "
+            f"scale {ref.scale:.6f}"
         )
-        for key, label in (("residual_before_m", "before"), ("residual_after_m", "after ")):
-            res = r[key]
-            med = "n/a" if res["median"] is None else f"{res['median']:.3f} m"
-            p90 = "n/a" if res["p90"] is None else f"{res['p90']:.3f} m"
-            lines.append(f"residual {label}: median {med}, p90 {p90}, n {res['n']}")
-        lines += [f"WARNING: {w}" for w in r["warnings"]]
+        if r.local is not None:
+            lines += _local_lines(r.local)
+        for res, label in ((r.residual_before_m, "before"), (r.residual_after_m, "after ")):
+            lines.append(f"residual {label}: {_fmt_res(res)}")
+        if r.coverage is not None:
+            c = r.coverage
+            lines.append(
+                f"OSM road points {c.osm_points}: {c.on_hd_map} on the HD map, {c.outside_hd_map} outside it "
+                "(not measured)"
+            )
+        lines += [f"WARNING: {w}" for w in r.warnings]
         lines.append(f"wrote {self.skeleton_path} and {self.record_path}")
         return lines
 
 
-def region_of(city: City, surface: RoadSurface, margin_m: float) -> tuple[float, float, float, float]:
-    """The map-frame box whose OSM ways are kept: the nuScenes canvas (av2: the HD map) plus a margin."""
-    if isinstance(city, NuScenesCity):
-        x0, y0, x1, y1 = 0.0, 0.0, city.extent_m[0], city.extent_m[1]
-    else:
-        x0, y0, x1, y1 = surface.bounds
-    return x0 - margin_m, y0 - margin_m, x1 + margin_m, y1 + margin_m
+def _fmt_res(res: ResidualStats) -> str:
+    med = "n/a" if res.median is None else f"{res.median:.3f} m"
+    p90 = "n/a" if res.p90 is None else f"{res.p90:.3f} m"
+    return f"median {med}, p90 {p90}, n {res.n}"
+
+
+def _fmt_m(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.3f} m"
+
+
+def _local_lines(loc: LocalCorrection) -> list[str]:
+    """The summary's lines on the local correction."""
+    verdict = "applied" if loc.accepted else "NOT applied"
+    lines = [f"local correction ({loc.model}) {verdict}: {loc.reason}"]
+    if loc.grid.nx == 0:
+        return lines
+    g = loc.grid
+    lines += [
+        f"local field: cell {g.cell_m:.0f} m, smoothness {loc.smoothness:g}, {g.nx} x {g.ny} control points; "
+        f"shift max {loc.max_shift_m:.2f} m, median {loc.median_shift_m:.2f} m",
+        f"local residual median {_fmt_m(loc.residual_before_m.median)} (city-wide) -> "
+        f"{_fmt_m(loc.residual_after_m.median)} (local, fitted); held-out "
+        f"{_fmt_m(loc.held_out_city_wide_m.median)} -> {_fmt_m(loc.held_out_local_m.median)}",
+    ]
+    return lines
 
 
 def lonlat_box(
@@ -138,29 +186,34 @@ def _fmt_box(box: tuple[float, float, float, float]) -> str:
     return f"lat {box[1]:.4f}..{box[3]:.4f}, lon {box[0]:.4f}..{box[2]:.4f}"
 
 
-def _residual_dict(res: Residual) -> dict[str, Any]:
+def _residual_stats(res: Residual) -> ResidualStats:
     if res.n == 0 or not math.isfinite(res.median):
-        return {"median": None, "p90": None, "n": 0}
-    return res.to_dict()
+        return ResidualStats(None, None, 0)
+    return ResidualStats(res.median, res.p90, res.n)
 
 
-def load_surface(city: City, dataroot: Path) -> RoadSurface:
-    """The HD road surface of ``city`` from ``dataroot``, through the dataset's own API."""
-    if isinstance(city, NuScenesCity):
-        return nuscenes_surface(dataroot, city.name)
-    return av2_surface(dataroot, city.name)
+@dataclass(frozen=True)
+class _Placed:
+    """OSM road ways of a city in its map frame, and the HD surface they are measured against."""
+
+    city: City
+    method: str
+    projection: CityProjection
+    surface: RoadSurface
+    ways: RoadWays
+    stats: ImportStats
+    geometry: NDArray[np.object_]
+    field: CentreField
 
 
-def align_city(cfg: AlignConfig) -> AlignResult:
-    """Run the whole align stage for one city (see the module docstring for the outputs)."""
-    city = get_city(cfg.dataset, cfg.city)
-    if isinstance(city, Av2City) and cfg.method != "mercator":
-        raise ConfigError("av2 cities use UTM (av2.geometry.utm); --method applies to nuScenes only")
-    method = "utm" if isinstance(city, Av2City) else cfg.method
+def _place(cfg: AlignConfig) -> _Placed:
+    """Import the OSM ways of the city's box, project them and build the centre field of the overlap."""
+    adapter = get_adapter(cfg.dataset)
+    city = adapter.city(cfg.city)
+    method = adapter.projection_method(cfg.method)
     projection = projection_for(city, cfg.method)
-    surface = load_surface(city, cfg.dataroot)
-    region = region_of(city, surface, cfg.margin_m)
-    bbox = lonlat_box(projection, region)
+    surface = adapter.road_surface(cfg.dataroot, city.name)
+    bbox = lonlat_box(projection, adapter.map_box(city, surface, cfg.margin_m))
     ways, stats = read_road_ways(cfg.osm, bbox)
     if stats.kept == 0:
         covers = (
@@ -170,7 +223,7 @@ def align_city(cfg: AlignConfig) -> AlignResult:
         )
         raise AlignmentError(
             f"OSM extract {Path(cfg.osm).name} has {covers} but {city.name} needs {_fmt_box(bbox)}: "
-            f"export an extract of that bbox (sdprep osm-bbox --dataset {city.dataset} --city {city.name})"
+            f"export an extract of that bbox (sdprep osm-bbox --dataset {cfg.dataset} --city {city.name})"
         )
     geometry = to_map_frame(ways.geometry, projection)
     osm_bounds = shapely.total_bounds(geometry)
@@ -186,60 +239,99 @@ def align_city(cfg: AlignConfig) -> AlignResult:
             f"the OSM roads ({_fmt_box(stats.roads_lonlat_bbox or bbox)}) and the HD map of {city.name} "
             f"({surface.source}) do not overlap: check --city and the extract"
         )
-    field_ = CentreField(surface, window)
-    samples = sample_lines(geometry, cfg.spacing_m)
-    before, _, _ = residual(field_, samples)
-    state: dict[str, Any] = {"requested": cfg.refine, "accepted": False, "reason": "", "estimate": None}
+    return _Placed(city, method, projection, surface, ways, stats, geometry, CentreField(surface, window))
+
+
+def align_city(cfg: AlignConfig) -> AlignResult:
+    """Run the whole align stage for one city (see the module docstring for the outputs)."""
+    placed = _place(cfg)
+    city = placed.city
+    samples = sample_lines(placed.geometry, cfg.spacing_m)
+    before, _, _ = residual(placed.field, samples)
+    state = RefineState(cfg.refine, False, "")
     correction = IDENTITY
     if cfg.refine:
-        correction, state = _refine(field_, samples, before, cfg.bounds)
-    after, _, _ = residual(field_, samples, correction)
-    warnings = _warnings(cfg, before, after, len(samples.points), cfg.refine)
-
+        correction, state = _refine(placed.field, samples, before, cfg.bounds)
+    local = _local(cfg, placed.field, samples, correction, state) if cfg.refine else None
+    grid = None if local is None else local.field
+    after, coverage = _measure(placed.field, samples, correction, grid)
     skeleton_rel = Path("skeleton") / f"{city.name}.parquet"
     meta = {
         "city": city.name,
-        "dataset": city.dataset,
-        "frame": f"{city.dataset} map frame of {city.name}, metres",
-        "method": method,
+        "dataset": cfg.dataset,
+        "frame": f"{cfg.dataset} map frame of {city.name}, metres",
+        "method": placed.method,
         "refinement": correction.to_dict(),
         "sdprep_version": __version__,
     }
-    write_skeleton(cfg.out / skeleton_rel, ways, correction.apply_to_geometry(geometry), meta)
-    record = {
-        "schema_version": 1,
-        "sdprep_version": __version__,
-        "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-        "city": city.name,
-        "dataset": city.dataset,
-        "method": method,
-        "origin_lat": city.origin_lat,
-        "origin_lon": city.origin_lon,
-        "scale": float(projection.scale),
-        "refinement": correction.to_dict(),
-        "refine": state,
-        "residual_before_m": _residual_dict(before),
-        "residual_after_m": _residual_dict(after),
-        "osm": {"file": str(Path(cfg.osm).resolve()), "sha256": sha256_of(Path(cfg.osm))},
-        "hd_map": surface.source,
-        "skeleton": str(skeleton_rel),
-        "import": {
-            "ways_read": stats.ways_read,
-            "ways_kept": stats.kept,
-            "dropped": dict(stats.dropped),
-            "kept_with_missing_nodes": stats.kept_with_missing_nodes,
-        },
-        "warnings": warnings,
-    }
-    validate("alignment", record, source="alignment record")
+    geometry = correction.apply_to_geometry(placed.geometry)
+    if local is not None:
+        meta["local"] = {"model": local.record.model, "accepted": local.record.accepted}
+        if grid is not None:
+            geometry = grid.apply_to_geometry(geometry, cfg.local.max_segment_m)
+    write_skeleton(cfg.out / skeleton_rel, placed.ways, geometry, meta)
+    record = AlignmentRecord(
+        city=city.name,
+        dataset=cfg.dataset,
+        method=placed.method,
+        origin_lat=city.origin_lat,
+        origin_lon=city.origin_lon,
+        projection_k=float(placed.projection.scale),
+        refinement=correction,
+        refine=state,
+        residual_before_m=_residual_stats(before),
+        residual_after_m=_residual_stats(after),
+        osm_file=str(Path(cfg.osm).resolve()),
+        osm_sha256=sha256_of(Path(cfg.osm)),
+        hd_map=placed.surface.source,
+        skeleton=str(skeleton_rel),
+        import_counts=_import_counts(placed.stats),
+        warnings=tuple(_warnings(cfg, after, coverage, cfg.refine)),
+        created=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        sdprep_version=__version__,
+        coverage=coverage,
+        local=None if local is None else local.record,
+    )
     record_path = cfg.out / "alignment" / f"{city.name}.json"
-    write_json_atomic(record_path, record)
-    return AlignResult(record, record_path, cfg.out / skeleton_rel, stats)
+    write_json_atomic(record_path, record.to_dict())  # validated by to_dict
+    return AlignResult(record, record_path, cfg.out / skeleton_rel, placed.stats)
+
+
+def _import_counts(stats: ImportStats) -> ImportCounts:
+    return ImportCounts(stats.ways_read, stats.kept, dict(stats.dropped), stats.kept_with_missing_nodes)
+
+
+def _local(
+    cfg: AlignConfig, field_: CentreField, samples: Samples, correction: Similarity, state: RefineState
+) -> LocalFit | None:
+    """The local correction on top of the city-wide one (None: not asked for).
+
+    A city-wide fit rejected for leaving the bounds means OSM and the HD map disagree grossly: no
+    field then. One rejected for not improving the residual leaves OSM as projected, which the field
+    starts from.
+    """
+    if cfg.correction != "local":
+        return None
+    if state.estimate is not None and cfg.bounds.violation(state.estimate) is not None:
+        return skipped("the city-wide refinement left the bounds, so no local field is fitted", cfg.local)
+    return fit_local(field_, samples, correction, cfg.local)
+
+
+def _measure(
+    field_: CentreField, samples: Samples, correction: Similarity, grid: GridField | None
+) -> tuple[Residual, Coverage]:
+    """Residual of the OSM points with every applied correction, and how many lie on the HD map."""
+    points = correction.apply(samples.points)
+    if grid is not None:
+        points = grid.apply(points)
+    res, sec = measure(field_, points, correction.rotate(samples.normals))
+    on = int(sec.reached.sum())
+    return res, Coverage(len(points), on, len(points) - on)
 
 
 def _refine(
-    field_: CentreField, samples: Any, before: Residual, bounds: Bounds
-) -> tuple[Similarity, dict[str, Any]]:
+    field_: CentreField, samples: Samples, before: Residual, bounds: Bounds
+) -> tuple[Similarity, RefineState]:
     start = coarse_search(field_, samples, bounds)
     start_res, _, _ = residual(field_, samples, start)
     if max(before.n, start_res.n) < MIN_POINTS_ON_MAP:
@@ -250,28 +342,21 @@ def _refine(
         )
     estimate = refine(field_, samples, start)
     est_res, _, _ = residual(field_, samples, estimate)
-    state: dict[str, Any] = {
-        "requested": True,
-        "accepted": False,
-        "reason": "",
-        "estimate": estimate.to_dict(),
-    }
     violation = bounds.violation(estimate)
     if violation is not None:
-        state["reason"] = f"fit outside the bounds ({violation}); OSM left as the projection placed it"
-        return IDENTITY, state
+        reason = f"fit outside the bounds ({violation}); OSM left as the projection placed it"
+        return IDENTITY, RefineState(True, False, reason, estimate)
     if before.n and not est_res.median < before.median:
-        state["reason"] = (
+        reason = (
             f"fit does not improve the residual (median {est_res.median:.3f} m vs "
             f"{before.median:.3f} m); OSM left as the projection placed it"
         )
-        return IDENTITY, state
-    state["accepted"] = True
-    state["reason"] = f"within bounds, median residual {before.median:.3f} m -> {est_res.median:.3f} m"
-    return estimate, state
+        return IDENTITY, RefineState(True, False, reason, estimate)
+    reason = f"within bounds, median residual {before.median:.3f} m -> {est_res.median:.3f} m"
+    return estimate, RefineState(True, True, reason, estimate)
 
 
-def _warnings(cfg: AlignConfig, before: Residual, after: Residual, n_points: int, refined: bool) -> list[str]:
+def _warnings(cfg: AlignConfig, after: Residual, coverage: Coverage, refined: bool) -> list[str]:
     out = []
     if after.n and after.median > cfg.warn_residual_m:
         hint = "" if refined else "; try --refine"
@@ -279,6 +364,11 @@ def _warnings(cfg: AlignConfig, before: Residual, after: Residual, n_points: int
             f"residual median {after.median:.2f} m exceeds {cfg.warn_residual_m} m: OSM does not sit on the "
             f"HD roads' centres{hint}"
         )
-    if n_points and after.n < 0.2 * n_points:
-        out.append(f"only {after.n} of {n_points} OSM road points lie on the HD map's roads")
+    # OSM points outside the HD map are expected (real extracts are larger than the map): only the
+    # points on it count
+    if coverage.on_hd_map and after.n < 0.2 * coverage.on_hd_map:
+        out.append(
+            f"only {after.n} of the {coverage.on_hd_map} OSM road points on the HD map lie on the HD map's "
+            "roads (measurable cross-sections)"
+        )
     return out

@@ -1,6 +1,6 @@
 """Registration of OSM centrelines to the HD road surface: residuals, coarse search, robust refinement.
 
-The correction is a similarity about the map frame's origin (SPEC section 5):
+The correction is a similarity about the map frame's origin (docs/contract.md section 5):
 p' = scale * R(yaw) * p + (dx_m, dy_m). Its objective is the offset of each OSM point from the
 centre of the road surface across it (``CentreField.cross_sections``): zero at the true alignment
 on roads of any width, robust to OSM roads the HD map lacks (no section: ignored) and to HD roads
@@ -10,6 +10,7 @@ finds the basin; Gauss-Newton on the point-to-centre offsets with Huber weights 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -17,7 +18,8 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from sdprep.align.surface import CentreField
+from sdprep.align.surface import CentreField, CrossSections
+from sdprep.frames.poses import rotation_2d
 from sdprep.frames.similarity import Similarity
 
 F64 = NDArray[np.float64]
@@ -41,10 +43,20 @@ class Residual:
 
 @dataclass(frozen=True)
 class Samples:
-    """Points along the OSM centrelines (N, 2) with unit normals (N, 2), map frame."""
+    """Points along the OSM centrelines (N, 2) with unit normals (N, 2), map frame.
+
+    ``part`` (N,): which line part (of the geometries' parts, in order) each point lies on;
+    ``along_m`` (N,): its distance along that part. The local correction holds out pieces of parts.
+    """
 
     points: F64
     normals: F64
+    part: NDArray[np.int64] = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    along_m: F64 = dataclasses.field(default_factory=lambda: np.zeros(0))
+
+    def subset(self, mask: NDArray[np.bool_]) -> Samples:
+        """The samples where ``mask`` (N,) is True."""
+        return Samples(self.points[mask], self.normals[mask], self.part[mask], self.along_m[mask])
 
 
 def sample_lines(geometry: NDArray[np.object_], spacing_m: float = 2.0) -> Samples:
@@ -52,7 +64,7 @@ def sample_lines(geometry: NDArray[np.object_], spacing_m: float = 2.0) -> Sampl
     parts = shapely.get_parts(np.asarray(geometry, dtype=object))
     parts = parts[shapely.length(parts) > spacing_m]
     if len(parts) == 0:
-        return Samples(np.zeros((0, 2)), np.zeros((0, 2)))
+        return Samples(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, np.int64), np.zeros(0))
     lengths = shapely.length(parts)
     counts = np.maximum(1, np.floor(lengths / spacing_m).astype(int))
     owner = np.repeat(np.arange(len(parts)), counts)
@@ -67,24 +79,37 @@ def sample_lines(geometry: NDArray[np.object_], spacing_m: float = 2.0) -> Sampl
     norm = np.linalg.norm(tangent, axis=1, keepdims=True)
     keep = norm[:, 0] > 1e-6
     tangent = tangent[keep] / norm[keep]
-    return Samples(pts[keep], np.column_stack([-tangent[:, 1], tangent[:, 0]]))
+    normals = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+    return Samples(pts[keep], normals, owner[keep].astype(np.int64), offsets[keep])
 
 
 def residual(
     field: CentreField, samples: Samples, transform: Similarity = IDENTITY, search_m: float = 30.0
 ) -> tuple[Residual, NDArray[np.float64], NDArray[np.bool_]]:
     """Residual statistics of ``samples`` moved by ``transform``, plus per-point offsets and validity."""
-    q = transform.apply(samples.points)
-    sec = field.cross_sections(q, transform.rotate(samples.normals), search_m=search_m)
-    d = np.abs(sec.offset_m[sec.valid])
+    res, sec = measure(field, transform.apply(samples.points), transform.rotate(samples.normals), search_m)
+    return res, sec.offset_m, sec.valid
+
+
+def measure(
+    field: CentreField, points: F64, normals: F64, search_m: float = 30.0
+) -> tuple[Residual, CrossSections]:
+    """Residual statistics of OSM ``points`` (N, 2) with unit ``normals`` (N, 2), and their cross-sections."""
+    sec = field.cross_sections(points, normals, search_m=search_m)
+    return residual_of(sec.offset_m[sec.valid]), sec
+
+
+def residual_of(offsets_m: F64) -> Residual:
+    """Median, p90 and n of the absolute ``offsets_m`` (nan, nan, 0 when there are none)."""
+    d = np.abs(offsets_m)
     if d.size == 0:
-        return Residual(float("nan"), float("nan"), 0), sec.offset_m, sec.valid
-    return Residual(float(np.median(d)), float(np.percentile(d, 90)), int(d.size)), sec.offset_m, sec.valid
+        return Residual(float("nan"), float("nan"), 0)
+    return Residual(float(np.median(d)), float(np.percentile(d, 90)), int(d.size))
 
 
 @dataclass(frozen=True)
 class Bounds:
-    """The accepted range of a refinement (issue 3: |t| <= 30 m, |yaw| <= 2 deg, |scale - 1| <= 1 %)."""
+    """The accepted range of a refinement (docs/align.md: |t| <= 30 m, |yaw| <= 2 deg, |scale - 1| <= 1 %)."""
 
     max_shift_m: float = 30.0
     max_yaw_deg: float = 2.0
@@ -99,14 +124,6 @@ class Bounds:
         if abs(sim.scale - 1) > self.max_scale_dev:
             return f"|scale - 1| = {abs(sim.scale - 1):.4f} > {self.max_scale_dev}"
         return None
-
-
-def _about_centroid(centre: F64, shift: F64, yaw_rad: float, scale: float) -> Similarity:
-    """The origin-based similarity of q = scale R (p - c) + c + shift."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    rot = np.array([[c, -s], [s, c]])
-    t = centre - scale * rot @ centre + shift
-    return Similarity(float(t[0]), float(t[1]), math.degrees(yaw_rad), scale)
 
 
 def coarse_search(
@@ -135,17 +152,19 @@ def coarse_search(
     best = (-1.0, IDENTITY)
     for yaw_deg in np.arange(-bounds.max_yaw_deg, bounds.max_yaw_deg + 1e-9, yaw_step_deg):
         yaw = math.radians(yaw_deg)
-        c, s = math.cos(yaw), math.sin(yaw)
-        rotated = (pts - centre) @ np.array([[c, -s], [s, c]]).T + centre
+        rotated = (pts - centre) @ rotation_2d(yaw).T + centre
         # also the shift a yaw about the map origin implies, so the grid is centred on the identity in t
-        base = _about_centroid(centre, np.zeros(2), yaw, 1.0)
+        base = Similarity.about_radians(centre, yaw)
         offset = -np.array([base.dx_m, base.dy_m])
         cand = grid + offset
         depth = field.depth_at(rotated[None, :, :] + cand[:, None, :])
         score = np.minimum(depth, 6.0).mean(axis=1)
         k = int(np.argmax(score))
         if score[k] > best[0]:
-            best = (float(score[k]), _about_centroid(centre, cand[k], yaw, 1.0))
+            best = (
+                float(score[k]),
+                Similarity.about_radians(centre, yaw, 1.0, float(cand[k, 0]), float(cand[k, 1])),
+            )
     return best[1]
 
 
@@ -186,17 +205,9 @@ def refine(
         d, dtheta = x[:2], float(x[2])
         ds = float(x[3]) if estimate_scale else 0.0
         c_now = sim.apply(centre[None, :])[0]
-        step = _about_centroid(c_now, d, dtheta, 1.0 + ds)
-        sim = _compose(step, sim)
+        step = Similarity.about_radians(c_now, dtheta, 1.0 + ds, float(d[0]), float(d[1]))
+        sim = step.compose(sim)
         trim = max(1.5, min(trim, 4.0 * float(np.median(np.abs(r))) + 1.0))
         if np.hypot(*d) < 1e-5 and abs(dtheta) < 1e-8 and abs(ds) < 1e-8 and it > 2:
             break
     return sim
-
-
-def _compose(a: Similarity, b: Similarity) -> Similarity:
-    """A after b."""
-    ma, mb = np.vstack([a.matrix(), [0, 0, 1]]), np.vstack([b.matrix(), [0, 0, 1]])
-    m = ma @ mb
-    scale = math.hypot(m[0, 0], m[1, 0])
-    return Similarity(float(m[0, 2]), float(m[1, 2]), math.degrees(math.atan2(m[1, 0], m[0, 0])), scale)

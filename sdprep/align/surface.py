@@ -1,4 +1,4 @@
-"""The HD map's road surface, loaded through the datasets' own APIs, and its centre-line field.
+"""The HD map's road surface (loaded by the dataset adapters, :mod:`sdprep.datasets`) and its centre field.
 
 ``CentreField`` answers the one question alignment asks of the HD map: where is the centre of the
 road surface across a given point? It rasterizes the surface once (anti-aliased, 0.25 m/px) and,
@@ -9,9 +9,7 @@ scores about 0, unlike the distance to the nearest *lane* centreline (half a lan
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import cv2
@@ -19,8 +17,6 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 from shapely.geometry import Polygon
-
-from sdprep.errors import InputFileError
 
 F64 = NDArray[np.float64]
 
@@ -40,78 +36,23 @@ class RoadSurface:
         return float(b[0]), float(b[1]), float(b[2]), float(b[3])
 
 
-def nuscenes_surface(dataroot: Path, map_name: str) -> RoadSurface:
-    """road_segment and lane polygons of ``<dataroot>/maps/expansion/<map_name>.json`` (devkit)."""
-    path = Path(dataroot) / "maps" / "expansion" / f"{map_name}.json"
-    if not path.is_file():
-        raise InputFileError(
-            f"{path} not found: the dataroot needs the nuScenes map expansion (v1.3) in maps/expansion/"
-        )
-    from nuscenes.map_expansion.map_api import NuScenesMap
-
-    try:
-        nmap = NuScenesMap(dataroot=str(dataroot), map_name=map_name)
-    except Exception as exc:  # the devkit raises bare Exception / KeyError on malformed files
-        raise InputFileError(f"{path} could not be read by the nuScenes devkit: {exc}") from exc
-    polys: list[Polygon] = []
-    junctions: list[Polygon] = []
-    for layer in ("road_segment", "lane"):
-        for rec in getattr(nmap, layer):
-            poly = shapely.make_valid(nmap.extract_polygon(rec["polygon_token"]))
-            polys.extend(_polygon_parts(poly))
-            if layer == "road_segment" and rec.get("is_intersection"):
-                junctions.extend(_polygon_parts(poly))
-    if not polys:
-        raise InputFileError(f"{path} has no road_segment or lane polygons")
-    return RoadSurface(tuple(polys), tuple(junctions), str(path))
-
-
-def av2_archives(dataroot: Path, city_code: str) -> list[Path]:
-    """Every av2 log map archive of ``city_code`` under ``dataroot`` (any split, any depth)."""
-    pattern = re.compile(rf"^log_map_archive_.*____{re.escape(city_code)}_city_\d+\.json$")
-    archives = sorted(p for p in Path(dataroot).rglob("log_map_archive_*.json") if pattern.match(p.name))
-    if not archives:
-        raise InputFileError(
-            f"no av2 log map archive of city {city_code} under {dataroot}: expected "
-            f"<split>/<log_id>/map/log_map_archive_<log_id>____{city_code}_city_<n>.json"
-        )
-    return archives
-
-
-def av2_surface(dataroot: Path, city_code: str) -> RoadSurface:
-    """Drivable areas (and junction lane segments) of every av2 log map archive of ``city_code``."""
-    from av2.map.map_api import ArgoverseStaticMap
-
-    archives = av2_archives(dataroot, city_code)
-    polys: list[Polygon] = []
-    junctions: list[Polygon] = []
-    seen: set[int] = set()
-    for path in archives:
-        static_map = ArgoverseStaticMap.from_json(path)
-        for area_id, area in static_map.vector_drivable_areas.items():
-            if area_id not in seen:
-                seen.add(area_id)
-                polys.extend(_polygon_parts(shapely.make_valid(Polygon(area.xyz[:, :2]))))
-        for seg in static_map.vector_lane_segments.values():
-            if seg.is_intersection:
-                ring = np.vstack([seg.left_lane_boundary.xyz[:, :2], seg.right_lane_boundary.xyz[::-1, :2]])
-                junctions.extend(_polygon_parts(shapely.make_valid(Polygon(ring))))
-    return RoadSurface(
-        tuple(polys), tuple(junctions), f"{len(archives)} av2 log map archives under {dataroot}"
-    )
-
-
-def _polygon_parts(geom: shapely.Geometry) -> list[Polygon]:
+def polygon_parts(geom: shapely.Geometry) -> list[Polygon]:
+    """The non-empty polygons of ``geom`` (any geometry type)."""
     return [g for g in shapely.get_parts(geom) if g.geom_type == "Polygon" and not g.is_empty]
 
 
 @dataclass(frozen=True)
 class CrossSections:
-    """Per query point: signed offset (m) of the surface centre along the normal, and validity."""
+    """Per query point: signed offset (m) of the surface centre along the normal, and validity.
+
+    ``reached``: some HD surface lies along the normal within the search reach; a point without is
+    outside the HD map (an OSM road the HD map does not cover), never measured.
+    """
 
     offset_m: F64
     width_m: F64
     valid: NDArray[np.bool_]
+    reached: NDArray[np.bool_]
 
 
 class CentreField:
@@ -148,6 +89,16 @@ class CentreField:
         self.depth = (
             cv2.distanceTransform((coarse >= 128).astype(np.uint8), cv2.DIST_L2, 5) * self.depth_res_m
         )
+        # Metres to the nearest surface pixel (exact distance transform of step x step blocks holding any
+        # surface), so that cross-sections skip points with no surface within reach: a real OSM extract
+        # is mostly outside the HD map. Beyond the blocks it samples 0 ("near"): those points are
+        # walked as before.
+        hb, wb = self.shape[0] // step, self.shape[1] // step
+        blocks = self.coverage[: hb * step, : wb * step].reshape(hb, step, wb, step).max(axis=(1, 3))
+        self.outside_m = (
+            cv2.distanceTransform((blocks == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            * self.depth_res_m
+        )
 
     def _fill(self, geom: shapely.Geometry) -> NDArray[np.uint8]:
         mask = np.zeros(self.shape, np.uint8)
@@ -157,7 +108,7 @@ class CentreField:
             xy = (np.asarray(ring.coords)[:, :2] - self.origin) / self.res_m - 0.5
             return np.round(xy * (1 << shift)).astype(np.int32)
 
-        for poly in _polygon_parts(geom):
+        for poly in polygon_parts(geom):
             cv2.fillPoly(mask, [px(poly.exterior)], 255, lineType=cv2.LINE_8, shift=shift)
             for ring in poly.interiors:
                 cv2.fillPoly(mask, [px(ring)], 0, lineType=cv2.LINE_8, shift=shift)
@@ -203,8 +154,27 @@ class CentreField:
 
         The section containing the point is used, else the nearest within ``search_m``. Invalid:
         no surface within reach, a section that runs off the search window or is wider than
-        ``max_width_m`` (along a crossing road), or a point in a junction.
+        ``max_width_m`` (along a crossing road), or a point in a junction. Points farther than the
+        reach from any surface are answered without walking (offset 0, not reached).
         """
+        # conservative: the blocks' 1 m pixels and the bilinear sampling move a distance by < 2 m
+        near = self._sample(self.outside_m, points, self.depth_res_m) <= search_m + 3.0
+        if near.all():
+            return self._sections(points, normals, search_m, max_width_m)
+        n = len(points)
+        offset, width = np.zeros(n), np.zeros(n)
+        valid, reached = np.zeros(n, bool), np.zeros(n, bool)
+        if near.any():
+            sub = self._sections(points[near], normals[near], search_m, max_width_m)
+            offset[near], width[near], valid[near], reached[near] = (
+                sub.offset_m,
+                sub.width_m,
+                sub.valid,
+                sub.reached,
+            )
+        return CrossSections(offset, width, valid, reached)
+
+    def _sections(self, points: F64, normals: F64, search_m: float, max_width_m: float) -> CrossSections:
         dt = 0.5 * self.res_m
         t = np.arange(-search_m, search_m + dt / 2, dt)
         k = t.shape[0]
@@ -237,7 +207,7 @@ class CentreField:
         offset = 0.5 * (t_start + t_end)
         ok &= width <= max_width_m
         ok &= ~self.in_junction(points)
-        return CrossSections(offset.astype(np.float64), width.astype(np.float64), ok)
+        return CrossSections(offset.astype(np.float64), width.astype(np.float64), ok, found)
 
     def _bisect(self, points: F64, normals: F64, t_guess: F64, entering: bool, steps: int = 10) -> F64:
         """Edge positions along the normals refined on the exact surface (to res / 300).

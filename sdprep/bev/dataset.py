@@ -17,17 +17,24 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler, get_worker_info
 
 from sdprep.bev.noise import SdNoise, perturb_sd
-from sdprep.errors import InputFileError
+from sdprep.errors import ConfigError, InputFileError, SdprepError
+from sdprep.raster.cameras import (
+    CAMERA_INPUT_HW,
+    DECODE_FLAGS,
+    normalised_lut,
+    read_camera,
+    resized_intrinsics,
+)
+from sdprep.records import StoreManifest
+from sdprep.store import open_store
 from sdprep.store.shard_read import ShardReader
-from sdprep.store.zarr_store import tile_spec
 
-IMAGE_SIZE = (128, 352)  # (H, W) of LSS's camera input
+IMAGE_SIZE = CAMERA_INPUT_HW  # (H, W) of LSS's camera input; the store's camera cache uses the same
 IMAGE_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 IMAGE_STD = np.array([0.229, 0.224, 0.225], np.float32)
 
@@ -39,7 +46,11 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
     (4x less to move between worker processes than float32; the model casts),
     ``pose`` float64 (3,), ``index`` int64; with ``cameras``: ``images`` float32 (K, 3, 128, 352)
     normalised, ``intrinsics`` float32 (K, 3, 3) for the resized images, ``sensor_to_ego`` float32
-    (K, 4, 4). ``dataroot`` is where the camera paths are relative to (default: the store's source).
+    (K, 4, 4). Images come from the store's camera cache when it has one (``use_camera_cache``), else
+    from the JPEGs: ``dataroot`` is where their paths are relative to (default: the store's source),
+    ``decode`` ``full`` (the reference resize) or ``reduced_2`` (faster, docs/model.md's tolerance).
+    The store is opened with :func:`sdprep.store.open_store` (errors name it); a missing camera image
+    is an :class:`InputFileError` naming the file, also from a loader worker (:class:`StoreLoader`).
     """
 
     def __init__(
@@ -50,28 +61,42 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         noise: SdNoise | None = None,
         dataroot: Path | None = None,
         cache_shards: int = 4,
+        use_camera_cache: bool = True,
+        decode: str = "full",
     ) -> None:
-        import zarr
-
         self.store = str(store)
-        root: Any = zarr.open_group(self.store, mode="r", zarr_format=3)
-        self.manifest: dict[str, Any] = dict(root.attrs["sdprep"])
-        n = self.manifest["n_samples"]
+        root, manifest = open_store(store)
+        self.manifest: StoreManifest = manifest
+        n = self.manifest.n_samples
         self.indices = list(range(n)) if indices is None else list(indices)
         self.cameras = cameras
-        if cameras and "cam_path" not in root:
+        if cameras and (not self.manifest.camera_channels or "cam_path" not in root):
             raise InputFileError(
-                f"{store} holds no camera paths (its samples had no cameras): use cameras=False"
+                f"{store} holds no camera paths (its samples had no cameras): use cameras=False, "
+                "or a model without cameras (sd_only)"
             )
+        if decode not in DECODE_FLAGS:
+            raise ConfigError(f"decode {decode!r} is unknown; use one of {', '.join(DECODE_FLAGS)}")
+        cache = self.manifest.camera_cache
+        self.cached = (
+            cameras
+            and use_camera_cache
+            and cache is not None
+            and (cache.height_px, cache.width_px) == IMAGE_SIZE
+            and "cam_image" in root
+        )
+        self.decode = decode
+        self._lut = normalised_lut(IMAGE_MEAN, IMAGE_STD)
         self.noise = noise
         self.epoch = 0
         self.shard = int(root["gt"].shards[0]) if root["gt"].shards else int(root["gt"].chunks[0])
-        self.dataroot = Path(dataroot or (self.manifest.get("sources") or {}).get("dataroot", "."))
-        self.tile = tile_spec(self.manifest)
+        self.dataroot = Path(dataroot or self.manifest.dataroot or ".")
+        self._dataroot_given = dataroot is not None
+        self.tile = self.manifest.tile
         self.res = self.tile.res_m_per_px
         self.hw = self.tile.shape
         self.ego_px = (-self.tile.x_min_m / self.res, -self.tile.y_min_m / self.res)
-        self.margin = int(self.manifest["sd_margin_px"])
+        self.margin = self.manifest.sd_margin_px
         self._cache_size = cache_shards
         self._pid = -1
         self._root: Any = None
@@ -84,10 +109,9 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
 
     def _open(self) -> Any:
         if self._root is None or self._pid != os.getpid():
-            import zarr
-
-            self._root = zarr.open_group(self.store, mode="r", zarr_format=3)
-            self._readers = {name: ShardReader(self._root[name]) for name in ("sd", "gt")}
+            self._root = open_store(self.store).root
+            names = ("sd", "gt", "cam_image") if self.cached else ("sd", "gt")
+            self._readers = {name: ShardReader(self._root[name]) for name in names}
             self._pose = np.asarray(self._root["pose"][:])  # (N, 3) float64: 24 MB per million samples
             self._pid = os.getpid()
             self._cache.clear()
@@ -105,7 +129,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             return self._cache[s]
         self._open()
         assert self._pose is not None
-        lo, hi = s * self.shard, min((s + 1) * self.shard, self.manifest["n_samples"])
+        lo, hi = s * self.shard, min((s + 1) * self.shard, self.manifest.n_samples)
         block = {
             "sd": self._readers["sd"].read(s),
             "gt": self._readers["gt"].read(s),
@@ -113,7 +137,11 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         }
         if self.cameras:  # one read per shard, not three per sample
             root = self._open()
-            block["cam_path"] = np.asarray(root["cam_path"][lo:hi])
+            if self.cached:
+                block["cam_image"] = self._readers["cam_image"].read(s)
+                block["cam_image_src_hw"] = np.asarray(root["cam_image_src_hw"][lo:hi])
+            else:
+                block["cam_path"] = np.asarray(root["cam_path"][lo:hi])
             block["cam_intrinsics"] = np.asarray(root["cam_intrinsics"][lo:hi], dtype=np.float32)
             block["cam_sensor_to_ego"] = np.asarray(root["cam_sensor_to_ego"][lo:hi], dtype=np.float32)
         self._cache[s] = block
@@ -151,7 +179,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         """
         epoch = self.epoch if epoch is None else epoch
         ids = [self.indices[k] for k in positions]
-        n_sd, n_gt = len(self.manifest["sd_channels"]), len(self.manifest["gt_channels"])
+        n_sd, n_gt = len(self.manifest.sd_channels), len(self.manifest.gt_channels)
         shared = get_worker_info() is not None
         sd, gt = _empty((len(ids), n_sd, *self.hw), shared), _empty((len(ids), n_gt, *self.hw), shared)
         sd_np, gt_np = sd.numpy(), gt.numpy()
@@ -164,42 +192,84 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             pose[k] = block["pose"][j]
         out = {"sd": sd, "gt": gt, "pose": torch.from_numpy(pose), "index": torch.tensor(ids)}
         if self.cameras:
-            cams = [self._cameras(i) for i in ids]
-            out.update({key: torch.stack([c[key] for c in cams]) for key in cams[0]})
+            out.update(self._batch_cameras(ids, shared))
         return out
 
-    def _cameras(self, i: int) -> dict[str, torch.Tensor]:
-        block, j = self._shard(i // self.shard), i % self.shard
-        paths = [str(p) for p in block["cam_path"][j].tolist()]
-        intr = block["cam_intrinsics"][j]
-        ext = block["cam_sensor_to_ego"][j].copy()
-        h, w = IMAGE_SIZE
-        images = np.zeros((len(paths), 3, h, w), np.float32)
-        k_out = intr.copy()
-        for c, rel in enumerate(paths):
-            img = cv2.imread(str(self.dataroot / rel))
-            if img is None:
-                raise FileNotFoundError(f"camera image {self.dataroot / rel} not found (pass dataroot=)")
-            sy, sx = h / img.shape[0], w / img.shape[1]
-            img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)[:, :, ::-1].astype(np.float32) / 255.0
-            images[c] = ((img - IMAGE_MEAN) / IMAGE_STD).transpose(2, 0, 1)
-            k_out[c, 0] *= sx
-            k_out[c, 1] *= sy
+    def _batch_cameras(self, ids: list[int], shared: bool) -> dict[str, torch.Tensor]:
+        """The cameras of samples ``ids``, the images written in place (shared memory in a worker)."""
+        k = len(self.manifest.camera_channels)
+        images = _empty((len(ids), k, 3, *IMAGE_SIZE), shared, torch.float32)
+        images_np = images.numpy()
+        intr, ext = np.empty((len(ids), k, 3, 3), np.float32), np.empty((len(ids), k, 4, 4), np.float32)
+        for b, i in enumerate(ids):
+            intr[b], ext[b] = self._cameras_into(i, images_np[b])
         return {
-            "images": torch.from_numpy(images),
-            "intrinsics": torch.from_numpy(k_out),
+            "images": images,
+            "intrinsics": torch.from_numpy(intr),
             "sensor_to_ego": torch.from_numpy(ext),
         }
 
+    def _cameras(self, i: int) -> dict[str, torch.Tensor]:
+        h, w = IMAGE_SIZE
+        images = np.empty((len(self.manifest.camera_channels), 3, h, w), np.float32)
+        intr, ext = self._cameras_into(i, images)
+        return {
+            "images": torch.from_numpy(images),
+            "intrinsics": torch.from_numpy(intr),
+            "sensor_to_ego": torch.from_numpy(ext),
+        }
 
-def _empty(shape: tuple[int, ...], shared: bool) -> torch.Tensor:
-    """An uninitialised uint8 tensor, in shared memory when ``shared`` (as default_collate does)."""
+    def _cameras_into(self, i: int, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sample ``i``'s images, normalised, into ``images`` (K, 3, H, W); its (intrinsics, sensor_to_ego).
+
+        From the store's camera cache when it has one (no JPEG decoded), else each JPEG decoded and
+        resized the same way (:func:`sdprep.raster.cameras.read_camera`).
+        """
+        block, j = self._shard(i // self.shard), i % self.shard
+        if self.cached:
+            bgr, src_hw = block["cam_image"][j], block["cam_image_src_hw"][j]
+        else:
+            bgr, src_hw = self._decode(block, j, i)
+        for c in range(len(bgr)):
+            for rgb in range(3):  # BGR -> RGB, then the table of the float32 normalisation
+                np.take(self._lut[:, rgb], bgr[c, :, :, 2 - rgb], out=images[c, rgb], mode="clip")
+        intr = resized_intrinsics(block["cam_intrinsics"][j], src_hw)
+        return intr, block["cam_sensor_to_ego"][j].copy()
+
+    def _decode(self, block: dict[str, np.ndarray], j: int, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """The JPEGs of sample ``i`` (row ``j`` of ``block``) resized: (K, H, W, 3) BGR, source (K, 2)."""
+        paths = [str(p) for p in block["cam_path"][j].tolist()]
+        bgr = np.empty((len(paths), *IMAGE_SIZE, 3), np.uint8)
+        src_hw = np.zeros((len(paths), 2), np.int64)
+        for c, rel in enumerate(paths):
+            path = self.dataroot / rel
+            if not path.is_file():
+                raise self._camera_error(path, i)
+            try:
+                bgr[c], src_hw[c] = read_camera(path, self.decode)
+            except InputFileError:
+                raise self._camera_error(path, i) from None
+        return bgr, src_hw
+
+    def _camera_error(self, path: Path, i: int) -> InputFileError:
+        where = f"camera image {path} (sample {i} of store {self.store})"
+        if not path.is_file():
+            source = "the dataroot given" if self._dataroot_given else "the dataroot it was rasterized from"
+            return InputFileError(
+                f"{where} not found: the store reads its images under {self.dataroot}, {source}; "
+                "put the dataset back there (or pass StoreDataset(dataroot=...))"
+            )
+        return InputFileError(f"{where} cannot be decoded (damaged or not an image): restore the file")
+
+
+def _empty(shape: tuple[int, ...], shared: bool, dtype: torch.dtype = torch.uint8) -> torch.Tensor:
+    """An uninitialised tensor, in shared memory when ``shared`` (as default_collate does)."""
     if not shared:
-        return torch.empty(shape, dtype=torch.uint8)
+        return torch.empty(shape, dtype=dtype)
     storage: torch.UntypedStorage = torch.UntypedStorage._new_shared(  # type: ignore[no-untyped-call]
-        int(np.prod(shape))
+        int(np.prod(shape)) * torch.empty(0, dtype=dtype).element_size()
     )
-    return torch.empty(0, dtype=torch.uint8).set_(storage).view(shape)
+    return torch.empty(0, dtype=dtype).set_(storage).view(shape)
 
 
 class _Batches(Dataset[dict[str, torch.Tensor]]):
@@ -234,6 +304,46 @@ class EpochBatches(Sampler[tuple[int, list[int]]]):
         return len(self.batches)
 
 
+class StoreLoader(DataLoader[Any]):
+    """The DataLoader of :func:`make_loader`: epoch-tagged batches, and sdprep errors kept to one line.
+
+    A DataLoader re-raises a worker's exception in the main process as the same class with the
+    worker's whole traceback as its message; an :class:`SdprepError` (a missing camera image, a
+    damaged shard) is turned back into its own one-line message here, so the CLI can print it.
+    """
+
+    epoch_batches: EpochBatches
+
+    def set_epoch(self, epoch: int) -> None:
+        """Reshuffle and change the augmentation draw for ``epoch`` (as ``loader.sampler.set_epoch``)."""
+        self.epoch_batches.set_epoch(epoch)
+
+    def __iter__(self) -> Iterator[Any]:  # type: ignore[override]  # a generator, not torch's iterator
+        batches = super().__iter__()
+        while True:
+            try:
+                batch = next(batches)
+            except StopIteration:
+                return
+            except SdprepError as exc:
+                raise worker_error_unwrapped(exc) from None
+            yield batch
+
+
+def worker_error_unwrapped(exc: SdprepError) -> SdprepError:
+    """``exc`` with its own message when a DataLoader re-raised it from a worker (else ``exc``).
+
+    The re-raised message is "Caught X in DataLoader worker process n." and the worker's traceback,
+    whose last line is "module.X: <the worker's message>".
+    """
+    text = str(exc)
+    if "in DataLoader worker process" not in text:
+        return exc
+    last = text.rstrip().splitlines()[-1]
+    prefix = f"{type(exc).__module__}.{type(exc).__qualname__}: "
+    return type(exc)(last[len(prefix) :] if last.startswith(prefix) else last)
+
+
 def make_loader(
     dataset: StoreDataset,
     batch_size: int,
@@ -241,8 +351,8 @@ def make_loader(
     shuffle: bool = True,
     seed: int = 0,
     pin_memory: bool = False,
-) -> DataLoader[Any]:
-    """A DataLoader of whole batches over ``dataset``; call ``loader.sampler.set_epoch(e)`` each epoch.
+) -> StoreLoader:
+    """A DataLoader of whole batches over ``dataset``; call ``loader.set_epoch(e)`` each epoch.
 
     Batches come from :class:`ShardBatchSampler` (``set_epoch`` reshuffles them and changes the
     augmentation draw, also in persistent workers) and are built by :meth:`StoreDataset.batch`.
@@ -250,7 +360,7 @@ def make_loader(
     sampler = EpochBatches(
         ShardBatchSampler(dataset, batch_size, num_workers=num_workers, shuffle=shuffle, seed=seed)
     )
-    return DataLoader(
+    loader = StoreLoader(
         _Batches(dataset),
         batch_size=None,
         sampler=sampler,
@@ -258,6 +368,8 @@ def make_loader(
         persistent_workers=num_workers > 0,
         pin_memory=pin_memory,
     )
+    loader.epoch_batches = sampler
+    return loader
 
 
 def _shard_groups(dataset: StoreDataset, shuffle: bool, seed: int, epoch: int) -> list[list[int]]:

@@ -1,68 +1,27 @@
-"""BLOS-BEV: an LSS camera BEV backbone fused with a VGG-16-style SD-map encoder (SPEC section 7).
+"""BLOS-BEV: an LSS camera BEV backbone fused with a VGG-16-style SD-map encoder.
 
-Camera branch (LSS, Philion & Fidler): an image trunk per camera, a depth distribution over
-``depth_bins`` times context features, lifted along each pixel's ray through the camera's
-intrinsics and sensor-to-ego extrinsics and sum-pooled into the ego BEV grid of the store's tile.
-A 4-stage BEV encoder gives features at H, H/2, H/4, H/8. The SD encoder (VGG-16 blocks) gives
-features at H/2 and H/8. Fusion at H/2 and H/8: ``add``, ``concat`` (two 3x3 convs) or
-``cross_attn`` (SD features as queries, BEV features as keys / values). Decoder: the H/8 fused
-feature upsampled x4, concatenated with the H/2 one, two convs, upsampled to H x W x N. Variants:
-``lss`` (no SD), ``sd_only`` (no cameras) and the three fusions. Trunks are plain torch (no weights
-are downloaded; ``load_weights`` takes a local file).
+The model of docs/contract.md section 7. Camera branch (LSS, Philion & Fidler): an image trunk per
+camera, a depth distribution over ``depth_bins`` times context features, lifted along each pixel's
+ray through the camera's intrinsics and sensor-to-ego extrinsics and sum-pooled into the ego BEV
+grid of the store's tile. A 4-stage BEV encoder gives features at H, H/2, H/4, H/8. The SD encoder
+(VGG-16 blocks) gives features at H/2 and H/8. Fusion at H/2 and H/8: ``add``, ``concat`` (two 3x3
+convs) or ``cross_attn`` (SD features as queries, BEV features as keys / values). Decoder: the H/8
+fused feature upsampled x4, concatenated with the H/2 one, two convs, upsampled to H x W x N.
+Variants: ``lss`` (no SD), ``sd_only`` (no cameras) and the three fusions. Trunks are plain torch
+(no weights are downloaded; ``load_weights`` takes a local file). The variants and
+:class:`ModelConfig` live in :mod:`sdprep.bev.config` (importable without torch) and are re-exported
+here.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from sdprep.errors import ConfigError
-
-Variant = Literal["lss", "sd_only", "add", "concat", "cross_attn"]
-VARIANTS: tuple[Variant, ...] = ("lss", "sd_only", "add", "concat", "cross_attn")
-
-
-@dataclass(frozen=True)
-class ModelConfig:
-    """Sizes of the model; defaults are the paper's settings (6 x 128 x 352 images, 400 x 96 m at 1 m)."""
-
-    variant: Variant = "concat"
-    n_classes: int = 4
-    sd_channels: int = 1
-    bev_hw: tuple[int, int] = (96, 400)
-    res_m: float = 1.0
-    x_min_m: float = -200.0
-    y_min_m: float = -48.0
-    image_hw: tuple[int, int] = (128, 352)
-    depth_m: tuple[float, float, float] = (4.0, 45.0, 1.0)  # LSS: 4-45 m in 1 m bins
-    cam_channels: int | None = None  # context channels lifted into the BEV grid; None: ``width``
-    width: int = 64  # BEV / SD encoder and image-trunk channels scale with it (64: the paper's sizes)
-
-    def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise ConfigError(f"unknown model {self.variant!r}; known: {', '.join(VARIANTS)}")
-        if self.bev_hw[0] % 8 or self.bev_hw[1] % 8:
-            raise ConfigError(f"the BEV grid {self.bev_hw} must be divisible by 8")
-
-    @property
-    def lifted_channels(self) -> int:
-        """Context channels per frustum cell (``cam_channels``, default ``width``)."""
-        return self.width if self.cam_channels is None else self.cam_channels
-
-    @property
-    def uses_cameras(self) -> bool:
-        """Whether the camera branch exists."""
-        return self.variant != "sd_only"
-
-    @property
-    def uses_sd(self) -> bool:
-        """Whether the SD branch exists."""
-        return self.variant != "lss"
+from sdprep.bev.config import VARIANTS, ModelConfig, Variant
 
 
 def conv_bn(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
@@ -258,5 +217,10 @@ class BlosBev(nn.Module):
         return F.binary_cross_entropy_with_logits(logits, gt.to(logits.dtype))
 
     def load_weights(self, path: Path) -> None:
-        """Load a local state dict (no downloads)."""
-        self.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+        """Load a local state dict (no downloads; read as data only, as every checkpoint is)."""
+        from sdprep.bev.checkpoint import load_weights_into, read_state
+
+        load_weights_into(self, Path(path), "load_weights", read_state(Path(path), "load_weights"))
+
+
+__all__ = ["VARIANTS", "BlosBev", "ModelConfig", "Variant"]

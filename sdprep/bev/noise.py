@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdprep.errors import ConfigError
+from sdprep.frames.poses import rotation_2d
 
 
 @dataclass(frozen=True)
@@ -21,8 +22,9 @@ class SdNoise:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.max_shift_m < 0 or self.max_yaw_deg < 0:
-            raise ConfigError("noise bounds must be >= 0")
+        for name, value in (("max_shift_m", self.max_shift_m), ("max_yaw_deg", self.max_yaw_deg)):
+            if not value >= 0:
+                raise ConfigError(f"SD noise bound {name} must be >= 0, got {value!r}")
 
     def draw(self, index: int, epoch: int = 0) -> tuple[float, float, float]:
         """(dx_m, dy_m, yaw_rad) for sample ``index`` (and ``epoch``, for training augmentation)."""
@@ -49,10 +51,10 @@ def perturb_sd(
     """
     dx, dy, yaw = shift
     h, w = out_hw
-    c, s = math.cos(yaw), math.sin(yaw)
     # output pixel (u, v) at ego point p -> source point R p + t, in margin-tile pixels
     cx, cy = ego_px
-    m = np.array([[c, -s, 0.0], [s, c, 0.0]])
+    m = np.zeros((2, 3))
+    m[:, :2] = rotation_2d(yaw)
     m[:, 2] = (
         np.array([cx + margin_px, cy + margin_px])
         - m[:, :2] @ np.array([cx, cy])

@@ -1,10 +1,10 @@
 """Training and evaluation of BLOS-BEV from sdprep stores (``sdprep train`` / ``sdprep evaluate``).
 
 Training: AdamW (cosine learning-rate decay by default), BCE, one checkpoint per epoch (written
-atomically, with optimizer state, so ``resume`` continues), a JSON-lines log of loss and validation
-IoU. Mixed precision on CUDA; DistributedDataParallel when started by torchrun (WORLD_SIZE > 1).
-Evaluation: IoU per class and distance band, as the paper's tables, optionally with the seeded
-SD-position noise (reproducible).
+atomically, with optimizer state, so ``resume`` continues; plain data only, see
+:mod:`sdprep.bev.checkpoint`), a JSON-lines log of loss and validation IoU. Mixed precision on CUDA;
+DistributedDataParallel when started by torchrun (WORLD_SIZE > 1). Evaluation: IoU per class and
+distance band, as the paper's tables, optionally with the seeded SD-position noise (reproducible).
 """
 
 from __future__ import annotations
@@ -13,55 +13,26 @@ import json
 import math
 import os
 import time
+from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch.distributed.algorithms.join import Join
+from torch.nn.parallel import DistributedDataParallel
 
-from sdprep.atomic import atomic_path
-from sdprep.bev.dataset import EpochBatches, StoreDataset, make_loader
+from sdprep.atomic import write_json_atomic
+from sdprep.bev.checkpoint import CHECKPOINT_NAME, init_from, load_checkpoint, resume_into, save_checkpoint
+from sdprep.bev.config import FINAL_LR_FRACTION, ModelConfig, TrainConfig, Variant
+from sdprep.bev.dataset import StoreDataset, StoreLoader, make_loader
 from sdprep.bev.metrics import IouMeter
-from sdprep.bev.model import BlosBev, ModelConfig, Variant
+from sdprep.bev.model import BlosBev
 from sdprep.bev.noise import SdNoise
-from sdprep.errors import ConfigError, InputFileError
 
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """One training run."""
-
-    store: Path
-    out: Path
-    variant: Variant = "concat"
-    val_store: Path | None = None
-    epochs: int = 10
-    batch_size: int = 4
-    lr: float = 1e-3
-    weight_decay: float = 1e-4
-    device: str = "cpu"
-    workers: int = 2
-    noise: bool = False
-    seed: int = 0
-    resume: bool = False
-    max_minutes: float | None = None
-    width: int = 64
-    init_weights: tuple[Path, ...] = ()
-    schedule: str = "cosine"
-
-    def __post_init__(self) -> None:
-        if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0:
-            raise ConfigError("epochs and batch size must be >= 1 and lr > 0")
-        if self.schedule not in ("cosine", "constant"):
-            raise ConfigError(f"schedule must be cosine or constant, got {self.schedule!r}")
-        if self.width < 4 or self.width % 4:
-            raise ConfigError(f"--width must be a multiple of 4 (>= 4), got {self.width}")
-        if self.device not in ("cpu", "cuda"):
-            raise ConfigError(f"device must be cpu or cuda, got {self.device!r}")
-        if self.device == "cuda" and not torch.cuda.is_available():
-            raise ConfigError("--device cuda: no CUDA device is available to torch here")
+Log = Callable[[str], object]
+LOG_NAME = "log.jsonl"
 
 
 def model_config_for(store: StoreDataset, variant: Variant, width: int = 64) -> ModelConfig:
@@ -70,8 +41,8 @@ def model_config_for(store: StoreDataset, variant: Variant, width: int = 64) -> 
     return ModelConfig(
         variant=variant,
         width=width,
-        n_classes=len(m["gt_channels"]),
-        sd_channels=len(m["sd_channels"]),
+        n_classes=len(m.gt_channels),
+        sd_channels=len(m.sd_channels),
         bev_hw=store.hw,
         res_m=store.res,
         x_min_m=store.tile.x_min_m,
@@ -87,7 +58,7 @@ def evaluate_model(
     model: BlosBev, ds: StoreDataset, batch_size: int = 4, workers: int = 0, device: str = "cpu"
 ) -> dict[str, dict[str, float | None]]:
     """IoU table of ``model`` on every sample of ``ds``."""
-    meter = IouMeter(list(ds.manifest["gt_channels"]), ds.tile.column_centres_x_m())
+    meter = IouMeter(list(ds.manifest.gt_channels), ds.tile.column_centres_x_m())
     model.eval()
     with torch.no_grad():
         for batch in make_loader(ds, batch_size, workers, shuffle=False):
@@ -97,7 +68,7 @@ def evaluate_model(
 
 
 def learning_rate(cfg: TrainConfig, progress: float, elapsed_s: float) -> float:
-    """The step's learning rate: ``cfg.lr``, or cosine decay to 2 % of it over the run.
+    """The step's learning rate: ``cfg.lr``, or cosine decay to ``FINAL_LR_FRACTION`` of it over the run.
 
     The run's progress is the fraction of its steps done or, with ``max_minutes``, of its time
     budget used, whichever is further, so a time-capped run still ends at the low rate.
@@ -106,27 +77,76 @@ def learning_rate(cfg: TrainConfig, progress: float, elapsed_s: float) -> float:
         return cfg.lr
     if cfg.max_minutes is not None:
         progress = max(progress, elapsed_s / (60.0 * cfg.max_minutes))
-    return cfg.lr * (0.02 + 0.98 * 0.5 * (1.0 + math.cos(math.pi * min(progress, 1.0))))
+    cosine = 1.0 + math.cos(math.pi * min(progress, 1.0))
+    return cfg.lr * (FINAL_LR_FRACTION + (1.0 - FINAL_LR_FRACTION) * 0.5 * cosine)
 
 
 def _needs_cameras(variant: Variant) -> bool:
     return variant != "sd_only"
 
 
-def train(cfg: TrainConfig, log: Any = print) -> dict[str, Any]:
-    """Train; returns the last epoch's record (loss, validation table)."""
-    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
-    rank = int(os.environ.get("RANK", "0"))
-    if distributed:
-        torch.distributed.init_process_group("nccl" if cfg.device == "cuda" else "gloo")
-    device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}" if cfg.device == "cuda" else "cpu"
-    torch.manual_seed(cfg.seed)
-    cams = _needs_cameras(cfg.variant)
-    ds = StoreDataset(cfg.store, cameras=cams, noise=SdNoise(seed=cfg.seed) if cfg.noise else None)
-    if distributed:  # each rank takes every WORLD_SIZE-th shard
-        world = int(os.environ["WORLD_SIZE"])
-        ds.indices = [i for i in ds.indices if (i // ds.shard) % world == rank]
-    val = StoreDataset(cfg.val_store, cameras=cams) if cfg.val_store else None
+@dataclass(frozen=True)
+class Ranks:
+    """The place of this process in a run: torchrun's rank and world size (0 and 1 without), its device."""
+
+    rank: int
+    world_size: int
+    device: str
+
+    @classmethod
+    def start(cls, cfg: TrainConfig) -> Ranks:
+        """Read torchrun's environment; join the process group when there are several ranks."""
+        world_size = int(os.environ.get("WORLD_SIZE", "1"))
+        if world_size > 1:
+            torch.distributed.init_process_group("nccl" if cfg.device == "cuda" else "gloo")
+        device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}" if cfg.device == "cuda" else "cpu"
+        return cls(int(os.environ.get("RANK", "0")), world_size, device)
+
+    @property
+    def distributed(self) -> bool:
+        """Whether torchrun started several ranks."""
+        return self.world_size > 1
+
+    @property
+    def writes(self) -> bool:
+        """Whether this rank writes the checkpoint and the log (rank 0 alone does)."""
+        return self.rank == 0
+
+
+@dataclass
+class _Run:
+    """The parts of one training run, as :func:`_prepare` builds them."""
+
+    cfg: TrainConfig
+    ranks: Ranks
+    val: StoreDataset | None
+    model: BlosBev
+    ddp: DistributedDataParallel | None
+    opt: torch.optim.Optimizer
+    scaler: torch.amp.GradScaler
+    loader: StoreLoader
+    start_epoch: int
+    steps_per_epoch: int
+    t0: float
+
+    @property
+    def net(self) -> torch.nn.Module:
+        """What the forward pass runs through: the model, or its DDP wrapper."""
+        return self.model if self.ddp is None else self.ddp
+
+    def elapsed_s(self) -> float:
+        """Seconds since training started."""
+        return time.perf_counter() - self.t0
+
+    def past_time_budget(self) -> bool:
+        """Whether this rank has used up ``--max-minutes``."""
+        return self.cfg.max_minutes is not None and self.elapsed_s() > 60 * self.cfg.max_minutes
+
+
+def _model_and_optimizer(
+    cfg: TrainConfig, ds: StoreDataset, device: str, log: Log
+) -> tuple[BlosBev, torch.optim.Optimizer, int]:
+    """The model (from ``--init-weights`` or resumed), its AdamW, and the first epoch to train."""
     model = BlosBev(model_config_for(ds, cfg.variant, cfg.width))
     if cfg.init_weights and not cfg.resume:
         for path in cfg.init_weights:
@@ -134,143 +154,107 @@ def train(cfg: TrainConfig, log: Any = print) -> dict[str, Any]:
             log(f"--init-weights {path}: {copied} of {of} tensors")
     model = model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    ckpt = Path(cfg.out) / "checkpoint.pt"
-    start = 0
-    if cfg.resume:
-        if not ckpt.is_file():
-            raise InputFileError(f"--resume: {ckpt} not found")
-        state = torch.load(ckpt, map_location=device, weights_only=False)
-        _load(model, ckpt, "--resume", state["model"])
-        opt.load_state_dict(state["optimizer"])
-        start = int(state["epoch"]) + 1
-    ddp = torch.nn.parallel.DistributedDataParallel(model) if distributed else None
-    net: torch.nn.Module = model if ddp is None else ddp
+    start = resume_into(model, opt, Path(cfg.out) / CHECKPOINT_NAME, device) if cfg.resume else 0
+    return model, opt, start
+
+
+def _prepare(cfg: TrainConfig, ranks: Ranks, log: Log) -> _Run:
+    """Datasets (each rank takes every WORLD_SIZE-th shard), model, optimizer and loader of a run."""
+    cams = _needs_cameras(cfg.variant)
+    ds = StoreDataset(cfg.store, cameras=cams, noise=SdNoise(seed=cfg.seed) if cfg.noise else None)
+    if ranks.distributed:
+        ds.indices = [i for i in ds.indices if (i // ds.shard) % ranks.world_size == ranks.rank]
+    val = StoreDataset(cfg.val_store, cameras=cams) if cfg.val_store else None
+    model, opt, start = _model_and_optimizer(cfg, ds, ranks.device, log)
+    ddp = DistributedDataParallel(model) if ranks.distributed else None
     scaler = torch.amp.GradScaler("cuda", enabled=cfg.device == "cuda")
     loader = make_loader(
         ds, cfg.batch_size, cfg.workers, shuffle=True, seed=cfg.seed, pin_memory=cfg.device == "cuda"
     )
     Path(cfg.out).mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    record: dict[str, Any] = {}
-    steps_per_epoch = max(1, len(loader))
-    step = start * steps_per_epoch
-    for epoch in range(start, cfg.epochs):
-        assert isinstance(loader.sampler, EpochBatches)
-        loader.sampler.set_epoch(epoch)
-        model.train()
-        total, n = 0.0, 0
-        # ranks hold different shard counts: Join lets a rank that ran out shadow the others' collectives
-        with Join([ddp]) if ddp is not None else nullcontext():
-            for batch in loader:
-                lr = learning_rate(cfg, step / (cfg.epochs * steps_per_epoch), time.perf_counter() - t0)
-                for group in opt.param_groups:
-                    group["lr"] = lr
-                step += 1
-                batch = _to(batch, device)
-                with torch.autocast("cuda", enabled=cfg.device == "cuda"):
-                    loss = model.loss(net(batch), batch["gt"])
-                opt.zero_grad(set_to_none=True)
-                scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
-                scaler.step(opt)
-                scaler.update()
-                total += float(loss.detach()) * len(batch["gt"])
-                n += len(batch["gt"])
-                if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
-                    break
-        record = {
-            "epoch": epoch,
-            "loss": total / max(n, 1),
-            "lr": opt.param_groups[0]["lr"],
-            "seconds": time.perf_counter() - t0,
-        }
-        if val is not None and rank == 0:
-            record["val"] = evaluate_model(model, val, cfg.batch_size, 0, device)
-        if rank == 0:
-            with atomic_path(ckpt) as tmp:
-                torch.save(
-                    {
-                        "model": model.state_dict(),
-                        "optimizer": opt.state_dict(),
-                        "epoch": epoch,
-                        "model_config": asdict(model.cfg),
-                        "train_config": {k: str(v) for k, v in asdict(cfg).items()},
-                    },
-                    tmp,
-                )
-            with open(Path(cfg.out) / "log.jsonl", "a") as fh:
-                fh.write(json.dumps(record) + "\n")
-            log(
-                f"epoch {epoch}: loss {record['loss']:.4f}"
-                + (
-                    f", val mean IoU {100 * (record['val']['mean']['all'] or 0):.1f}"
-                    if "val" in record
-                    else ""
-                )
-            )
-        out_of_time = cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes
-        if distributed:  # every rank stops after the same epoch (rank clocks differ)
-            flag = torch.tensor([float(out_of_time)], device=device)
-            torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)
-            out_of_time = bool(flag.item())
-        if out_of_time:
-            break
-    if distributed:
-        torch.distributed.destroy_process_group()
-    return record
+    return _Run(
+        cfg, ranks, val, model, ddp, opt, scaler, loader, start, max(1, len(loader)), time.perf_counter()
+    )
 
 
-def _load(model: BlosBev, path: Path, what: str, state: dict[str, Any]) -> None:
-    """A checkpoint's weights into ``model``, exactly, or one clear error."""
-    try:
-        model.load_state_dict(state)
-    except (RuntimeError, TypeError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError(
-            f"{what}: {path} does not fit a {model.cfg.variant} model of width {model.cfg.width} "
-            f"on this store ({first}); use the --model / --width it was trained with"
-        ) from exc
+def _optimizer_step(run: _Run, batch: dict[str, torch.Tensor]) -> tuple[float, int]:
+    """One step on ``batch``: (its mean loss, its size)."""
+    batch = _to(batch, run.ranks.device)
+    with torch.autocast("cuda", enabled=run.cfg.device == "cuda"):
+        loss = run.model.loss(run.net(batch), batch["gt"])
+    run.opt.zero_grad(set_to_none=True)
+    run.scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
+    run.scaler.step(run.opt)
+    run.scaler.update()
+    return float(loss.detach()), len(batch["gt"])
 
 
-def init_from(model: BlosBev, path: Path) -> tuple[int, int]:
-    """Copy every tensor of a local checkpoint (or state dict) whose name and shape ``model`` shares.
+def _train_epoch(run: _Run, epoch: int, step: int) -> tuple[float, int]:
+    """Train one epoch from global step ``step``: (mean loss over its samples, the next step)."""
+    cfg = run.cfg
+    run.loader.set_epoch(epoch)
+    run.model.train()
+    total, n = 0.0, 0
+    # ranks hold different shard counts: Join lets a rank that ran out shadow the others' collectives
+    with Join([run.ddp]) if run.ddp is not None else nullcontext():
+        for batch in run.loader:
+            lr = learning_rate(cfg, step / (cfg.epochs * run.steps_per_epoch), run.elapsed_s())
+            for group in run.opt.param_groups:
+                group["lr"] = lr
+            step += 1
+            loss, size = _optimizer_step(run, batch)
+            total += loss * size
+            n += size
+            if run.past_time_budget():
+                break
+    return total / max(n, 1), step
 
-    So a fused model can start from an ``lss`` run's camera branch and an ``sd_only`` run's SD
-    branch (one file after the other; later files win). Returns (tensors copied, tensors in
-    ``model``); a file of which less than half fits (another width, other channels) is an error.
-    """
-    if not path.is_file():
-        raise InputFileError(f"--init-weights: {path} not found")
-    raw = torch.load(path, map_location="cpu", weights_only=False)
-    state = raw["model"] if isinstance(raw, dict) and "model" in raw else raw
-    own = model.state_dict()
-    fits = {
-        k: v for k, v in state.items() if k in own and isinstance(v, torch.Tensor) and v.shape == own[k].shape
+
+def _end_epoch(run: _Run, epoch: int, loss: float, log: Log) -> dict[str, Any]:
+    """The epoch's log entry; rank 0 adds the validation table and writes checkpoint and log line."""
+    entry: dict[str, Any] = {
+        "epoch": epoch,
+        "loss": loss,
+        "lr": run.opt.param_groups[0]["lr"],
+        "seconds": run.elapsed_s(),
     }
-    copied = sum(1 for v in fits.values() if v.dim() > 0)  # batch-norm counters fit anything
-    held = sum(1 for v in state.values() if isinstance(v, torch.Tensor) and v.dim() > 0)
-    if 2 * copied < held:  # e.g. another --width: only a bias or two happen to share a shape
-        raise ConfigError(
-            f"--init-weights: only {copied} of the {held} tensors of {path} fit a {model.cfg.variant} "
-            f"model of width {model.cfg.width} on this store; use the --width (and SD channels) it was "
-            "trained with"
-        )
-    own.update(fits)
-    model.load_state_dict(own)
-    return copied, sum(1 for v in own.values() if v.dim() > 0)
+    if not run.ranks.writes:
+        return entry
+    if run.val is not None:
+        entry["val"] = evaluate_model(run.model, run.val, run.cfg.batch_size, 0, run.ranks.device)
+    save_checkpoint(Path(run.cfg.out) / CHECKPOINT_NAME, run.model, run.opt, epoch, run.cfg)
+    with open(Path(run.cfg.out) / LOG_NAME, "a") as fh:
+        fh.write(json.dumps(entry) + "\n")
+    val = f", val mean IoU {100 * (entry['val']['mean']['all'] or 0):.1f}" if "val" in entry else ""
+    log(f"epoch {epoch}: loss {entry['loss']:.4f}{val}")
+    return entry
 
 
-def load_checkpoint(path: Path) -> BlosBev:
-    """The model stored in a checkpoint written by :func:`train`."""
-    if not Path(path).is_file():
-        raise InputFileError(f"checkpoint {path} not found")
-    state = torch.load(path, map_location="cpu", weights_only=False)
-    cfg = state["model_config"]
-    cfg["bev_hw"] = tuple(cfg["bev_hw"])
-    cfg["image_hw"] = tuple(cfg["image_hw"])
-    cfg["depth_m"] = tuple(cfg["depth_m"])
-    model = BlosBev(ModelConfig(**cfg))
-    model.load_state_dict(state["model"])
-    return model
+def _out_of_time(run: _Run) -> bool:
+    """Whether ``--max-minutes`` ends the run now; every rank gets the same answer (clocks differ)."""
+    out_of_time = run.past_time_budget()
+    if run.ranks.distributed:
+        flag = torch.tensor([float(out_of_time)], device=run.ranks.device)
+        torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)
+        out_of_time = bool(flag.item())
+    return out_of_time
+
+
+def train(cfg: TrainConfig, log: Log = print) -> dict[str, Any]:
+    """Train; returns the last epoch's log entry (loss, learning rate, seconds, validation table)."""
+    ranks = Ranks.start(cfg)
+    torch.manual_seed(cfg.seed)
+    run = _prepare(cfg, ranks, log)
+    last: dict[str, Any] = {}
+    step = run.start_epoch * run.steps_per_epoch
+    for epoch in range(run.start_epoch, cfg.epochs):
+        loss, step = _train_epoch(run, epoch, step)
+        last = _end_epoch(run, epoch, loss, log)
+        if _out_of_time(run):
+            break
+    if ranks.distributed:
+        torch.distributed.destroy_process_group()
+    return last
 
 
 def evaluate(
@@ -278,11 +262,11 @@ def evaluate(
     checkpoint: Path,
     out: Path | None = None,
     noise: bool = False,
-    seed: int = 0,
+    seed: int = SdNoise.seed,
     batch_size: int = 4,
 ) -> dict[str, Any]:
     """IoU table of a checkpoint on a store (with the fixed per-sample SD noise when ``noise``)."""
-    model = load_checkpoint(checkpoint)
+    model = load_checkpoint(checkpoint, "evaluate --checkpoint")
     ds = StoreDataset(store, cameras=model.cfg.uses_cameras, noise=SdNoise(seed=seed) if noise else None)
     table = evaluate_model(model, ds, batch_size)
     result = {
@@ -294,7 +278,18 @@ def evaluate(
         "iou": table,
     }
     if out is not None:
-        from sdprep.atomic import write_json_atomic
-
         write_json_atomic(Path(out), result)
     return result
+
+
+__all__ = [
+    "Ranks",
+    "TrainConfig",
+    "evaluate",
+    "evaluate_model",
+    "init_from",
+    "learning_rate",
+    "load_checkpoint",
+    "model_config_for",
+    "train",
+]

@@ -1,14 +1,32 @@
-"""Argoverse 2 sensor logs through the real av2 API: frames of a split's logs, and their city."""
+"""Argoverse 2 sensor logs through the real av2 API: frames of a split's logs, and the HD map.
+
+The adapter (:class:`Av2Adapter`, registered as ``av2``) is the only place sdprep reads an av2
+dataroot: ``<dataroot>/<split>/<log_id>/`` with ``city_SE3_egovehicle.feather``, ``calibration/`` and
+``map/log_map_archive_<log_id>____<CITY>_city_<n>.json``. Log folders may be symbolic links (a common
+way to lay a dataset out); every search here follows them, so align and rasterize see the same logs.
+"""
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
+import shapely
 
 from sdprep.datasets.samples import CameraCalib, Sample
-from sdprep.errors import InputFileError
+from sdprep.errors import ConfigError, InputFileError
+from sdprep.frames.cities import City, av2_city
+
+if TYPE_CHECKING:
+    from sdprep.align.surface import RoadSurface
+    from sdprep.raster.layers import CityLayers
+
+# The paper's Table 2 classes plus lane / lane_divider from lane segments, in gt array order.
+GT_CHANNELS: Final[tuple[str, ...]] = ("drivable_area", "road_boundary", "lane", "lane_divider")
+ROAD_CHANNELS: Final[tuple[str, ...]] = ("drivable_area",)
 
 RING_CAMERAS = (
     "ring_front_left",
@@ -20,6 +38,31 @@ RING_CAMERAS = (
     "ring_side_right",
 )
 _ARCHIVE = re.compile(r"^log_map_archive_.*____(?P<city>[A-Z]{3})_city_\d+\.json$")
+
+
+def map_archives(dataroot: Path, city_code: str | None = None) -> list[Path]:
+    """Every log map archive under ``dataroot`` (any split, any depth, through symbolic links), sorted.
+
+    With ``city_code``, only that city's, and none is an error naming the expected layout.
+    """
+    seen: set[str] = set()
+    found: list[Path] = []
+    for top, dirs, files in os.walk(dataroot, followlinks=True):
+        real = os.path.realpath(top)
+        if real in seen:  # a link back up the tree: walk each folder once
+            dirs.clear()
+            continue
+        seen.add(real)
+        for name in files:
+            m = _ARCHIVE.match(name)
+            if m and (city_code is None or m.group("city") == city_code):
+                found.append(Path(top) / name)
+    if city_code is not None and not found:
+        raise InputFileError(
+            f"no av2 log map archive of city {city_code} under {dataroot}: expected "
+            f"<split>/<log_id>/map/log_map_archive_<log_id>____{city_code}_city_<n>.json"
+        )
+    return sorted(found)
 
 
 def log_city(log_dir: Path) -> str:
@@ -101,3 +144,126 @@ def _cameras(log_dir: Path, read_feather):  # type: ignore[no-untyped-def]
         t = Se3.from_quaternion([e.qw, e.qx, e.qy, e.qz], [e.tx_m, e.ty_m, e.tz_m]).matrix()
         rows.append((name, k3, t))
     return rows
+
+
+def road_surface(dataroot: Path, city_code: str) -> RoadSurface:
+    """Drivable areas (and junction lane segments) of every av2 log map archive of ``city_code``."""
+    from av2.map.map_api import ArgoverseStaticMap
+    from shapely.geometry import Polygon
+
+    from sdprep.align.surface import RoadSurface, polygon_parts
+
+    archives = map_archives(dataroot, city_code)
+    polys: list[Polygon] = []
+    junctions: list[Polygon] = []
+    seen: set[int] = set()
+    for path in archives:
+        static_map = ArgoverseStaticMap.from_json(path)
+        for area_id, area in static_map.vector_drivable_areas.items():
+            if area_id not in seen:
+                seen.add(area_id)
+                polys.extend(polygon_parts(shapely.make_valid(Polygon(area.xyz[:, :2]))))
+        for seg in static_map.vector_lane_segments.values():
+            if seg.is_intersection:
+                ring = np.vstack([seg.left_lane_boundary.xyz[:, :2], seg.right_lane_boundary.xyz[::-1, :2]])
+                junctions.extend(polygon_parts(shapely.make_valid(Polygon(ring))))
+    return RoadSurface(
+        tuple(polys), tuple(junctions), f"{len(archives)} av2 log map archives under {dataroot}"
+    )
+
+
+def gt_layers(dataroot: Path, city: str, divider_width_m: float) -> CityLayers:
+    """drivable_area, road_boundary, lane, lane_divider of an av2 city from its log map archives."""
+    from av2.map.lane_segment import LaneMarkType
+    from av2.map.map_api import ArgoverseStaticMap
+
+    from sdprep.raster.layers import CityLayers, Layer, valid_polygons
+
+    areas: dict[int, shapely.Geometry] = {}
+    lanes: dict[int, shapely.Geometry] = {}
+    dividers: dict[tuple[int, str], shapely.Geometry] = {}
+    out = CityLayers([])
+    for path in map_archives(dataroot, city):
+        static_map = ArgoverseStaticMap.from_json(path)
+        for area_id, area in static_map.vector_drivable_areas.items():
+            areas.setdefault(area_id, shapely.Polygon(area.xyz[:, :2]))
+        for seg_id, seg in static_map.vector_lane_segments.items():
+            ring = np.vstack([seg.left_lane_boundary.xyz[:, :2], seg.right_lane_boundary.xyz[::-1, :2]])
+            lanes.setdefault(seg_id, shapely.Polygon(ring))
+            for side, mark, bound in (
+                ("left", seg.left_mark_type, seg.left_lane_boundary),
+                ("right", seg.right_mark_type, seg.right_lane_boundary),
+            ):
+                if mark != LaneMarkType.NONE:
+                    dividers.setdefault((seg_id, side), shapely.LineString(bound.xyz[:, :2]))
+    area_polys: list[shapely.Geometry] = []
+    for g in areas.values():
+        polys, repaired = valid_polygons(g)
+        out.repaired_polygons += repaired
+        area_polys.extend(polys)
+    lane_polys: list[shapely.Geometry] = []
+    for g in lanes.values():
+        polys, repaired = valid_polygons(g)
+        out.repaired_polygons += repaired
+        lane_polys.extend(polys)
+    surface = shapely.union_all(np.array(area_polys, dtype=object)) if area_polys else shapely.Polygon()
+    boundary = shapely.boundary(surface)
+    out.layers = [
+        Layer.from_geometries("drivable_area", "polygon", area_polys),
+        Layer.from_geometries(
+            "road_boundary", "line", [boundary] if not boundary.is_empty else [], divider_width_m
+        ),
+        Layer.from_geometries("lane", "polygon", lane_polys),
+        Layer.from_geometries("lane_divider", "line", list(dividers.values()), divider_width_m),
+    ]
+    return out
+
+
+class Av2Adapter:
+    """Argoverse 2 sensor logs (av2 API): the ``av2`` dataset adapter."""
+
+    name = "av2"
+    gt_channels = GT_CHANNELS
+    road_channels = ROAD_CHANNELS
+    fixed_canvas = False
+
+    def city(self, name: str) -> City:
+        """The av2 city called ``name`` (code or alias)."""
+        return av2_city(name)
+
+    def projection_method(self, method: str) -> str:
+        """av2 city frames are UTM (av2.geometry.utm): only the default applies; recorded as ``utm``."""
+        if method != "mercator":
+            raise ConfigError("av2 cities use UTM (av2.geometry.utm); --method applies to nuScenes only")
+        return "utm"
+
+    def record_version(self, version: str | None) -> str | None:
+        """av2 has no table versions."""
+        return None
+
+    def load_samples(
+        self, dataroot: Path, split: str, version: str | None, split_file: Path | None, frame_stride: int
+    ) -> list[Sample]:
+        """Every ``frame_stride``-th pose of every log of the split."""
+        if split_file is not None:
+            raise ConfigError("--split-file applies to nuScenes only: av2 splits are folders of the dataroot")
+        return load_samples(dataroot, split, frame_stride)
+
+    def road_surface(self, dataroot: Path, city: str) -> RoadSurface:
+        """The drivable areas of the city's log map archives."""
+        return road_surface(dataroot, city)
+
+    def gt_layers(self, dataroot: Path, city: str, line_width_m: float) -> CityLayers:
+        """The four GT layers of the city."""
+        return gt_layers(dataroot, city, line_width_m)
+
+    def map_box(
+        self, city: City, surface: RoadSurface | None, margin_m: float
+    ) -> tuple[float, float, float, float]:
+        """av2 cities have no fixed canvas: the HD map's bounds grown by ``margin_m``."""
+        if surface is None:
+            raise ConfigError(
+                "av2 cities have no fixed canvas: pass --dataroot so the log map archives define it"
+            )
+        x0, y0, x1, y1 = surface.bounds
+        return x0 - margin_m, y0 - margin_m, x1 + margin_m, y1 + margin_m

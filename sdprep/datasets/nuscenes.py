@@ -1,16 +1,32 @@
-"""nuScenes through the real devkit: keyframe samples of a split, and the HD-map layers of a map."""
+"""nuScenes through the real devkit: keyframes of a split, and the HD map (road surface, GT layers).
+
+The adapter (:class:`NuScenesAdapter`, registered as ``nuscenes``) is the only place sdprep reads a
+nuScenes dataroot: the tables (``<dataroot>/<version>/``) and the map expansion
+(``<dataroot>/maps/expansion/<map>.json``).
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
+import shapely
 
 from sdprep.datasets.samples import CameraCalib, Sample
 from sdprep.errors import ConfigError, InputFileError
+from sdprep.frames.cities import City, NuScenesCity, nuscenes_city
 from sdprep.frames.poses import Se3, yaw_from_quaternion
+
+if TYPE_CHECKING:
+    from sdprep.align.surface import RoadSurface
+    from sdprep.raster.layers import CityLayers
+
+# The paper's four GT classes, in the order of the store's gt array (docs/contract.md section 4).
+GT_CHANNELS: Final[tuple[str, ...]] = ("lane", "road_segment", "lane_divider", "road_divider")
+# The GT channels that make up the drivable surface.
+ROAD_CHANNELS: Final[tuple[str, ...]] = ("road_segment", "lane")
 
 CAMERA_CHANNELS = (
     "CAM_FRONT_LEFT",
@@ -108,3 +124,106 @@ def _sample(nusc: Any, sample: dict[str, Any], city: str) -> Sample:
         (float(pose["translation"][0]), float(pose["translation"][1]), yaw),
         tuple(cams),
     )
+
+
+def _expansion(dataroot: Path, map_name: str) -> Any:
+    """The devkit's ``NuScenesMap`` of ``map_name``; one error line when the file is missing or bad."""
+    path = Path(dataroot) / "maps" / "expansion" / f"{map_name}.json"
+    if not path.is_file():
+        raise InputFileError(
+            f"{path} not found: the dataroot needs the nuScenes map expansion (v1.3) in maps/expansion/"
+        )
+    from nuscenes.map_expansion.map_api import NuScenesMap
+
+    try:
+        return NuScenesMap(dataroot=str(dataroot), map_name=map_name)
+    except Exception as exc:  # the devkit raises bare Exception / KeyError on malformed files
+        raise InputFileError(f"{path} could not be read by the nuScenes devkit: {exc}") from exc
+
+
+def road_surface(dataroot: Path, map_name: str) -> RoadSurface:
+    """road_segment and lane polygons of ``<dataroot>/maps/expansion/<map_name>.json`` (devkit)."""
+    from sdprep.align.surface import RoadSurface, polygon_parts
+
+    nmap = _expansion(dataroot, map_name)
+    path = Path(dataroot) / "maps" / "expansion" / f"{map_name}.json"
+    polys: list[Any] = []
+    junctions: list[Any] = []
+    for layer in ("road_segment", "lane"):
+        for rec in getattr(nmap, layer):
+            poly = shapely.make_valid(nmap.extract_polygon(rec["polygon_token"]))
+            polys.extend(polygon_parts(poly))
+            if layer == "road_segment" and rec.get("is_intersection"):
+                junctions.extend(polygon_parts(poly))
+    if not polys:
+        raise InputFileError(f"{path} has no road_segment or lane polygons")
+    return RoadSurface(tuple(polys), tuple(junctions), str(path))
+
+
+def gt_layers(dataroot: Path, map_name: str, divider_width_m: float) -> CityLayers:
+    """lane, road_segment (polygons), lane_divider, road_divider (lines) of a nuScenes map (devkit)."""
+    from sdprep.raster.layers import CityLayers, Layer, valid_polygons
+
+    nmap = _expansion(dataroot, map_name)
+    out = CityLayers([])
+    for name in ("lane", "road_segment"):
+        geoms: list[shapely.Geometry] = []
+        for rec in getattr(nmap, name):
+            polys, repaired = valid_polygons(nmap.extract_polygon(rec["polygon_token"]))
+            out.repaired_polygons += repaired
+            geoms.extend(polys)
+        out.layers.append(Layer.from_geometries(name, "polygon", geoms))
+    for name in ("lane_divider", "road_divider"):
+        lines = [nmap.extract_line(rec["line_token"]) for rec in getattr(nmap, name)]
+        out.dropped_empty += sum(1 for ln in lines if ln.is_empty)
+        out.layers.append(
+            Layer.from_geometries(name, "line", [ln for ln in lines if not ln.is_empty], divider_width_m)
+        )
+    return out
+
+
+class NuScenesAdapter:
+    """nuScenes (devkit tables + map expansion v1.3): the ``nuscenes`` dataset adapter."""
+
+    name = "nuscenes"
+    gt_channels = GT_CHANNELS
+    road_channels = ROAD_CHANNELS
+    fixed_canvas = True
+
+    def city(self, name: str) -> City:
+        """The nuScenes map called ``name``."""
+        return nuscenes_city(name)
+
+    def projection_method(self, method: str) -> str:
+        """Every method of :data:`sdprep.frames.projection.METHODS` applies to nuScenes maps."""
+        from sdprep.frames.projection import METHODS
+
+        if method not in METHODS:
+            raise ConfigError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+        return method
+
+    def record_version(self, version: str | None) -> str | None:
+        """The table version, as given."""
+        return version
+
+    def load_samples(
+        self, dataroot: Path, split: str, version: str | None, split_file: Path | None, frame_stride: int
+    ) -> list[Sample]:
+        """Keyframes of the split (``frame_stride`` does not apply: keyframes are 2 Hz already)."""
+        return load_samples(dataroot, version or "v1.0-mini", split, split_file)
+
+    def road_surface(self, dataroot: Path, city: str) -> RoadSurface:
+        """road_segment and lane polygons of the map."""
+        return road_surface(dataroot, city)
+
+    def gt_layers(self, dataroot: Path, city: str, line_width_m: float) -> CityLayers:
+        """The four GT layers of the map."""
+        return gt_layers(dataroot, city, line_width_m)
+
+    def map_box(
+        self, city: City, surface: RoadSurface | None, margin_m: float
+    ) -> tuple[float, float, float, float]:
+        """The map's canvas (the devkit's fixed extent) grown by ``margin_m``."""
+        if not isinstance(city, NuScenesCity):
+            raise ConfigError(f"{city.name} is not a nuScenes map")
+        return (-margin_m, -margin_m, city.extent_m[0] + margin_m, city.extent_m[1] + margin_m)

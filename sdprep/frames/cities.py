@@ -7,6 +7,7 @@ else in sdprep compares city strings. Constants carry their source.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Final, Literal
 
@@ -62,7 +63,7 @@ class Av2City:
 
 City = NuScenesCity | Av2City
 
-# Origins: SPEC section 2 (the nuScenes map expansion's published origins). Extents: devkit map_dims.
+# Origins: docs/contract.md section 2 (the map expansion's published origins). Extents: devkit map_dims.
 NUSCENES_CITIES: Final[tuple[NuScenesCity, ...]] = (
     NuScenesCity(
         "boston-seaport", ("boston",), 42.336849169438615, -71.05785369873047, (2979.5, 2118.1), 1.35
@@ -130,14 +131,19 @@ def av2_city(name: str) -> Av2City:
 
 def get_city(dataset: str, name: str) -> City:
     """The city ``name`` of ``dataset`` (``nuscenes`` or ``av2``)."""
-    if dataset == "nuscenes":
-        return nuscenes_city(name)
-    if dataset == "av2":
-        return av2_city(name)
-    raise UnknownCityError(f"unknown dataset {dataset!r}; known: {', '.join(DATASETS)}")
+    lookup = _LOOKUP.get(dataset)
+    if lookup is None:
+        raise UnknownCityError(f"unknown dataset {dataset!r}; known: {', '.join(DATASETS)}")
+    return lookup(name)
+
+
+# The registry of each dataset's cities, by dataset name.
+_LOOKUP: Final[dict[str, Callable[[str], City]]] = {"nuscenes": nuscenes_city, "av2": av2_city}
 
 
 def _known(dataset: Dataset) -> str:
-    if dataset == "nuscenes":
-        return ", ".join(f"{c.name} ({'/'.join(c.aliases)})" for c in NUSCENES_CITIES)
-    return ", ".join(f"{c} ({'/'.join(_AV2_ALIASES[c])})" for c in AV2_CITY_CODES)
+    names = {
+        "nuscenes": [f"{c.name} ({'/'.join(c.aliases)})" for c in NUSCENES_CITIES],
+        "av2": [f"{c} ({'/'.join(_AV2_ALIASES[c])})" for c in AV2_CITY_CODES],
+    }
+    return ", ".join(names[dataset])

@@ -62,7 +62,10 @@ def quaternion_from_rotation(rot: ArrayLike) -> F64:
 
 
 def rotation_2d(yaw_rad: ArrayLike) -> F64:
-    """2-D rotation matrices (..., 2, 2) for angles ``yaw_rad`` (...,)."""
+    """2-D rotation matrices (..., 2, 2) [[c, -s], [s, c]] for angles ``yaw_rad`` (...,).
+
+    The one planar rotation of sdprep (poses, tiles, similarities, registration, SD noise).
+    """
     yaw = np.asarray(yaw_rad, dtype=np.float64)
     c, s = np.cos(yaw), np.sin(yaw)
     return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
@@ -140,8 +143,15 @@ class Se3:
     def __post_init__(self) -> None:
         rot = np.asarray(self.rotation, dtype=np.float64).reshape(3, 3)
         t = np.asarray(self.translation, dtype=np.float64).reshape(3)
-        if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6) or np.linalg.det(rot) < 0:
-            raise ValueError("Se3 rotation must be orthonormal with det +1")
+        if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6):
+            err = float(np.abs(rot @ rot.T - np.eye(3)).max())
+            raise ValueError(
+                f"Se3 rotation must be orthonormal (R R^T = I to 1e-6), got max |R R^T - I| = {err:.3g}"
+            )
+        if np.linalg.det(rot) < 0:
+            raise ValueError(
+                f"Se3 rotation must have det +1 (a reflection has -1), got det {np.linalg.det(rot):.6g}"
+            )
         object.__setattr__(self, "rotation", rot)
         object.__setattr__(self, "translation", t)
 

@@ -8,7 +8,7 @@ nuScenes: the map frame is in true metres east/north of the map origin, whereas 
 - ``local``: a transverse Mercator on the WGS84 ellipsoid centred at the map origin (scale 1 there):
   true ground metres in every direction, where EPSG:3857 (spherical formulas on ellipsoidal
   coordinates) reads north-south distances 0.24 % long in Boston and 0.67 % long in Singapore
-  (docs/frames.md). Not the default: SPEC section 2 fixes ``mercator`` as the default;
+  (docs/frames.md). Not the default: docs/contract.md section 2 fixes ``mercator`` as the default;
 - ``naive``: EPSG:3857 metres taken as map metres (k = 1), the mistake the paper's "1.35x" fixes in
   Boston; kept as a baseline that ``sdprep verify`` must flag.
 

@@ -1,4 +1,4 @@
-"""The ego-centred tile and its pixel grid (SPEC section 3).
+"""The ego-centred tile and its pixel grid (docs/contract.md section 3).
 
 Ego frame: x forward, y left, metres. Column j covers x in [x_min + j*res, x_min + (j+1)*res)
 (columns increase forward); row i covers y in [y_min + i*res, y_min + (i+1)*res) (rows increase to
@@ -46,7 +46,7 @@ class TileSpec:
 
     def __post_init__(self) -> None:
         if not (self.res_m_per_px > 0 and math.isfinite(self.res_m_per_px)):
-            raise ConfigError(f"tile resolution must be > 0 m/px, got {self.res_m_per_px!r}")
+            raise ConfigError(f"tile resolution must be a finite number > 0 m/px, got {self.res_m_per_px!r}")
         for lo, hi, axis in ((self.x_min_m, self.x_max_m, "x"), (self.y_min_m, self.y_max_m, "y")):
             if not hi > lo:
                 raise ConfigError(f"tile range {axis}: max ({hi}) must exceed min ({lo})")

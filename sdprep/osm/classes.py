@@ -1,6 +1,6 @@
 """The OSM road-skeleton classes: which ``highway=*`` values are drivable roads, and their class.
 
-This table is data, the single place that decides what enters the SD map (SPEC section 4); it is
+This table is data, the single place that decides what enters the SD map (docs/contract.md section 4); it is
 recorded in every store manifest. Values not listed (footway, cycleway, path, steps, pedestrian,
 track, bridleway, corridor, construction, proposed, platform, ...) are dropped, as are ways tagged
 ``area=yes`` (squares and plazas drawn as closed highway ways).

@@ -92,6 +92,90 @@ def _hex_coords(wkb_hex: str) -> NDArray[np.float64]:
     return np.frombuffer(raw, dtype=np.float64, offset=9).reshape(-1, 2)
 
 
+@dataclass
+class _Columns:
+    """The kept ways, column by column, as the import pass appends them."""
+
+    ids: list[int] = field(default_factory=list)
+    highways: list[str] = field(default_factory=list)
+    classes: list[str] = field(default_factory=list)
+    names: list[str] = field(default_factory=list)
+    oneways: list[int] = field(default_factory=list)
+    lanes: list[int] = field(default_factory=list)
+    wkbs: list[str | None] = field(default_factory=list)
+    # index -> geometry of ways cut by the extract's edge (kept in parts, no WKB)
+    partial: dict[int, object] = field(default_factory=dict)
+
+    def add(self, way: Any, highway: str, cls: str, wkb: str | None) -> None:
+        tags = way.tags
+        tag_dict = {
+            "highway": highway,
+            "oneway": tags.get("oneway", ""),
+            "lanes": tags.get("lanes", ""),
+            "junction": tags.get("junction", ""),
+        }
+        self.ids.append(way.id)
+        self.highways.append(highway)
+        self.classes.append(cls)
+        self.names.append(tags.get("name", ""))
+        self.oneways.append(oneway_direction(tag_dict))
+        self.lanes.append(lane_count(tag_dict))
+        self.wkbs.append(wkb)
+
+    def road_ways(self) -> RoadWays:
+        geometry = shapely.from_wkb(np.array([w if w is not None else None for w in self.wkbs], dtype=object))
+        for index, geom in self.partial.items():
+            geometry[index] = geom
+        return RoadWays(
+            np.array(self.ids, dtype=np.int64),
+            self.highways,
+            self.classes,
+            self.names,
+            np.array(self.oneways, dtype=np.int8),
+            np.array(self.lanes, dtype=np.int16),
+            np.asarray(geometry, dtype=object),
+        )
+
+
+def _drop_reason(tags: Any) -> tuple[str | None, str, str]:
+    """(why the way is not a road of the skeleton or None, its highway value, its road class)."""
+    highway: str | None = tags.get("highway")
+    if highway is None:
+        return "not a highway (building, railway, landuse ...)", "", ""
+    cls = road_class(highway)
+    if cls is None:
+        return f"highway={highway}", highway, ""
+    excluded = next((k for k, vals in EXCLUDE_TAGS.items() if tags.get(k) in vals), None)
+    if excluded is not None:
+        return f"{excluded}={tags.get(excluded)}", highway, cls
+    return None, highway, cls
+
+
+_MISSING_NODES = "nodes missing from the extract (fewer than 2 left)"
+
+
+def _way_geometry(
+    way: Any, wkbf: Any, invalid_location: type[Exception]
+) -> tuple[str | None, NDArray[np.float64], list[list[tuple[float, float]]]] | str:
+    """(WKB hex or None when cut, vertices (N, 2) lon/lat, located runs when cut), or a drop reason."""
+    try:
+        wkb = wkbf.create_linestring(way)
+        coords = _hex_coords(wkb)
+        # the factory may skip unlocated nodes and bridge the gap: never draw across one
+        if len(coords) < len(way.nodes) and any(not n.location.valid() for n in way.nodes):
+            raise invalid_location("bridged gap")
+        return wkb, coords, []
+    except invalid_location:
+        runs = _runs(way)
+        if not runs:
+            return _MISSING_NODES
+        return None, np.array([p for r in runs for p in r], dtype=np.float64), runs
+    except RuntimeError:  # fewer than two distinct points with a location
+        if any(not n.location.valid() for n in way.nodes):
+            return _MISSING_NODES
+        return "degenerate (fewer than 2 distinct nodes)"
+
+
 def read_road_ways(path: Path, bbox: LonLatBox | None = None) -> tuple[RoadWays, ImportStats]:
     """Import the road skeleton of an OSM extract (``.osm``, ``.osm.pbf``, ``.osm.gz``, ``.osm.bz2``).
 
@@ -103,14 +187,7 @@ def read_road_ways(path: Path, bbox: LonLatBox | None = None) -> tuple[RoadWays,
     path = check_osm_path(path)
     stats = ImportStats(path=str(path))
     wkbf = osmium.geom.WKBFactory()
-    ids: list[int] = []
-    highways: list[str] = []
-    classes: list[str] = []
-    names: list[str] = []
-    oneways: list[int] = []
-    lanes: list[int] = []
-    wkbs: list[str | None] = []
-    partial: dict[int, object] = {}
+    cols = _Columns()
     lo = np.array([bbox[0], bbox[1]]) if bbox else None
     hi = np.array([bbox[2], bbox[3]]) if bbox else None
     ext_min = np.array([np.inf, np.inf])
@@ -124,39 +201,15 @@ def read_road_ways(path: Path, bbox: LonLatBox | None = None) -> tuple[RoadWays,
         for obj in processor:
             way: Any = obj
             stats.ways_read += 1
-            tags = way.tags
-            highway: str | None = tags.get("highway")
-            if highway is None:
-                stats.dropped["not a highway (building, railway, landuse ...)"] += 1
+            reason, highway, cls = _drop_reason(way.tags)
+            if reason is not None:
+                stats.dropped[reason] += 1
                 continue
-            cls = road_class(highway)
-            if cls is None:
-                stats.dropped[f"highway={highway}"] += 1
+            found = _way_geometry(way, wkbf, osmium.InvalidLocationError)
+            if isinstance(found, str):
+                stats.dropped[found] += 1
                 continue
-            excluded = next((k for k, vals in EXCLUDE_TAGS.items() if tags.get(k) in vals), None)
-            if excluded is not None:
-                stats.dropped[f"{excluded}={tags.get(excluded)}"] += 1
-                continue
-            wkb: str | None
-            coords: NDArray[np.float64] | None
-            try:
-                wkb = wkbf.create_linestring(way)
-                coords = _hex_coords(wkb)
-                # the factory may skip unlocated nodes and bridge the gap: never draw across one
-                if len(coords) < len(way.nodes) and any(not n.location.valid() for n in way.nodes):
-                    raise osmium.InvalidLocationError("bridged gap")
-            except osmium.InvalidLocationError:
-                runs = _runs(way)
-                if not runs:
-                    stats.dropped["nodes missing from the extract (fewer than 2 left)"] += 1
-                    continue
-                wkb, coords = None, np.array([p for r in runs for p in r], dtype=np.float64)
-            except RuntimeError:  # fewer than two distinct points with a location
-                if any(not n.location.valid() for n in way.nodes):
-                    stats.dropped["nodes missing from the extract (fewer than 2 left)"] += 1
-                else:
-                    stats.dropped["degenerate (fewer than 2 distinct nodes)"] += 1
-                continue
+            wkb, coords, runs = found
             ext_min = np.minimum(ext_min, coords.min(axis=0))
             ext_max = np.maximum(ext_max, coords.max(axis=0))
             if (
@@ -167,45 +220,19 @@ def read_road_ways(path: Path, bbox: LonLatBox | None = None) -> tuple[RoadWays,
                 stats.dropped["outside the city"] += 1
                 continue
             if wkb is None:
-                partial[len(wkbs)] = (
+                cols.partial[len(cols.wkbs)] = (
                     shapely.LineString(runs[0]) if len(runs) == 1 else shapely.MultiLineString(runs)
                 )
                 stats.kept_with_missing_nodes += 1
-            tag_dict = {
-                "highway": highway,
-                "oneway": tags.get("oneway", ""),
-                "lanes": tags.get("lanes", ""),
-                "junction": tags.get("junction", ""),
-            }
-            ids.append(way.id)
-            highways.append(highway)
-            classes.append(cls)
-            names.append(tags.get("name", ""))
-            oneways.append(oneway_direction(tag_dict))
-            lanes.append(lane_count(tag_dict))
-            wkbs.append(wkb)
+            cols.add(way, highway, cls, wkb)
     except RuntimeError as exc:
         raise InputFileError(
             f"OSM extract {path.name} could not be read ({exc}): is it a complete OSM file?"
         ) from exc
-    geometry = shapely.from_wkb(np.array([w if w is not None else None for w in wkbs], dtype=object))
-    for index, geom in partial.items():
-        geometry[index] = geom
-    stats.kept = len(ids)
+    stats.kept = len(cols.ids)
     if np.all(np.isfinite(ext_min)):
         stats.roads_lonlat_bbox = (float(ext_min[0]), float(ext_min[1]), float(ext_max[0]), float(ext_max[1]))
-    return (
-        RoadWays(
-            np.array(ids, dtype=np.int64),
-            highways,
-            classes,
-            names,
-            np.array(oneways, dtype=np.int8),
-            np.array(lanes, dtype=np.int16),
-            np.asarray(geometry, dtype=object),
-        ),
-        stats,
-    )
+    return cols.road_ways(), stats
 
 
 def _runs(way: object) -> list[list[tuple[float, float]]]:

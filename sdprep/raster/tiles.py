@@ -2,20 +2,20 @@
 
 Per tile: the tile's footprint polygon in the map frame queries each layer's STRtree
 (``predicate="intersects"``), the candidates' vertices go through one affine to OpenCV pixel
-coordinates (centres on integers, so SPEC section 3's u - 0.5, v - 0.5; 4 fractional bits), and
-OpenCV burns them: one ``fillPoly`` call per polygon (its exterior and holes, even-odd within the
-polygon, union across polygons) and one ``polylines`` call per line layer at the layer's width.
+coordinates (centres on integers, so the u - 0.5, v - 0.5 of docs/contract.md section 3; 4 fractional
+bits), and OpenCV burns them: one ``fillPoly`` call per polygon (its exterior and holes, even-odd
+within the polygon, union across polygons) and one ``polylines`` call per line layer at the layer's
+width.
 """
 
 from __future__ import annotations
-
-import math
 
 import cv2
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
 from sdprep.raster.layers import Layer
 
@@ -46,8 +46,7 @@ class TileRasterizer:
     def footprint(self, pose: tuple[float, float, float]) -> shapely.Polygon:
         """The tile (grown by the widest line) as a polygon in the map frame."""
         x, y, yaw = pose
-        c, s = math.cos(yaw), math.sin(yaw)
-        pts = self._corners_ego @ np.array([[c, s], [-s, c]]) + [x, y]
+        pts = self._corners_ego @ rotation_2d(yaw).T + [x, y]
         return shapely.Polygon(pts)
 
     def render(self, pose: tuple[float, float, float]) -> NDArray[np.uint8]:

@@ -1,4 +1,4 @@
-"""The zarr v3 store of SPEC section 6: layout, creation, shard writes, done flags, the writer lock.
+"""The zarr v3 store (docs/contract.md section 6): layout, creation, shard writes, done flags, the lock.
 
 Layout. Tile arrays (``sd``, ``gt``) have chunks of 8 samples (8, C, H, W), grouped into shards of
 ``shard_size`` (default 64) samples along N: a shard is one file, so a 34k-sample nuScenes store
@@ -15,6 +15,14 @@ Per-sample arrays: ``pose`` float64 (N, 3), ``sample_token`` / ``city`` str (N,)
 int64 (N,), ``done`` bool (N,), ``empty_gt`` bool (N,) (no GT pixel in the tile, e.g. a pose outside
 the HD map) and, when the samples have cameras, ``cam_path`` str (N, K), ``cam_intrinsics`` float64
 (N, K, 3, 3), ``cam_sensor_to_ego`` float64 (N, K, 4, 4) with K = len(manifest camera_channels).
+
+Camera cache (manifest ``camera_cache``, on by default for samples with cameras): ``cam_image``
+uint8 (N, K, H, W, 3) BGR, each camera resized to the model's input
+(:data:`sdprep.raster.cameras.CAMERA_INPUT_HW`), in chunks of :data:`CAMERA_SAMPLES_PER_CHUNK`
+samples inside shards of ``shard_size`` like the tiles, Blosc(zstd level 5, no shuffle)
+(:func:`camera_compressors`, the choice measured in docs/model.md), and ``cam_image_src_hw`` int32
+(N, K, 2), each source image's (h, w) (0 where the sample has no camera of that channel), which
+scales the intrinsics. Workers write both with the shard's tiles, before its ``done`` flags.
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ import socket
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Final, Literal, NamedTuple
 
 import numpy as np
 import zarr
@@ -34,20 +42,17 @@ from zarr.codecs import BloscCodec, BloscShuffle
 
 from sdprep.datasets.samples import Sample
 from sdprep.errors import InputFileError
-from sdprep.frames.tile import TileSpec
-from sdprep.schema import validate
+from sdprep.records import CameraCache, StoreManifest
 
-LOCK_NAME = ".sdprep-writer.lock"
+LOCK_NAME: Final[str] = ".sdprep-writer.lock"
+#: The root group attribute that holds the manifest (docs/contract.md section 6).
+MANIFEST_ATTR: Final[str] = "sdprep"
 # Samples per chunk of the tile arrays: zarr costs ~0.2 ms per chunk read whatever its size, and a
 # chunk of 8 default tiles decodes in ~0.8 ms; so a shard read (a Dataset worker) runs at several
 # thousand samples/s while a random single-sample read decodes only 8 tiles.
-SAMPLES_PER_CHUNK = 8
-
-
-def tile_spec(manifest: dict[str, Any]) -> TileSpec:
-    """The tile grid a store's manifest records (``tile_range_m``, ``resolution_m_per_px``)."""
-    r = manifest["tile_range_m"]
-    return TileSpec(r["x_min"], r["x_max"], r["y_min"], r["y_max"], manifest["resolution_m_per_px"])
+SAMPLES_PER_CHUNK: Final[int] = 8
+# Samples per chunk of ``cam_image``: one sample's six 128 x 352 images are 811 kB raw already.
+CAMERA_SAMPLES_PER_CHUNK: Final[int] = 2
 
 
 def tile_compressors() -> list[Any]:
@@ -55,16 +60,20 @@ def tile_compressors() -> list[Any]:
     return [BloscCodec(cname="zstd", clevel=5, shuffle=BloscShuffle.noshuffle, typesize=1)]
 
 
+def camera_compressors() -> list[Any]:
+    """The compressor of ``cam_image``'s chunks: lossless zstd level 5 (docs/model.md compares others)."""
+    return [BloscCodec(cname="zstd", clevel=5, shuffle=BloscShuffle.noshuffle, typesize=1)]
+
+
 def create_store(
     path: Path,
-    manifest: dict[str, Any],
+    manifest: StoreManifest,
     samples: list[Sample],
     sd_shape: tuple[int, int, int],
     gt_shape: tuple[int, int, int],
     shard_size: int,
 ) -> Any:
     """A new store at ``path`` holding the per-sample arrays, empty tile arrays and ``done`` = False."""
-    validate("store", manifest, source=f"manifest of {path}")
     n = len(samples)
     if (Path(path) / "zarr.json").exists():
         raise InputFileError(f"store {path} exists already")
@@ -91,44 +100,81 @@ def create_store(
     root.create_array("timestamp_us", shape=(n,), dtype="int64", chunks=(flat,))[:] = np.array(
         [s.timestamp_us for s in samples], dtype=np.int64
     )
-    channels = manifest["camera_channels"]
-    if channels:
-        k = len(channels)
-        paths = np.full((n, k), "", dtype=object)
-        intr = np.zeros((n, k, 3, 3))
-        ext = np.zeros((n, k, 4, 4))
-        for i, s in enumerate(samples):
-            by_channel = {c.channel: c for c in s.cameras}
-            for j, ch in enumerate(channels):
-                if ch in by_channel:
-                    cam = by_channel[ch]
-                    paths[i, j], intr[i, j], ext[i, j] = cam.path, cam.intrinsics, cam.sensor_to_ego
-        root.create_array("cam_path", shape=(n, k), dtype=str, chunks=(flat, k))[:] = paths.astype(str)
-        root.create_array("cam_intrinsics", shape=(n, k, 3, 3), dtype="float64", chunks=(flat, k, 3, 3))[
-            :
-        ] = intr
-        root.create_array("cam_sensor_to_ego", shape=(n, k, 4, 4), dtype="float64", chunks=(flat, k, 4, 4))[
-            :
-        ] = ext
+    if manifest.camera_channels:
+        _write_cameras(root, samples, manifest.camera_channels, flat)
+    if manifest.camera_cache is not None:
+        _create_camera_cache(root, manifest.camera_cache, len(manifest.camera_channels), n, flat)
     root.create_array("empty_gt", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
     root.create_array("done", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
-    root.attrs["sdprep"] = manifest
+    root.attrs[MANIFEST_ATTR] = manifest.to_dict()
     return root
 
 
-def open_store(path: Path, mode: Literal["r", "r+"] = "r") -> Any:
-    """Open an sdprep store, validating its manifest."""
-    if not Path(path).is_dir():
-        raise InputFileError(f"store {path} not found")
+def _write_cameras(root: Any, samples: list[Sample], channels: tuple[str, ...], flat: int) -> None:
+    """``cam_path`` (N, K), ``cam_intrinsics`` (N, K, 3, 3), ``cam_sensor_to_ego`` (N, K, 4, 4), K channels.
+
+    A sample without a camera of a channel keeps an empty path and zero matrices there.
+    """
+    n, k = len(samples), len(channels)
+    paths = np.full((n, k), "", dtype=object)
+    intr = np.zeros((n, k, 3, 3))
+    ext = np.zeros((n, k, 4, 4))
+    for i, s in enumerate(samples):
+        by_channel = {c.channel: c for c in s.cameras}
+        for j, ch in enumerate(channels):
+            if ch in by_channel:
+                cam = by_channel[ch]
+                paths[i, j], intr[i, j], ext[i, j] = cam.path, cam.intrinsics, cam.sensor_to_ego
+    root.create_array("cam_path", shape=(n, k), dtype=str, chunks=(flat, k))[:] = paths.astype(str)
+    root.create_array("cam_intrinsics", shape=(n, k, 3, 3), dtype="float64", chunks=(flat, k, 3, 3))[:] = intr
+    root.create_array("cam_sensor_to_ego", shape=(n, k, 4, 4), dtype="float64", chunks=(flat, k, 4, 4))[:] = (
+        ext
+    )
+
+
+def _create_camera_cache(root: Any, cache: CameraCache, k: int, n: int, shard: int) -> None:
+    """Empty ``cam_image`` (N, K, H, W, 3) uint8 and ``cam_image_src_hw`` (N, K, 2) int32 (for workers)."""
+    shape = (k, cache.height_px, cache.width_px, 3)
+    root.create_array(
+        "cam_image",
+        shape=(n, *shape),
+        dtype="uint8",
+        chunks=(math.gcd(CAMERA_SAMPLES_PER_CHUNK, shard), *shape),
+        shards=(shard, *shape),
+        compressors=camera_compressors(),
+        fill_value=0,
+        dimension_names=("sample", "camera", "row", "col", "bgr"),
+    )
+    root.create_array("cam_image_src_hw", shape=(n, k, 2), dtype="int32", chunks=(shard, k, 2), fill_value=0)
+
+
+class OpenedStore(NamedTuple):
+    """An opened store: its zarr root group and its parsed, validated manifest."""
+
+    root: Any
+    manifest: StoreManifest
+
+
+def open_store(location: str | Path, mode: Literal["r", "r+"] = "r") -> OpenedStore:
+    """Open the sdprep store at ``location``: the root group and its :class:`StoreManifest`.
+
+    Every reader of a store (rasterize ``--resume``, verify, the Dataset, train, evaluate) opens it
+    here and nowhere else. Errors name the store: :class:`InputFileError` when it is not found, not a
+    zarr v3 group or has no ``sdprep`` manifest; :class:`SchemaError` when the manifest breaks
+    ``store.schema.json``.
+    """
+    path = Path(location)
+    if not path.is_dir():
+        raise InputFileError(f"store {path} not found (expected a folder written by `sdprep rasterize`)")
     try:
         root: Any = zarr.open_group(str(path), mode=mode, zarr_format=3)
-        manifest = root.attrs["sdprep"]
-    except (KeyError, FileNotFoundError, ValueError) as exc:
+        doc = root.attrs[MANIFEST_ATTR]
+    except (KeyError, FileNotFoundError, ValueError, TypeError) as exc:
         raise InputFileError(
             f"{path} is not an sdprep store (no readable zarr v3 group with an 'sdprep' manifest)"
         ) from exc
-    validate("store", manifest, source=f"manifest of {path}")
-    return root
+    manifest = StoreManifest.from_dict(dict(doc), source=f"manifest of {path}")  # SchemaError names the field
+    return OpenedStore(root, manifest)
 
 
 def read_done(root: Any) -> NDArray[np.bool_]:
@@ -146,13 +192,25 @@ def read_done(root: Any) -> NDArray[np.bool_]:
 
 
 def write_shard(
-    root: Any, s0: int, sd: NDArray[np.uint8], gt: NDArray[np.uint8], empty: NDArray[np.bool_]
+    root: Any,
+    s0: int,
+    sd: NDArray[np.uint8],
+    gt: NDArray[np.uint8],
+    empty: NDArray[np.bool_],
+    cameras: tuple[NDArray[np.uint8], NDArray[np.int32]] | None = None,
 ) -> None:
-    """Write samples s0 .. s0 + len(sd) (one whole shard), then mark them done."""
+    """Write samples s0 .. s0 + len(sd) (one whole shard), then mark them done.
+
+    ``cameras``: the shard's camera cache, ``cam_image`` (n, K, H, W, 3) and ``cam_image_src_hw``
+    (n, K, 2), for a store that has one.
+    """
     s1 = s0 + len(sd)
     root["sd"][s0:s1] = sd
     root["gt"][s0:s1] = gt
     root["empty_gt"][s0:s1] = empty
+    if cameras is not None:
+        root["cam_image"][s0:s1] = cameras[0]
+        root["cam_image_src_hw"][s0:s1] = cameras[1]
     root["done"][s0:s1] = True
 
 

@@ -72,7 +72,10 @@ def scene_names_for(version: str, n_scenes: int) -> tuple[list[str], list[str]]:
     """(train, val) scene names of ``version`` for a world of ``n_scenes`` (about 80 % train)."""
     if version == "v1.0-mini":
         if not 2 <= n_scenes <= 10:
-            raise ValueError("a v1.0-mini world holds 2 to 10 scenes (8 mini_train + 2 mini_val names)")
+            raise ValueError(
+                "a v1.0-mini world holds 2 to 10 scenes (8 mini_train + 2 mini_val names), "
+                f"got n_scenes {n_scenes}"
+            )
         n_val = 2 if n_scenes >= 5 else 1
         return list(MINI_TRAIN[: n_scenes - n_val]), list(MINI_VAL[:n_val])
     if version == "v1.0-trainval":

@@ -83,6 +83,22 @@ def draft_osm(network: RoadNetwork, rng: np.random.Generator, jitter_m: float = 
     return draft
 
 
+def densify_draft(draft: OsmDraft, max_segment_m: float) -> None:
+    """Insert nodes so that no way segment is longer than ``max_segment_m`` (in place).
+
+    A deformed world moves each node by the inverse deformation; dense nodes make the ways follow the
+    deformed streets between their original vertices too, as if the HD map itself were deformed.
+    """
+    for k, (wid, node_ids, tags) in enumerate(draft.ways):
+        dense = [node_ids[0]]
+        for a, b in zip(node_ids[:-1], node_ids[1:], strict=True):
+            pa, pb = draft.nodes[a], draft.nodes[b]
+            n = int(np.ceil(np.linalg.norm(pb - pa) / max_segment_m))
+            dense += [draft.add_node(pa + (pb - pa) * (i / n)) for i in range(1, n)]
+            dense.append(b)
+        draft.ways[k] = (wid, dense, tags)
+
+
 def _polyline_way(draft: OsmDraft, points: F64, tags: dict[str, str], closed: bool = False) -> None:
     ids = [draft.add_node(p) for p in points]
     draft.add_way(ids + [ids[0]] if closed else ids, tags)

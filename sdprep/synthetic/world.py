@@ -24,9 +24,10 @@ from sdprep.frames.cities import Av2City, NuScenesCity, get_city
 from sdprep.frames.projection import projection_for
 from sdprep.frames.similarity import Similarity
 from sdprep.schema import validate
+from sdprep.synthetic.deform import Deformation
 from sdprep.synthetic.hdmap import av2_map_archive, build_hd_geometry, nuscenes_map_json
 from sdprep.synthetic.network import make_city_network
-from sdprep.synthetic.osm import draft_osm, write_osm
+from sdprep.synthetic.osm import densify_draft, draft_osm, write_osm
 from sdprep.synthetic.trajectories import plan_drives
 
 WORLD_FILE = "world.json"
@@ -39,15 +40,21 @@ DEFAULT_WORLD_ORIGIN_M: dict[str, tuple[float, float]] = {
     "singapore-queenstown": (1100.0, 1400.0),
 }
 AV2_WORLD_ORIGIN_M = (600.0, 1800.0)
+# Longest OSM way segment of a deformed world, so that its ways follow the deformation between vertices.
+DEFORMED_MAX_SEGMENT_M = 10.0
 
 
-# The injected error is recorded as the correction that undoes it (SPEC section 5 convention).
+# The injected error is recorded as the correction that undoes it (docs/contract.md section 5 convention).
 Misalignment = Similarity
 
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """What world to build. Defaults: a nuScenes v1.0-mini Boston world of 10 scenes x 12 keyframes."""
+    """What world to build. Defaults: a nuScenes v1.0-mini Boston world of 10 scenes x 12 keyframes.
+
+    ``misalignment`` and ``deformation`` (default: none) are what OSM is moved by, each recorded in
+    ``world.json`` as the correction that undoes it (``refinement_true``, ``deformation``).
+    """
 
     dataset: Literal["nuscenes", "av2"] = "nuscenes"
     city: str = "boston-seaport"
@@ -62,18 +69,30 @@ class WorldConfig:
     size_m: float = 900.0
     blocks: tuple[int, int] = (1, 1)
     origin_m: tuple[float, float] | None = None
+    deformation: Deformation = field(default_factory=Deformation)
 
     def __post_init__(self) -> None:
         if self.dataset not in ("nuscenes", "av2"):
             raise ConfigError(f"dataset must be nuscenes or av2, got {self.dataset!r}")
         get_city(self.dataset, self.city)  # raises UnknownCityError with the known names
-        if self.n_scenes < 1 or self.keyframes_per_scene < 2:
-            raise ConfigError("a world needs at least 1 scene of at least 2 keyframes")
+        if self.n_scenes < 1:
+            raise ConfigError(f"a world needs at least 1 scene: n_scenes must be >= 1, got {self.n_scenes}")
+        if self.keyframes_per_scene < 2:
+            raise ConfigError(
+                f"a scene needs at least 2 keyframes: keyframes_per_scene must be >= 2, "
+                f"got {self.keyframes_per_scene}"
+            )
+        if not self.osm_formats:
+            raise ConfigError(f"osm_formats must name at least one of {OSM_FORMATS}, got none")
         bad = [f for f in self.osm_formats if f not in OSM_FORMATS]
-        if bad or not self.osm_formats:
-            raise ConfigError(f"osm_formats must be among {OSM_FORMATS}, got {self.osm_formats}")
-        if self.osm_jitter_m < 0 or not 64 <= self.image_width_px <= 1600:
-            raise ConfigError("osm_jitter_m must be >= 0 and image_width_px in [64, 1600]")
+        if bad:
+            raise ConfigError(
+                f"osm_formats must be among {OSM_FORMATS}, got unknown {bad} in {self.osm_formats}"
+            )
+        if self.osm_jitter_m < 0:
+            raise ConfigError(f"osm_jitter_m must be >= 0, got {self.osm_jitter_m!r}")
+        if not 64 <= self.image_width_px <= 1600:
+            raise ConfigError(f"image_width_px must be in [64, 1600], got {self.image_width_px!r}")
         if min(self.blocks) < 1:
             raise ConfigError(f"blocks must be >= (1, 1), got {self.blocks}")
 
@@ -156,6 +175,14 @@ def build_world(cfg: WorldConfig, out: Path, overwrite: bool = False, progress: 
 
     draft = draft_osm(network, rng, cfg.osm_jitter_m)
     projection = projection_for(city, "mercator")
+    deformation = None
+    if cfg.deformation.enabled:
+        # truth = D(p') + p' with p' = misalignment(osm): OSM = misalignment^-1(D^-1(truth))
+        deformation = cfg.deformation.realise(network.hd_extent, cfg.seed)
+        densify_draft(draft, DEFORMED_MAX_SEGMENT_M)
+        ids = list(draft.nodes)
+        moved = deformation.inverse_apply(np.stack([draft.nodes[i] for i in ids]))
+        draft.nodes.update(zip(ids, moved, strict=True))
     for nid, xy in draft.nodes.items():
         draft.nodes[nid] = cfg.misalignment.inverse_apply(xy[None, :])[0]
     osm_dir = out / "osm"
@@ -202,6 +229,8 @@ def build_world(cfg: WorldConfig, out: Path, overwrite: bool = False, progress: 
         "scenes": scenes,
         "n_samples": n_samples,
     }
+    if deformation is not None:
+        truth["deformation"] = deformation.to_dict()
     validate("world", truth, source=WORLD_FILE)
     tmp = out / (WORLD_FILE + ".tmp")
     tmp.write_text(json.dumps(truth, indent=2))

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sdprep.frames.tile import TileSpec
+if TYPE_CHECKING:
+    from sdprep.align.surface import RoadSurface
+    from sdprep.frames.tile import TileSpec
+    from sdprep.records import AlignmentRecord, ResidualStats, StoreManifest
 
 # GT channel colours (RGB) and the SD road colour; later channels paint over earlier ones.
 GT_COLOURS = {
@@ -25,7 +29,7 @@ SD_COLOUR = (0.9, 0.1, 0.1)
 ORIENTATION = "forward to the right, left up (store rows grow to the left; flipped for display)"
 
 
-def paint(gt: NDArray[np.uint8], sd_road: NDArray[np.bool_], names: list[str]) -> NDArray[np.float64]:
+def paint(gt: NDArray[np.uint8], sd_road: NDArray[np.bool_], names: Sequence[str]) -> NDArray[np.float64]:
     """RGB (H, W, 3) of the GT channels with the SD road over them, rows flipped so that left is up."""
     img = np.zeros((*gt.shape[1:], 3))
     for name in PAINT_ORDER:
@@ -35,13 +39,12 @@ def paint(gt: NDArray[np.uint8], sd_road: NDArray[np.bool_], names: list[str]) -
     return img[::-1]
 
 
-def _overlay(
-    ax: Any, root: Any, manifest: dict[str, Any], i: int, tile: TileSpec, small: bool = False
-) -> None:
+def _overlay(ax: Any, root: Any, manifest: StoreManifest, i: int, small: bool = False) -> None:
     from matplotlib.patches import Patch
 
-    names = manifest["gt_channels"]
-    m = manifest["sd_margin_px"]
+    tile = manifest.tile
+    names = manifest.gt_channels
+    m = manifest.sd_margin_px
     gt = np.asarray(root["gt"][i])
     sd = np.asarray(root["sd"][i])[:, m : m + tile.height_px, m : m + tile.width_px]
     img = paint(gt, np.asarray(sd.any(axis=0), dtype=bool), names)
@@ -77,126 +80,144 @@ def _overlay(
 
 
 def draw_all(
-    root: Any, manifest: dict[str, Any], out: Path, n: int, done: NDArray[np.bool_], seed: int
+    root: Any, manifest: StoreManifest, out: Path, n: int, done: NDArray[np.bool_], seed: int
 ) -> list[Path]:
-    """Overlay PNGs of ``n`` done samples, their contact sheet and a per-city overview."""
+    """Overlay PNGs of ``n`` done samples (seeded pick), their contact sheet and a per-city overview."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from sdprep.store.zarr_store import tile_spec
-
-    tile = tile_spec(manifest)
     candidates = np.flatnonzero(done)
     rng = np.random.default_rng(seed)
-    picks = (
+    picks: list[int] = (
         sorted(rng.choice(candidates, min(n, len(candidates)), replace=False).tolist())
         if len(candidates)
         else []
     )
-    written: list[Path] = []
     (out / "samples").mkdir(parents=True, exist_ok=True)
-    aspect = (tile.x_max_m - tile.x_min_m) / (tile.y_max_m - tile.y_min_m)
-    for i in picks:
-        try:
-            fig, ax = plt.subplots(figsize=(12, 12 / aspect + 1.6))
-            _overlay(ax, root, manifest, i, tile)
-            fig.text(0.01, 0.01, ORIENTATION, fontsize=7)
-            fig.tight_layout()
-            path = out / "samples" / f"sample_{i:06d}.png"
-            fig.savefig(path, dpi=100)
-            written.append(path)
-        except Exception:  # noqa: BLE001 - an unreadable sample is reported by the checks, not drawn
-            pass
-        finally:
-            plt.close("all")
+    written = [p for i in picks if (p := _sample_png(root, manifest, i, out / "samples")) is not None]
     if picks:
-        cols = 2
-        rows = math.ceil(len(picks) / cols)
-        fig, axes = plt.subplots(rows, cols, figsize=(16, rows * (8 / aspect + 0.7)), squeeze=False)
-        for k, ax in enumerate(axes.ravel()):
-            if k < len(picks):
-                try:
-                    _overlay(ax, root, manifest, picks[k], tile, small=True)
-                except Exception:  # noqa: BLE001
-                    ax.set_title(f"sample {picks[k]}: unreadable", fontsize=7)
-            else:
-                ax.axis("off")
-        fig.suptitle(
-            f"{len(picks)} samples of {Path(str(root.store)).name if hasattr(root, 'store') else 'store'}: "
-            f"GT grey/blue/white/yellow, SD road red; {ORIENTATION}",
-            fontsize=9,
-        )
-        fig.tight_layout()
-        sheet = out / "contact_sheet.png"
-        fig.savefig(sheet, dpi=90)
-        plt.close(fig)
-        written.append(sheet)
+        written.append(_contact_sheet(root, manifest, picks, out / "contact_sheet.png"))
     written.extend(_city_overviews(manifest, out))
     return written
 
 
-def _city_overviews(manifest: dict[str, Any], out: Path) -> list[Path]:
-    """OSM roads over the HD map's road surface before and after the refinement, per city."""
+def _aspect(tile: TileSpec) -> float:
+    return (tile.x_max_m - tile.x_min_m) / (tile.y_max_m - tile.y_min_m)
+
+
+def _sample_png(root: Any, manifest: StoreManifest, i: int, folder: Path) -> Path | None:
+    """``folder/sample_<i>.png``; None when the sample cannot be read (the checks report it)."""
+    import matplotlib.pyplot as plt
+
+    try:
+        fig, ax = plt.subplots(figsize=(12, 12 / _aspect(manifest.tile) + 1.6))
+        _overlay(ax, root, manifest, i)
+        fig.text(0.01, 0.01, ORIENTATION, fontsize=7)
+        fig.tight_layout()
+        path = folder / f"sample_{i:06d}.png"
+        fig.savefig(path, dpi=100)
+        return path
+    except Exception:  # noqa: BLE001 - an unreadable sample is reported by the checks, not drawn
+        return None
+    finally:
+        plt.close("all")
+
+
+def _contact_sheet(root: Any, manifest: StoreManifest, picks: list[int], path: Path) -> Path:
+    """The ``picks`` samples side by side, two per row."""
+    import matplotlib.pyplot as plt
+
+    cols = 2
+    rows = math.ceil(len(picks) / cols)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(16, rows * (8 / _aspect(manifest.tile) + 0.7)), squeeze=False
+    )
+    for k, ax in enumerate(axes.ravel()):
+        if k < len(picks):
+            try:
+                _overlay(ax, root, manifest, picks[k], small=True)
+            except Exception:  # noqa: BLE001
+                ax.set_title(f"sample {picks[k]}: unreadable", fontsize=7)
+        else:
+            ax.axis("off")
+    fig.suptitle(
+        f"{len(picks)} samples of {Path(str(root.store)).name if hasattr(root, 'store') else 'store'}: "
+        f"GT grey/blue/white/yellow, SD road red; {ORIENTATION}",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def _city_overviews(manifest: StoreManifest, out: Path) -> list[Path]:
+    """OSM roads over the HD map's road surface before and after the refinement, per city.
+
+    With a local correction in the record, also its field and the residual per cell
+    (``local_field_<city>.png``, :func:`sdprep.align.figures.draw_local_field`).
+
+    Needs the store's sources (dataroot, align folder); a city whose HD map or skeleton cannot be
+    read there (sources moved) gets no overview, its metrics stand.
+    """
+    from sdprep.align.figures import draw_local_field
+    from sdprep.align.skeleton import read_skeleton
+    from sdprep.datasets.base import get_adapter
+
+    if not manifest.dataroot or not manifest.align_dir:
+        return []
+    adapter = get_adapter(manifest.dataset)
+    written = []
+    for city, rec in manifest.alignments.items():
+        try:
+            surface = adapter.road_surface(Path(manifest.dataroot), city)
+            skel = read_skeleton(Path(manifest.align_dir) / rec.skeleton)
+        except Exception:  # noqa: BLE001 - sources moved: the overview is skipped, the metrics stand
+            continue
+        path = out / f"overview_{city}.png"
+        _draw_overview(rec, surface, skel.ways.geometry, path)
+        written.append(path)
+        if rec.local is not None:  # where the local correction is large and the residual stays high
+            written.append(draw_local_field(rec, surface, skel, out / f"local_field_{city}.png"))
+    return written
+
+
+def _residual_words(r: ResidualStats) -> str:
+    if r.median is None or r.p90 is None:
+        return "n/a"
+    return f"median {r.median:.2f} m, p90 {r.p90:.2f} m (n {r.n})"
+
+
+def _draw_overview(
+    rec: AlignmentRecord, surface: RoadSurface, after: NDArray[np.object_], path: Path
+) -> None:
+    """One city's overview: ``surface`` grey, the skeleton ``after`` (map frame) blue, before red."""
     import matplotlib.pyplot as plt
     import shapely
 
-    from sdprep.align.skeleton import read_skeleton
-    from sdprep.frames.similarity import Similarity
-
-    sources = manifest.get("sources") or {}
-    if not sources.get("dataroot") or not sources.get("align_dir"):
-        return []
-    written = []
-    for city, rec in manifest["alignments"].items():
-        try:
-            from sdprep.align.pipeline import load_surface
-            from sdprep.frames.cities import get_city
-
-            surface = load_surface(get_city(manifest["dataset"], city), Path(sources["dataroot"]))
-            skel = read_skeleton(Path(sources["align_dir"]) / rec["skeleton"])
-        except Exception:  # noqa: BLE001 - sources moved: the overview is skipped, the metrics stand
-            continue
-        ref = Similarity(**rec["refinement"])
-        inv = np.linalg.inv(np.vstack([ref.matrix(), [0, 0, 1]]))
-        before = shapely.transform(skel.ways.geometry, lambda p, inv=inv: p @ inv[:2, :2].T + inv[:2, 2])
-        fig, ax = plt.subplots(figsize=(11, 9))
-        for poly in surface.polygons:
-            ax.fill(*poly.exterior.xy, color="0.8", lw=0)
-        for geoms, colour, label in (
-            (before, "tab:red", "OSM before refinement"),
-            (skel.ways.geometry, "tab:blue", "OSM after refinement (in the store)"),
-        ):
-            first = True
-            for g in shapely.get_parts(np.asarray(geoms, dtype=object)):
-                ax.plot(*g.xy, color=colour, lw=0.9, label=label if first else None)
-                first = False
-        b = surface.bounds
-        ax.set_xlim(b[0] - 50, b[2] + 50)
-        ax.set_ylim(b[1] - 50, b[3] + 50)
-        ax.set_aspect("equal")
-        ax.legend(loc="upper right", fontsize=8)
-        rb, ra = rec["residual_before_m"], rec["residual_after_m"]
-
-        def fmt(r: dict[str, Any]) -> str:
-            return (
-                "n/a"
-                if r["median"] is None
-                else f"median {r['median']:.2f} m, p90 {r['p90']:.2f} m (n {r['n']})"
-            )
-
-        ax.set_title(
-            f"{city}: OSM road skeleton over the HD road surface (grey), map frame, north up\n"
-            f"method {rec['method']}, k = {rec['scale']:.5f}; residual to the road centre before: {fmt(rb)}; "
-            f"after: {fmt(ra)}",
-            fontsize=9,
-        )
-        ax.set_xlabel("map x [m]")
-        ax.set_ylabel("map y [m]")
-        fig.tight_layout()
-        path = out / f"overview_{city}.png"
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        written.append(path)
-    return written
+    before = rec.refinement.inverse().apply_to_geometry(after)
+    fig, ax = plt.subplots(figsize=(11, 9))
+    for poly in surface.polygons:
+        ax.fill(*poly.exterior.xy, color="0.8", lw=0)
+    for geoms, colour, label in (
+        (before, "tab:red", "OSM before refinement"),
+        (after, "tab:blue", "OSM after refinement (in the store)"),
+    ):
+        for k, g in enumerate(shapely.get_parts(np.asarray(geoms, dtype=object))):
+            ax.plot(*g.xy, color=colour, lw=0.9, label=label if k == 0 else None)
+    b = surface.bounds
+    ax.set_xlim(b[0] - 50, b[2] + 50)
+    ax.set_ylim(b[1] - 50, b[3] + 50)
+    ax.set_aspect("equal")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(
+        f"{rec.city}: OSM road skeleton over the HD road surface (grey), map frame, north up\n"
+        f"method {rec.method}, k = {rec.projection_k:.5f}; residual to the road centre before: "
+        f"{_residual_words(rec.residual_before_m)}; after: {_residual_words(rec.residual_after_m)}",
+        fontsize=9,
+    )
+    ax.set_xlabel("map x [m]")
+    ax.set_ylabel("map y [m]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

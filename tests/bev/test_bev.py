@@ -12,34 +12,23 @@ torch = pytest.importorskip("torch")
 from sdprep.bev.dataset import ShardBatchSampler, ShardSampler, StoreDataset, make_loader  # noqa: E402
 from sdprep.bev.model import VARIANTS, BlosBev, ModelConfig  # noqa: E402
 from sdprep.bev.noise import SdNoise, perturb_sd  # noqa: E402
-from sdprep.raster.job import RasterConfig, rasterize  # noqa: E402
+from sdprep.store import open_store  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def store(boston_world, boston_align, tmp_path_factory):
-    path = tmp_path_factory.mktemp("bev") / "s.zarr"
-    rasterize(
-        RasterConfig(
-            dataset="nuscenes",
-            dataroot=boston_world.dataroot,
-            align_dir=boston_align,
-            store=path,
-            shard_size=4,
-            sd_margin_px=12,
-        )
-    )
-    return path
+def store(bev_stores):
+    return bev_stores["mini_train"]  # SD margin 10 px, shards of 4 samples (tests/bev/conftest.py)
 
 
 def test_dataset_returns_the_store_and_the_cameras(store, boston_world):
-    import zarr
-
     ds = StoreDataset(store, cameras=True)
-    root = zarr.open_group(str(store), mode="r")
+    root, manifest = open_store(store)
+    assert manifest.gt_channels == ("lane", "road_segment", "lane_divider", "road_divider")
     item = ds[5]
     assert item["sd"].shape == (1, 96, 400) and item["gt"].shape == (4, 96, 400)
     assert item["gt"].dtype == torch.uint8 and torch.equal(item["gt"], torch.from_numpy(root["gt"][5]))
-    assert torch.equal(item["sd"], torch.from_numpy(np.ascontiguousarray(root["sd"][5][:, 12:108, 12:412])))
+    # the 96 x 400 tile inside the 10-px margin the fixture asked for
+    assert torch.equal(item["sd"], torch.from_numpy(np.ascontiguousarray(root["sd"][5][:, 10:106, 10:410])))
     assert item["images"].shape == (6, 3, 128, 352)
     k = item["intrinsics"][1]
     assert k[0, 2] == pytest.approx(352 / 2, abs=1) and k[1, 2] == pytest.approx(128 / 2, abs=1)

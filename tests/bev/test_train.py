@@ -13,27 +13,12 @@ from click.testing import CliRunner  # noqa: E402
 from sdprep_cli.main import cli  # noqa: E402
 
 from sdprep.bev.train import TrainConfig, evaluate, train  # noqa: E402
-from sdprep.raster.job import RasterConfig, rasterize  # noqa: E402
+from sdprep.store import open_store  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def stores(boston_world, boston_align, tmp_path_factory):
-    base = tmp_path_factory.mktemp("train")
-    out = {}
-    for split in ("mini_train", "mini_val"):
-        out[split] = base / f"{split}.zarr"
-        rasterize(
-            RasterConfig(
-                dataset="nuscenes",
-                dataroot=boston_world.dataroot,
-                align_dir=boston_align,
-                store=out[split],
-                split=split,
-                sd_margin_px=10,
-                shard_size=4,
-            )
-        )
-    return out
+def stores(bev_stores):
+    return bev_stores  # mini_train and mini_val (tests/bev/conftest.py)
 
 
 def test_train_checkpoints_resumes_and_logs(stores, tmp_path):
@@ -56,6 +41,34 @@ def test_train_checkpoints_resumes_and_logs(stores, tmp_path):
     table = resumed["val"]
     assert set(table) == {"lane", "road_segment", "lane_divider", "road_divider", "mean"}
     assert set(table["mean"]) == {"0-50m", "50-100m", "100-150m", "150-200m", "all"}
+
+
+def test_checkpoints_are_plain_data_and_resume_continues_bit_for_bit(stores, tmp_path):
+    """Two epochs in one run equal one epoch, then --resume for the second (constant learning rate)."""
+    cfg = TrainConfig(
+        store=stores["mini_train"],
+        out=tmp_path / "straight",
+        variant="sd_only",
+        epochs=2,
+        width=8,
+        workers=0,
+        noise=True,
+        schedule="constant",
+    )
+    train(cfg, log=lambda s: None)
+    split = TrainConfig(**{**cfg.__dict__, "out": tmp_path / "split", "epochs": 1})
+    train(split, log=lambda s: None)
+    train(TrainConfig(**{**split.__dict__, "epochs": 2, "resume": True}), log=lambda s: None)
+    a = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=True)
+    assert a["epoch"] == b["epoch"] == 1
+    assert a["model"].keys() == b["model"].keys()
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    for p, state in a["optimizer"]["state"].items():
+        assert all(torch.equal(v, b["optimizer"]["state"][p][k]) for k, v in state.items())
+    # the configs are JSON values, not pickled objects
+    assert json.loads(json.dumps(a["train_config"]))["store"] == str(stores["mini_train"])
+    assert json.loads(json.dumps(a["model_config"]))["bev_hw"] == [96, 400]
 
 
 def test_evaluate_with_noise_is_reproducible_and_differs_from_clean(stores, tmp_path):
@@ -145,7 +158,7 @@ def test_width_and_local_initial_weights(stores, tmp_path):
     assert load_checkpoint(lss).cfg.width == 8 and load_checkpoint(lss).lift.trunk.out_channels == 32
     # a fused model starts from the lss run's camera branch and the sd_only run's SD branch
     fused = run("fused", "concat", init_weights=(lss, sd), lr=1e-12)
-    got = torch.load(fused, weights_only=False)["model"]
+    got = torch.load(fused, weights_only=True)["model"]  # checkpoints are plain data
     cam, sd_w = "lift.trunk.net.0.0.weight", "sd.b1.0.0.weight"
     assert torch.allclose(got[cam], load_checkpoint(lss).state_dict()[cam], atol=1e-6)
     assert torch.allclose(got[sd_w], load_checkpoint(sd).state_dict()[sd_w], atol=1e-6)
@@ -169,10 +182,8 @@ def test_distributed_training_under_torchrun_with_uneven_shards(stores, tmp_path
     import subprocess
     import sys
 
-    import zarr
-
-    root = zarr.open_group(str(stores["mini_train"]), mode="r")
-    n, shard = root["gt"].shape[0], root["gt"].shards[0]
+    root, manifest = open_store(stores["mini_train"])
+    n, shard = manifest.n_samples, root["gt"].shards[0]
     shards = -(-n // shard)
     assert shards % 2 == 1 or n % shard, "the fixture should give the two ranks unequal work"
     sdprep = shutil.which("sdprep", path=str(Path(sys.executable).parent))
@@ -209,3 +220,31 @@ def test_distributed_training_under_torchrun_with_uneven_shards(stores, tmp_path
     log = [json.loads(ln) for ln in (tmp_path / "ddp" / "log.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in log] == [0, 1]  # rank 0 alone writes
     assert run.stdout.count("wrote ") == 1
+
+
+def test_cli_options_are_the_librarys_choices_and_defaults():
+    from dataclasses import fields
+
+    from sdprep_cli.train import train as command
+
+    from sdprep.bev.model import VARIANTS
+
+    params = {p.name: p for p in command.params}
+    assert (
+        tuple(params["variant"].type.choices) == VARIANTS == ("lss", "sd_only", "add", "concat", "cross_attn")
+    )
+    shared = [f for f in fields(TrainConfig) if f.name in params and f.name not in ("store", "val_store")]
+    assert {f.name for f in shared} >= {"variant", "epochs", "batch_size", "lr", "width", "schedule", "seed"}
+    for f in shared:
+        if f.name != "init_weights":  # click's multiple option: () either way
+            assert params[f.name].default == f.default, f.name
+
+
+def test_the_cli_imports_without_torch():
+    """torch is an optional extra: `sdprep --help` and the data-prep commands must not import it."""
+    import subprocess
+    import sys
+
+    code = "import sys, sdprep_cli.main; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

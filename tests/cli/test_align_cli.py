@@ -10,6 +10,19 @@ import pytest
 from click.testing import CliRunner
 from sdprep_cli.main import cli
 
+from sdprep.records import AlignmentRecord
+
+
+def read_record(align_dir, city="boston-seaport"):
+    path = align_dir / "alignment" / f"{city}.json"
+    return AlignmentRecord.from_dict(json.loads(path.read_text()), source=str(path))
+
+
+def run_align(dataroot, osm, out, *extra, city="boston"):
+    """``sdprep align --city CITY --dataroot DATAROOT --osm OSM --out OUT [extra]`` through CliRunner."""
+    args = ["align", "--city", city, "--dataroot", str(dataroot), "--osm", str(osm), "--out", str(out)]
+    return CliRunner().invoke(cli, [*args, *extra])
+
 
 def one_error_line(result):
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
@@ -21,23 +34,8 @@ def one_error_line(result):
 
 def test_align_refine_prints_the_summary_and_writes_the_outputs(tmp_path, boston_world):
     out = tmp_path / "align"
-    result = CliRunner().invoke(
-        cli,
-        [
-            "align",
-            "--dataset",
-            "nuscenes",
-            "--city",
-            "boston",
-            "--dataroot",
-            str(boston_world.dataroot),
-            "--osm",
-            str(boston_world.osm_paths[1]),
-            "--refine",
-            "--out",
-            str(out),
-        ],
-    )
+    pbf = boston_world.osm_paths[1]
+    result = run_align(boston_world.dataroot, pbf, out, "--dataset", "nuscenes", "--refine")
     assert result.exit_code == 0, result.output
     for text in (
         "method mercator, k = 1.35282",
@@ -48,28 +46,51 @@ def test_align_refine_prints_the_summary_and_writes_the_outputs(tmp_path, boston
         "residual after : median",
     ):
         assert text in result.output
-    rec = json.loads((out / "alignment" / "boston-seaport.json").read_text())
-    assert abs(rec["refinement"]["dx_m"] - 6.0) < 0.3 and abs(rec["refinement"]["yaw_deg"] - 0.4) < 0.05
+    record = read_record(out)
+    # the world injected 6.0 / -4.0 m, 0.4 deg (tests/conftest.py); --refine must find it
+    assert abs(record.refinement.dx_m - 6.0) < 0.3 and abs(record.refinement.yaw_deg - 0.4) < 0.05
+    assert record.refine.requested and record.refine.accepted
     assert (out / "skeleton" / "boston-seaport.parquet").is_file()
 
 
 def test_align_without_refine_warns_about_a_large_residual(tmp_path, boston_world):
-    result = CliRunner().invoke(
-        cli,
-        [
-            "align",
-            "--city",
-            "boston",
-            "--dataroot",
-            str(boston_world.dataroot),
-            "--osm",
-            str(boston_world.osm_paths[0]),
-            "--out",
-            str(tmp_path / "a"),
-        ],
-    )
+    result = run_align(boston_world.dataroot, boston_world.osm_paths[0], tmp_path / "a")
     assert result.exit_code == 0, result.output
     assert "WARNING: residual median" in result.output and "try --refine" in result.output
+
+
+def test_align_help_shows_the_library_defaults(options_help, help_defaults):
+    assert "[mercator|paper|local|naive]" in options_help("align")["--method"]
+    # the bounds, margin and spacing of docs/align.md: |t| <= 30 m, |yaw| <= 2 deg, |scale - 1| <= 1 %,
+    # ways within 300 m of the map, a point every 2 m; the local correction on top of --refine
+    assert help_defaults("align") == {
+        "--dataset": "nuscenes",
+        "--city": "boston-seaport",
+        "--method": "mercator",
+        "--refine": "no-refine",
+        "--max-shift": "30.0",
+        "--max-yaw": "2.0",
+        "--max-scale": "0.01",
+        "--margin": "300.0; x>=0",
+        "--spacing": "2.0; x>0",
+        "--correction": "local",
+    }
+
+
+def test_align_spacing_sets_how_densely_the_residual_is_sampled(tmp_path, boston_world):
+    def run(out, *extra):
+        result = run_align(boston_world.dataroot, boston_world.osm_paths[0], out, *extra)
+        assert result.exit_code == 0, result.output
+        return read_record(out)
+
+    dense = run(tmp_path / "dense")
+    sparse = run(tmp_path / "sparse", "--spacing", "4")
+    # the same centrelines sampled every 4 m instead of every 2 m: about half the points
+    ratio = sparse.residual_before_m.n / dense.residual_before_m.n
+    assert 0.45 < ratio < 0.55, (sparse.residual_before_m, dense.residual_before_m)
+    bad = run_align(boston_world.dataroot, boston_world.osm_paths[0], tmp_path / "zero", "--spacing", "0")
+    assert not (tmp_path / "zero").exists()
+    assert bad.exit_code == 2 and "--spacing" in bad.output and "0.0" in bad.output
 
 
 def test_align_bad_inputs_are_one_line_exit_2(tmp_path, boston_world, shared_data):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from pyproj import Geod, Transformer
+from pyproj import Geod, Proj, Transformer
 
 from sdprep.frames import NUSCENES_CITIES, av2_city, nuscenes_city, projection_for
 from sdprep.frames.cities import AV2_CITY_CODES, WEB_MERCATOR_RADIUS_M
@@ -86,7 +86,9 @@ def test_projection_agrees_with_pyproj_epsg3857():
     lon = city.origin_lon + rng.uniform(0, 0.035, 50)
     ox, oy = TO_3857.transform(city.origin_lon, city.origin_lat)
     px, py = TO_3857.transform(lon, lat)
-    expected = np.column_stack([px - ox, py - oy]) / city.mercator_scale
+    # k from pyproj (EPSG:3857's scale at the origin), not from the code under test
+    k = Proj("EPSG:3857").get_factors(city.origin_lon, city.origin_lat).meridional_scale
+    expected = np.column_stack([px - ox, py - oy]) / k
     assert np.abs(proj.wgs84_to_map(lat, lon) - expected).max() < 1e-4
 
 

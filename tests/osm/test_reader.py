@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
 import osmium
 import pytest
+import shapely
 
 from sdprep.errors import InputFileError
 from sdprep.osm import ROAD_CLASSES, read_road_ways
@@ -41,6 +43,18 @@ def independent_count(path):
     return handler
 
 
+def independent_vertices(path):
+    """way id -> (n, 2) lon/lat of its nodes, for ways whose every node is located, read by pyosmium."""
+    out = {}
+    for obj in osmium.FileProcessor(str(path)).with_locations():
+        if obj.is_way() and all(n.location.valid() for n in obj.nodes):
+            pts = np.array([(n.lon, n.lat) for n in obj.nodes])
+            # a linestring drops a node repeating the previous location
+            keep = np.r_[True, np.any(pts[1:] != pts[:-1], axis=1)]
+            out[obj.id] = pts[keep]
+    return out
+
+
 @pytest.mark.parametrize("name", REAL)
 def test_real_extracts_import_and_counts_match_a_second_pass(shared_data, name):
     path = shared_data / "osm" / name
@@ -54,11 +68,60 @@ def test_real_extracts_import_and_counts_match_a_second_pass(shared_data, name):
     assert set(ways.highway) <= set(ROAD_CLASSES)
 
 
+def _assert_vertices_match_the_nodes(path):
+    ways, _ = read_road_ways(path)
+    nodes = independent_vertices(path)
+    complete = [(i, g) for i, g in zip(ways.osm_id.tolist(), ways.geometry, strict=True) if i in nodes]
+    assert len(complete) > 0.5 * len(ways)
+    for osm_id, geom in complete:
+        assert geom.geom_type == "LineString", osm_id
+        assert np.array_equal(shapely.get_coordinates(geom), nodes[osm_id]), osm_id
+
+
+@pytest.mark.parametrize("name", REAL)
+def test_real_extracts_keep_each_ways_nodes_in_order(shared_data, name):
+    """Geometry, not only counts: every complete way's vertices are its nodes' locations, in order."""
+    _assert_vertices_match_the_nodes(shared_data / "osm" / name)
+
+
+def test_generated_extract_keeps_each_ways_nodes_in_order(boston_world):
+    for path in boston_world.osm_paths:
+        _assert_vertices_match_the_nodes(path)
+
+
+def located_runs(path):
+    """way id -> its stretches of located nodes (split at each missing node, >= 2 points), by pyosmium."""
+    out = {}
+    for obj in osmium.FileProcessor(str(path)).with_locations():
+        if not obj.is_way() or all(n.location.valid() for n in obj.nodes):
+            continue
+        runs, run = [], []
+        for n in obj.nodes:
+            if n.location.valid():
+                if not run or run[-1] != (n.lon, n.lat):
+                    run.append((n.lon, n.lat))
+            else:
+                runs.append(run)
+                run = []
+        runs.append(run)
+        out[obj.id] = [r for r in runs if len(r) >= 2]
+    return out
+
+
 def test_missing_nodes_are_kept_in_parts(shared_data):
-    ways, stats = read_road_ways(shared_data / "osm" / "singapore-onenorth_core.osm.gz")
+    """A way cut by the extract's edge keeps each located stretch as its own part, never bridged."""
+    path = shared_data / "osm" / "singapore-onenorth_core.osm.gz"
+    ways, stats = read_road_ways(path)
     assert stats.kept_with_missing_nodes > 0
     assert stats.dropped["nodes missing from the extract (fewer than 2 left)"] > 0
-    assert any(g.geom_type == "MultiLineString" for g in ways.geometry) or stats.kept_with_missing_nodes > 0
+    runs = located_runs(path)
+    cut = [(i, g) for i, g in zip(ways.osm_id.tolist(), ways.geometry, strict=True) if i in runs]
+    assert len(cut) == stats.kept_with_missing_nodes
+    for osm_id, geom in cut:
+        parts = shapely.get_parts(geom)
+        assert [shapely.get_coordinates(p).tolist() for p in parts] == [
+            [list(pt) for pt in r] for r in runs[osm_id]
+        ], osm_id
 
 
 def test_generated_extract_keeps_roads_and_drops_the_rest(boston_world):

@@ -5,9 +5,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from sdprep.datasets import get_adapter
 from sdprep.datasets.nuscenes import load_samples
 from sdprep.frames import TileSpec
-from sdprep.raster.layers import nuscenes_gt_layers
 from sdprep.raster.tiles import TileRasterizer
 
 LAYERS = ["lane", "road_segment", "lane_divider", "road_divider"]
@@ -25,7 +25,7 @@ def test_gt_agrees_with_get_map_mask(boston_world):
     root = boston_world.dataroot
     samples = load_samples(root, "v1.0-mini", "mini_train") + load_samples(root, "v1.0-mini", "mini_val")
     tile = TileSpec()
-    ours_r = TileRasterizer(tile, nuscenes_gt_layers(root, "boston-seaport", 2.0).layers)
+    ours_r = TileRasterizer(tile, get_adapter("nuscenes").gt_layers(root, "boston-seaport", 2.0).layers)
     nmap = NuScenesMap(dataroot=str(root), map_name="boston-seaport")
     inter = np.zeros(2)
     union = np.zeros(2)
@@ -63,7 +63,9 @@ def test_gt_agrees_with_get_map_mask(boston_world):
 
 
 def test_pose_off_the_map_gives_an_empty_tile(boston_world):
-    r = TileRasterizer(TileSpec(), nuscenes_gt_layers(boston_world.dataroot, "boston-seaport", 2.0).layers)
+    r = TileRasterizer(
+        TileSpec(), get_adapter("nuscenes").gt_layers(boston_world.dataroot, "boston-seaport", 2.0).layers
+    )
     assert r.render((-5000.0, -5000.0, 0.3)).sum() == 0
     assert r.render(
         (boston_world.truth["hd_extent_m"][0] + 300, boston_world.truth["hd_extent_m"][1] + 5, 0.0)

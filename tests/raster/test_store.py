@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import signal
@@ -15,8 +16,10 @@ import pytest
 import zarr
 
 from sdprep.errors import InputFileError
-from sdprep.raster.job import RasterConfig, rasterize
-from sdprep.schema import validate
+from sdprep.frames.tile import TileSpec
+from sdprep.pipeline import prepare_world
+from sdprep.raster import RasterConfig, rasterize
+from sdprep.raster.worker import cached_runs
 from sdprep.store import open_store, read_done
 from sdprep.store.zarr_store import writer_lock
 
@@ -49,17 +52,23 @@ def serial_store(boston_world, boston_align, tmp_path_factory):
     return store, summary
 
 
+def tile_files(store: Path) -> list[Path]:
+    """The shard files of the tile arrays ``sd`` and ``gt``."""
+    return [p for p in sorted(store.rglob("*")) if p.is_file() and p.parts[-3] in ("sd", "gt")]
+
+
 def test_store_layout_and_manifest(serial_store, boston_world):
     store, summary = serial_store
-    root = open_store(store)
-    m = root.attrs["sdprep"]
-    validate("store", m)
-    n = m["n_samples"]
+    root, m = open_store(store)
+    n = m.n_samples
     assert n == summary.n_samples == 18
-    assert m["gt_channels"] == ["lane", "road_segment", "lane_divider", "road_divider"]
-    assert m["sd_channels"] == ["road"] and m["sd_margin_px"] == 0
-    assert m["tile_range_m"] == {"x_min": -200.0, "x_max": 200.0, "y_min": -48.0, "y_max": 48.0}
-    assert m["resolution_m_per_px"] == 1.0 and "boston-seaport" in m["alignments"]
+    # docs/contract.md sections 3, 4 and 6: channel names and order, the default tile, the arrays
+    assert m.gt_channels == ("lane", "road_segment", "lane_divider", "road_divider")
+    assert m.sd_channels == ("road",) and m.sd_margin_px == 0
+    assert m.tile == TileSpec(-200.0, 200.0, -48.0, 48.0, 1.0) and m.tile.shape == (96, 400)
+    assert m.dataset == "nuscenes" and m.split == "mini_train" and m.shard_size == 4
+    assert list(m.alignments) == ["boston-seaport"] and m.sd_missing_cities == ()
+    assert m.alignments["boston-seaport"].refine.requested  # the record of `sdprep align --refine`
     assert root["gt"].shape == (n, 4, 96, 400) and root["gt"].dtype == np.uint8
     assert root["sd"].shape == (n, 1, 96, 400)
     assert root["pose"].dtype == np.float64 and root["timestamp_us"].dtype == np.int64
@@ -67,38 +76,80 @@ def test_store_layout_and_manifest(serial_store, boston_world):
     gt = root["gt"][:]
     assert set(np.unique(gt)) <= {0, 1} and set(np.unique(root["sd"][:])) <= {0, 1}
     assert root["sd"][:].any(axis=(1, 2, 3)).all()
-    assert m["camera_channels"] == [
+    assert m.camera_channels == (
         "CAM_FRONT_LEFT",
         "CAM_FRONT",
         "CAM_FRONT_RIGHT",
         "CAM_BACK_LEFT",
         "CAM_BACK",
         "CAM_BACK_RIGHT",
-    ]
+    )
     assert (boston_world.dataroot / str(root["cam_path"][0, 1])).is_file()
     assert root["cam_intrinsics"].shape == (n, 6, 3, 3) and root["cam_sensor_to_ego"].shape == (n, 6, 4, 4)
     assert len(set(root["sample_token"][:].tolist())) == n
     # the ego sits on the road: GT road_segment under the ego pixel (x = 0 -> column 200, y = 0 -> row 48)
     assert gt[:, 1, 47:49, 199:201].any(axis=(1, 2)).mean() > 0.9
     assert summary.bytes_per_sample <= 8 * 1024
-    tile_files = [p for p in store.rglob("*") if p.is_file() and p.parts[-3] in ("sd", "gt")]
-    assert len(tile_files) <= 2 * (-(-n // 4))  # one shard file per 4 samples and array
+    assert len(tile_files(store)) <= 2 * (-(-n // 4))  # one shard file per 4 samples and array
 
 
-def test_workers_and_localcluster_write_the_same_bytes(serial_store, boston_world, boston_align, tmp_path):
+def test_config_hash_is_the_documented_recipe(serial_store):
+    """sha256 of the manifest JSON without when / where / by which version, plus the sample tokens.
+
+    Recomputed here from the recipe in sdprep/store/manifest.py's docstring: a store written before
+    the manifest became typed resumes only while this stays the same.
+    """
     store, _ = serial_store
-    reference = data_files(store)
+    root, m = open_store(store)
+    hashed = {
+        k: v
+        for k, v in m.to_dict().items()
+        if k not in ("created", "sdprep_version", "config_hash", "sources")
+    }
+    hashed["alignments"] = {
+        city: {k: v for k, v in rec.to_dict().items() if k not in ("created", "sdprep_version")}
+        for city, rec in m.alignments.items()
+    }
+    tokens = "\n".join(str(t) for t in root["sample_token"][:].tolist())
+    hashed["samples"] = hashlib.sha256(tokens.encode()).hexdigest()
+    assert m.config_hash == hashlib.sha256(json.dumps(hashed, sort_keys=True).encode()).hexdigest()
+
+
+def test_two_local_workers_write_the_same_bytes(serial_store, boston_world, boston_align, tmp_path):
+    store, _ = serial_store
     two = tmp_path / "two.zarr"
     rasterize(config(boston_world, boston_align, two, shard_size=4, workers=2))
-    assert data_files(two) == reference
+    assert data_files(two) == data_files(store)
+    assert cached_runs() == []  # the driver dropped its context of each finished run
+
+
+def test_one_dask_cluster_serves_two_runs_of_one_config_into_their_own_stores(
+    serial_store, boston_world, boston_align, tmp_path
+):
+    """Long-lived workers keep a run's context between shards; the next run must not reuse it.
+
+    Both runs have the same configuration (the config hash leaves out the store path), so a context
+    cache keyed by the hash alone wrote the second run's shards into the first store.
+    """
     from distributed import LocalCluster
 
+    reference = data_files(serial_store[0])
+    first, second = tmp_path / "first.zarr", tmp_path / "second.zarr"
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        dask_store = tmp_path / "dask.zarr"
         rasterize(
-            config(boston_world, boston_align, dask_store, shard_size=4, scheduler=cluster.scheduler_address)
+            config(boston_world, boston_align, first, shard_size=4, scheduler=cluster.scheduler_address)
         )
-    assert data_files(dask_store) == reference
+        written = {p: p.stat().st_mtime_ns for p in tile_files(first)}
+        summary = rasterize(
+            config(boston_world, boston_align, second, shard_size=4, scheduler=cluster.scheduler_address)
+        )
+    assert summary.rendered == 18
+    for store in (first, second):
+        root, _ = open_store(store)
+        assert read_done(root).all(), store
+        assert data_files(store) == reference, store
+    assert open_store(first).manifest.config_hash == open_store(second).manifest.config_hash
+    assert {p: p.stat().st_mtime_ns for p in written} == written, "the second run wrote into the first store"
 
 
 def test_refusals(serial_store, boston_world, boston_align):
@@ -118,8 +169,8 @@ def test_missing_alignment_is_an_error_unless_allowed(boston_world, tmp_path):
     with pytest.raises(InputFileError, match="sdprep align --city boston-seaport"):
         rasterize(config(boston_world, tmp_path / "no_align", tmp_path / "s.zarr"))
     summary = rasterize(config(boston_world, None, tmp_path / "s2.zarr", allow_missing_sd=True))
-    root = open_store(tmp_path / "s2.zarr")
-    assert root.attrs["sdprep"]["sd_missing_cities"] == ["boston-seaport"]
+    root, manifest = open_store(tmp_path / "s2.zarr")
+    assert manifest.sd_missing_cities == ("boston-seaport",) and manifest.alignments == {}
     assert not root["sd"][:].any() and root["gt"][:].any()
     assert any("no alignment" in n for n in summary.notes)
 
@@ -145,11 +196,11 @@ def test_off_map_pose_and_invalid_polygon_are_counted_not_fatal(boston_world, bo
     (tables / "ego_pose.json").write_text(json.dumps(poses))
     # one lane polygon turned into a bow-tie (self-intersecting): the devkit drops it, we repair it
     exp = root / "maps" / "expansion" / "boston-seaport.json"
-    m = json.loads(exp.read_text())
-    lane_poly = next(p for p in m["polygon"] if p["token"] == m["lane"][0]["polygon_token"])
+    expansion = json.loads(exp.read_text())
+    lane_poly = next(p for p in expansion["polygon"] if p["token"] == expansion["lane"][0]["polygon_token"])
     ext = lane_poly["exterior_node_tokens"]
     ext[0], ext[1] = ext[1], ext[0]
-    exp.write_text(json.dumps(m))
+    exp.write_text(json.dumps(expansion))
     scenes = {s["name"] for s in json.loads((tables / "scene.json").read_text())}
     split = tmp_path / "split.json"
     split.write_text(json.dumps({"mine": sorted(scenes)}))
@@ -164,7 +215,7 @@ def test_off_map_pose_and_invalid_polygon_are_counted_not_fatal(boston_world, bo
     summary = rasterize(cfg)
     assert summary.empty_gt == 1 and any("empty GT" in n for n in summary.notes)
     assert any("repaired" in n for n in summary.notes)
-    store = open_store(tmp_path / "s.zarr")
+    store = open_store(tmp_path / "s.zarr").root
     assert int(np.asarray(store["empty_gt"][:]).sum()) == 1 and read_done(store).all()
 
 
@@ -183,18 +234,9 @@ def _cli(*args):
 
 
 def test_kill_9_half_way_then_resume_equals_a_clean_run(long_world, tmp_path):
-    from sdprep.align import AlignConfig, align_city
-
-    align = tmp_path / "align"
-    align_city(
-        AlignConfig(
-            dataset="nuscenes",
-            city="boston",
-            dataroot=long_world.dataroot,
-            osm=long_world.osm_paths[1],
-            out=align,
-        )
-    )
+    # the clean store through the library (align --refine, then rasterize), the victim through the CLI
+    tile = TileSpec(res_m_per_px=0.25)
+    clean = prepare_world(long_world, tmp_path, ["mini_train"], tile=tile, shard_size=8).stores["mini_train"]
     args = [
         "rasterize",
         "--dataroot",
@@ -202,14 +244,12 @@ def test_kill_9_half_way_then_resume_equals_a_clean_run(long_world, tmp_path):
         "--split",
         "mini_train",
         "--align",
-        str(align),
+        str(tmp_path / "align"),
         "--resolution",
-        "0.25",
+        str(tile.res_m_per_px),
         "--shard-size",
         "8",
     ]
-    clean = tmp_path / "clean.zarr"
-    subprocess.run(_cli(*args, "--store", str(clean)), check=True, capture_output=True)
     victim = tmp_path / "victim.zarr"
     proc = subprocess.Popen(
         _cli(*args, "--store", str(victim)), stdout=subprocess.PIPE, stderr=subprocess.PIPE
@@ -229,12 +269,13 @@ def test_kill_9_half_way_then_resume_equals_a_clean_run(long_world, tmp_path):
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
     assert 0.4 <= fraction < 1.0
-    assert not read_done(open_store(victim)).all()
+    assert not read_done(open_store(victim).root).all()
     resumed = subprocess.run(
         _cli(*args, "--store", str(victim), "--resume"), check=True, capture_output=True, text=True
     )
     assert "already done" in resumed.stdout and "stale writer lock" in resumed.stdout
     rendered = int(resumed.stdout.split("(")[1].split(" rendered")[0])
-    n = open_store(victim).attrs["sdprep"]["n_samples"]
-    assert rendered < n
+    victim_manifest = open_store(victim).manifest
+    assert rendered < victim_manifest.n_samples
+    assert victim_manifest.config_hash == open_store(clean).manifest.config_hash
     assert data_files(victim) == data_files(clean)

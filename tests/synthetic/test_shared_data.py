@@ -4,18 +4,36 @@ from __future__ import annotations
 
 import json
 
-import osmium
+import pytest
+
+from sdprep.osm import read_road_ways
+
+# What ../shared/data/PROVENANCE.md records of each real extract: ways in the file and its export bbox
+# (lon_min, lat_min, lon_max, lat_max) to the digits given there.
+PROVENANCE_EXTRACTS = {
+    "boston-seaport_core.osm.gz": (5766, (-71.05439, 42.34741, -71.03726, 42.35525), 5e-6),
+    "singapore-onenorth_core.osm.gz": (4205, (103.7830, 1.2907, 103.7945, 1.3045), 5e-5),
+}
+# The av2 SD files: every way is highway=residential (their source lines carry no tags).
+PROVENANCE_SD_WAYS = {"av2_PIT_sd.osm.gz": 1111, "av2_MIA_sd.osm.gz": 1848}
 
 
-def test_real_osm_extracts_are_read_by_pyosmium(shared_data):
-    for name in (
-        "boston-seaport_core.osm.gz",
-        "singapore-onenorth_core.osm.gz",
-        "boston-thomaspark.osm.gz",
-        "finland-test.osm.pbf",
-    ):
-        n_ways = sum(1 for o in osmium.FileProcessor(str(shared_data / "osm" / name)) if o.is_way())
-        assert n_ways > 100, name
+@pytest.mark.parametrize("name", sorted(PROVENANCE_EXTRACTS))
+def test_sdprep_reads_the_real_extracts_as_their_provenance_describes(shared_data, name):
+    n_ways, (lon0, lat0, lon1, lat1), tol = PROVENANCE_EXTRACTS[name]
+    ways, stats = read_road_ways(shared_data / "osm" / name)
+    assert stats.ways_read == n_ways
+    assert stats.kept == len(ways) > 100
+    # ways reaching outside the export keep only their located parts, so roads stay inside the bbox
+    w, s, e, n = stats.roads_lonlat_bbox
+    assert lon0 - tol <= w and s >= lat0 - tol and e <= lon1 + tol and n <= lat1 + tol
+
+
+@pytest.mark.parametrize("name", sorted(PROVENANCE_SD_WAYS))
+def test_sdprep_keeps_every_way_of_the_av2_sd_files(shared_data, name):
+    ways, stats = read_road_ways(shared_data / "osm" / name)
+    assert stats.ways_read == stats.kept == len(ways) == PROVENANCE_SD_WAYS[name]
+    assert set(ways.highway) == {"residential"} and not stats.dropped
 
 
 def test_generated_av2_archive_has_the_real_archives_keys(shared_data, av2_world):

@@ -9,7 +9,7 @@ import numpy as np
 import osmium
 import pytest
 import shapely
-from pyproj import Transformer
+from pyproj import Proj, Transformer
 
 from sdprep.errors import ConfigError, InputFileError, SchemaError, UnknownCityError
 from sdprep.frames import nuscenes_city, projection_for
@@ -160,7 +160,8 @@ def test_osm_nodes_land_on_the_road_centres_once_the_recorded_correction_is_appl
     to3857 = Transformer.from_crs("EPSG:4326", "EPSG:3857", always_xy=True)
     ox, oy = to3857.transform(city.origin_lon, city.origin_lat)
     px, py = to3857.transform(lonlat[:, 0], lonlat[:, 1])
-    p = np.column_stack([px - ox, py - oy]) / city.mercator_scale
+    k = Proj("EPSG:3857").get_factors(city.origin_lon, city.origin_lat).meridional_scale
+    p = np.column_stack([px - ox, py - oy]) / k
     corr = world.truth["refinement_true"]
     yaw = np.radians(corr["yaw_deg"])
     rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
@@ -230,9 +231,19 @@ def test_hd_map_has_the_features_the_pipeline_must_handle():
 
 
 def test_paper_and_mercator_projections_differ_by_the_expected_amount():
-    """Sanity for the later align stage: 1.35 vs 1.35282 is 0.21 %, 4.2 m at 2 km from the origin."""
+    """Sanity for the later align stage: 1.35 vs 1.35282 is 0.21 %, 4.2 m at 2 km from the origin.
+
+    The point and both expected map positions come from pyproj (EPSG:3857 and its scale factor at the
+    origin), not from sdprep's projection or k.
+    """
     city = nuscenes_city("boston")
-    lat, lon = projection_for(city, "mercator").map_to_wgs84(np.array([[2000.0, 0.0]]))
-    x_paper = projection_for(city, "paper").wgs84_to_map(lat, lon)[0, 0]
-    assert x_paper - 2000.0 == pytest.approx(2000.0 * (city.mercator_scale / 1.35 - 1), rel=1e-9)
-    assert 4.0 < x_paper - 2000.0 < 4.4
+    lat0, lon0 = 42.336849169438615, -71.05785369873047  # the published boston-seaport map origin
+    k = Proj("EPSG:3857").get_factors(lon0, lat0).meridional_scale
+    to3857 = Transformer.from_crs("EPSG:4326", "EPSG:3857", always_xy=True)
+    x0, y0 = to3857.transform(lon0, lat0)
+    lon, lat = to3857.transform(x0 + 2000.0 * k, y0, direction="INVERSE")  # 2 km east in true metres
+    x_mercator = projection_for(city, "mercator").wgs84_to_map(np.array([lat]), np.array([lon]))[0, 0]
+    x_paper = projection_for(city, "paper").wgs84_to_map(np.array([lat]), np.array([lon]))[0, 0]
+    assert x_mercator == pytest.approx(2000.0, abs=1e-6)
+    assert x_paper == pytest.approx(2000.0 * k / 1.35, abs=1e-6)
+    assert 4.0 < x_paper - x_mercator < 4.4

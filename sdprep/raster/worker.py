@@ -1,0 +1,135 @@
+"""The worker side of ``sdprep rasterize``: a per-process render context and :func:`render_shard`.
+
+A context holds a run's open store and each city's tile rasterizers; building one costs the layers'
+unpickling and the STRtrees, so a process keeps it between shards. The cache is keyed by the run
+(:class:`sdprep.raster.config.RunKey`: config hash, store, dataroot, align folder, run id), so a
+long-lived dask worker serving two runs of the same configuration writes each into its own store,
+and it holds at most :data:`MAX_CONTEXTS` runs (the least recently used is dropped), so it does not
+grow with every run a worker has served.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdprep.raster.config import RenderJob, RunKey
+from sdprep.raster.layers import Layer
+from sdprep.raster.tiles import TileRasterizer
+
+#: city -> (GT layers, SD layers): what the driver hands to every worker (picklable).
+Payload = dict[str, tuple[list[Layer], list[Layer]]]
+#: Runs whose contexts a process keeps: two, so that two drivers sharing one cluster do not evict
+#: each other's context on every shard.
+MAX_CONTEXTS: Final[int] = 2
+
+
+class RenderContext:
+    """A worker's open store and per-city rasterizers for one run."""
+
+    def __init__(self, job: RenderJob, payload: Payload) -> None:
+        import zarr
+
+        self.root: Any = zarr.open_group(job.store, mode="r+", zarr_format=3)
+        sd_tile = job.tile.with_margin(job.sd_margin_px)
+        self.gt = {city: TileRasterizer(job.tile, gt) for city, (gt, _) in payload.items()}
+        self.sd = {city: TileRasterizer(sd_tile, sd) for city, (_, sd) in payload.items()}
+
+
+_CONTEXTS: OrderedDict[RunKey, RenderContext] = OrderedDict()
+_LOCK = threading.Lock()  # dask workers may run several threads in one process
+
+
+def install_context(job: RenderJob, payload: Payload) -> RenderContext:
+    """Build the context of ``job``'s run in this process (dropping the oldest beyond MAX_CONTEXTS)."""
+    ctx = RenderContext(job, payload)
+    with _LOCK:
+        _CONTEXTS[job.key] = ctx
+        _CONTEXTS.move_to_end(job.key)
+        while len(_CONTEXTS) > MAX_CONTEXTS:
+            _CONTEXTS.popitem(last=False)
+    return ctx
+
+
+def release_context(job: RenderJob) -> None:
+    """Forget the context of ``job``'s run in this process (the driver, once the run is over)."""
+    with _LOCK:
+        _CONTEXTS.pop(job.key, None)
+
+
+def cached_runs() -> list[RunKey]:
+    """The runs this process holds a context for, oldest first."""
+    with _LOCK:
+        return list(_CONTEXTS)
+
+
+def _context(job: RenderJob, payload: Payload | None) -> RenderContext:
+    with _LOCK:
+        ctx = _CONTEXTS.get(job.key)
+        if ctx is not None:
+            _CONTEXTS.move_to_end(job.key)
+            return ctx
+    if payload is None:
+        raise RuntimeError(
+            "render_shard: no context for this run in this process and no payload to build one"
+        )
+    return install_context(job, payload)
+
+
+def render_shard(job: RenderJob, s0: int, s1: int, payload: Payload | None = None) -> tuple[int, int]:
+    """Render samples s0 .. s1 (one shard) into the store; returns (samples, empty GT tiles).
+
+    The process's context comes from its initializer (local pool), the driver (serial), or is built
+    from ``payload`` on first use (dask).
+    """
+    from sdprep.store.zarr_store import write_shard
+
+    ctx = _context(job, payload)
+    poses = ctx.root["pose"][s0:s1]
+    cities = ctx.root["city"][s0:s1]
+    sd = np.stack([ctx.sd[str(c)].render(tuple(p)) for p, c in zip(poses, cities, strict=True)])
+    gt = np.stack([ctx.gt[str(c)].render(tuple(p)) for p, c in zip(poses, cities, strict=True)])
+    empty = np.asarray(~gt.reshape(len(gt), -1).any(axis=1), dtype=bool)
+    cams = None if job.camera_decode is None else camera_cache(ctx.root, job, s0, s1)
+    write_shard(ctx.root, s0, sd, gt, empty, cams)
+    return s1 - s0, int(empty.sum())
+
+
+def camera_cache(root: Any, job: RenderJob, s0: int, s1: int) -> tuple[NDArray[np.uint8], NDArray[np.int32]]:
+    """Samples s0 .. s1's cameras resized for the model (n, K, H, W, 3) and their source sizes (n, K, 2).
+
+    A camera without a path (the sample lacks that channel) stays zero; a missing or damaged image
+    is an :class:`sdprep.errors.InputFileError` naming it.
+    """
+    from sdprep.errors import InputFileError
+    from sdprep.raster.cameras import CAMERA_INPUT_HW, read_camera
+
+    paths = np.asarray(root["cam_path"][s0:s1])
+    n, k = paths.shape
+    images = np.zeros((n, k, *CAMERA_INPUT_HW, 3), np.uint8)
+    src_hw = np.zeros((n, k, 2), np.int32)
+    decode = job.camera_decode or "full"
+    for (i, c), rel in np.ndenumerate(paths):
+        if not str(rel):
+            continue
+        try:
+            images[i, c], src_hw[i, c] = read_camera(Path(job.dataroot) / str(rel), decode)
+        except InputFileError as exc:
+            raise InputFileError(f"{exc}, or rasterize with --no-camera-cache (sample {s0 + i})") from None
+    return images, src_hw
+
+
+__all__ = [
+    "MAX_CONTEXTS",
+    "Payload",
+    "RenderContext",
+    "camera_cache",
+    "install_context",
+    "release_context",
+    "render_shard",
+]

@@ -1,0 +1,122 @@
+"""The store manifest of a rasterize run and its config hash (docs/contract.md section 6).
+
+:func:`build_manifest` assembles the :class:`sdprep.records.StoreManifest` of a run from its
+configuration, its samples and the alignment records of their cities; :func:`config_hash` hashes
+everything in it that shapes a store's bytes. ``--resume`` completes a store only when the hash
+matches, so the hash must not change for the same inputs: it is the sha256 of the manifest's JSON
+(``sort_keys``) without ``created``, ``sdprep_version``, ``config_hash`` and ``sources``, each
+alignment record without ``created`` and ``sdprep_version``, plus ``samples``: the sha256 of the
+sample tokens joined by newlines.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Final
+
+from sdprep import __version__
+from sdprep.datasets.base import get_adapter
+from sdprep.datasets.samples import Sample
+from sdprep.osm.classes import ROAD_CLASSES
+from sdprep.records import AlignmentRecord, CameraCache, SplitFile, StoreManifest, StoreSources
+
+if TYPE_CHECKING:
+    from sdprep.raster.config import RasterConfig
+
+# Written into every manifest verbatim and covered by the config hash: rewording it (even its old
+# pointer to the contract, today docs/contract.md section 3) would stop existing stores resuming.
+AXIS_CONVENTION: Final[str] = (
+    "ego frame x forward, y left; column j covers x in [x_min + j res, x_min + (j+1) res) "
+    "(columns grow forward), row i covers y in [y_min + i res, y_min + (i+1) res) (rows grow "
+    "to the left); pixel centres at half-integers (SPEC section 3)"
+)
+# Manifest keys that say when, by which version and from where a store was made, not what it holds.
+UNHASHED_KEYS: Final[tuple[str, ...]] = ("created", "sdprep_version", "config_hash", "sources")
+_PLACEHOLDER_HASH: Final[str] = "0" * 64
+
+
+def build_manifest(
+    cfg: RasterConfig,
+    samples: Sequence[Sample],
+    alignments: Mapping[str, AlignmentRecord],
+    sd_missing: Sequence[str],
+) -> StoreManifest:
+    """The manifest of a run of ``cfg`` over ``samples`` (store order), with its config hash.
+
+    ``alignments``: the record of each city with one (city order); ``sd_missing``: the cities without.
+    """
+    adapter = get_adapter(cfg.dataset)
+    channels = tuple(dict.fromkeys(c.channel for s in samples for c in s.cameras))
+    draft = StoreManifest(
+        dataset=cfg.dataset,
+        version=adapter.record_version(cfg.version),
+        split=cfg.split,
+        n_samples=len(samples),
+        tile=cfg.tile,
+        axis_convention=AXIS_CONVENTION,
+        sd_channels=tuple(cfg.sd_channels),
+        gt_channels=tuple(adapter.gt_channels),
+        sd_margin_px=cfg.sd_margin_px,
+        line_widths_m={"sd": cfg.sd_width_m, "gt_lines": cfg.divider_width_m},
+        osm_class_table=dict(ROAD_CLASSES),
+        alignments=dict(alignments),
+        sd_missing_cities=tuple(sd_missing),
+        camera_channels=channels,
+        shard_size=cfg.shard_size,
+        frame_stride=cfg.frame_stride,
+        config_hash=_PLACEHOLDER_HASH,
+        split_file=None if cfg.split_file is None else _split_file(Path(cfg.split_file)),
+        sources=StoreSources(
+            dataroot=str(Path(cfg.dataroot).resolve()),
+            align_dir=None if cfg.align_dir is None else str(Path(cfg.align_dir).resolve()),
+        ),
+        created=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        sdprep_version=__version__,
+        camera_cache=_camera_cache(cfg, samples[0]) if channels else None,
+    )
+    return replace(draft, config_hash=config_hash(draft, [s.token for s in samples]))
+
+
+def config_hash(manifest: StoreManifest, sample_tokens: Sequence[str]) -> str:
+    """sha256 over everything that shapes the store's bytes (see the module docstring)."""
+    hashed: dict[str, Any] = {k: v for k, v in manifest.to_dict().items() if k not in UNHASHED_KEYS}
+    hashed["alignments"] = {city: rec.content_key() for city, rec in manifest.alignments.items()}
+    hashed["samples"] = hashlib.sha256("\n".join(sample_tokens).encode()).hexdigest()
+    return hashlib.sha256(json.dumps(hashed, sort_keys=True).encode()).hexdigest()
+
+
+def _camera_cache(cfg: RasterConfig, first: Sample) -> CameraCache | None:
+    """The camera cache of ``cfg``'s store (samples with cameras), None with ``--no-camera-cache``.
+
+    By default (``camera_cache`` None) only when the first sample's camera images exist: a dataset
+    root without its images (an av2 root of maps and poses only) gets a store without a cache.
+    """
+    from sdprep.raster.cameras import CAMERA_INPUT_HW, CAMERA_INTERPOLATION
+
+    if cfg.camera_cache is False:
+        return None
+    if cfg.camera_cache is None and missing_camera_image(cfg.dataroot, first) is not None:
+        return None
+    h, w = CAMERA_INPUT_HW
+    return CameraCache(h, w, CAMERA_INTERPOLATION, cfg.camera_decode)
+
+
+def missing_camera_image(dataroot: Path, sample: Sample) -> Path | None:
+    """The first camera image of ``sample`` absent under ``dataroot``, or None."""
+    for cam in sample.cameras:
+        path = Path(dataroot) / cam.path
+        if cam.path and not path.is_file():
+            return path
+    return None
+
+
+def _split_file(path: Path) -> SplitFile:
+    return SplitFile(file=str(path), sha256=hashlib.sha256(path.read_bytes()).hexdigest())
+
+
+__all__ = ["AXIS_CONVENTION", "UNHASHED_KEYS", "build_manifest", "config_hash", "missing_camera_image"]

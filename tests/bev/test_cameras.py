@@ -1,0 +1,181 @@
+"""The store's camera cache: written by rasterize, read by the Dataset, equal to the reference resize.
+
+The reference is computed here with cv2 directly (full decode + INTER_AREA to 128 x 352, intrinsics
+scaled by the size ratio), not through sdprep's own resize.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+from sdprep_cli.main import cli
+
+from sdprep.bev.dataset import IMAGE_MEAN, IMAGE_STD, StoreDataset, make_loader
+from sdprep.errors import InputFileError
+from sdprep.raster.job import RasterConfig, rasterize
+from sdprep.store import open_store
+from sdprep.store.zarr_store import read_done
+
+H, W = 128, 352  # the paper's camera input (LSS), written out independently of sdprep's constant
+
+
+def reference(path: Path) -> tuple[np.ndarray, float, float]:
+    """BGR (H, W, 3) by full decode + INTER_AREA, and the (sx, sy) intrinsics scale."""
+    img = cv2.imread(str(path))
+    assert img is not None, path
+    return cv2.resize(img, (W, H), interpolation=cv2.INTER_AREA), W / img.shape[1], H / img.shape[0]
+
+
+@pytest.fixture(scope="module")
+def stores(boston_world, boston_align, tmp_path_factory) -> dict[str, Path]:
+    """The Boston world's mini_train split with the camera cache (the default) and without."""
+    out = tmp_path_factory.mktemp("cam_stores")
+    base = dict(dataset="nuscenes", dataroot=boston_world.dataroot, align_dir=boston_align, shard_size=4)
+    cached, plain = out / "cached.zarr", out / "plain.zarr"
+    rasterize(RasterConfig(store=cached, **base))  # type: ignore[arg-type]
+    rasterize(RasterConfig(store=plain, camera_cache=False, **base))  # type: ignore[arg-type]
+    return {"cached": cached, "plain": plain}
+
+
+def test_cache_is_the_reference_resize(stores, boston_world):
+    root, manifest = open_store(stores["cached"])
+    assert manifest.camera_cache is not None
+    assert (manifest.camera_cache.height_px, manifest.camera_cache.width_px) == (H, W)
+    assert manifest.camera_cache.to_dict() == {
+        "height_px": H,
+        "width_px": W,
+        "interpolation": "INTER_AREA",
+        "decode": "full",
+    }
+    images = np.asarray(root["cam_image"][:])
+    src_hw = np.asarray(root["cam_image_src_hw"][:])
+    paths = np.asarray(root["cam_path"][:])
+    assert images.shape == (manifest.n_samples, len(manifest.camera_channels), H, W, 3)
+    assert root["cam_image"].shards[0] == 4  # shards along the sample axis, like the tiles
+    for (i, c), rel in np.ndenumerate(paths):
+        ref, _, _ = reference(boston_world.dataroot / str(rel))
+        np.testing.assert_array_equal(images[i, c], ref)
+        full = cv2.imread(str(boston_world.dataroot / str(rel)))
+        assert tuple(src_hw[i, c]) == full.shape[:2]
+
+
+def test_dataset_from_cache_equals_dataset_from_jpegs(stores, boston_world):
+    cached = StoreDataset(stores["cached"], cameras=True)
+    jpeg = StoreDataset(stores["cached"], cameras=True, use_camera_cache=False)
+    plain = StoreDataset(stores["plain"], cameras=True)
+    assert cached.cached and not jpeg.cached and not plain.cached
+    root = open_store(stores["cached"]).root
+    for k in (0, 5, len(cached) - 1):
+        a, b, p = cached[k], jpeg[k], plain[k]
+        for key in ("images", "intrinsics", "sensor_to_ego"):
+            torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+            torch.testing.assert_close(a[key], p[key], rtol=0, atol=0)
+        # the hand reference: RGB, /255, ImageNet mean / std; intrinsics scaled per axis
+        rel = str(root["cam_path"][k, 0])
+        ref, sx, sy = reference(boston_world.dataroot / rel)
+        want = (ref[:, :, ::-1].astype(np.float32) / 255.0 - IMAGE_MEAN) / IMAGE_STD
+        np.testing.assert_allclose(a["images"][0].numpy(), want.transpose(2, 0, 1), atol=1e-6)
+        k0 = np.asarray(root["cam_intrinsics"][k, 0])
+        np.testing.assert_allclose(a["intrinsics"][0].numpy(), k0 * [[sx], [sy], [1.0]], rtol=1e-6)
+    # batches through the loader (shared-memory float32 images) equal the items
+    batch = next(iter(make_loader(cached, batch_size=3, num_workers=1, shuffle=False)))
+    for b, i in enumerate(batch["index"].tolist()):
+        torch.testing.assert_close(batch["images"][b], jpeg[i]["images"], rtol=0, atol=0)
+        torch.testing.assert_close(batch["intrinsics"][b], jpeg[i]["intrinsics"], rtol=0, atol=0)
+
+
+def test_reduced_decode_is_within_the_documented_tolerance(tmp_path):
+    from sdprep.raster.cameras import read_camera, resized_intrinsics
+
+    # a 1600 x 900 photo-like JPEG (nuScenes' size): smooth shading, hard edges, sensor noise
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[0:900, 0:1600]
+    img = np.stack([xx / 7 % 256, yy / 4 % 256, (xx + yy) / 10 % 256], axis=-1)
+    cv2.line(img, (0, 600), (1600, 450), (255, 255, 255), 9)
+    img = np.clip(img + rng.normal(0, 6, img.shape), 0, 255).astype(np.uint8)
+    path = tmp_path / "cam.jpg"
+    cv2.imwrite(str(path), img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    ref, sx, sy = reference(path)
+    full, full_hw = read_camera(path, "full")
+    np.testing.assert_array_equal(full, ref)
+    reduced, reduced_hw = read_camera(path, "reduced_2")
+    assert full_hw == reduced_hw == (900, 1600)  # the intrinsics scale by the full image's size
+    diff = np.abs(full.astype(int) - reduced.astype(int))
+    assert diff.mean() < 1.0  # docs/model.md: reduced_2 within 1 grey level mean abs difference
+    k = np.array([[[1266.4, 0.0, 816.3], [0.0, 1266.4, 491.5], [0.0, 0.0, 1.0]]], np.float32)
+    np.testing.assert_allclose(
+        resized_intrinsics(k, np.array([full_hw]))[0], k[0] * [[sx], [sy], [1]], rtol=1e-6
+    )
+    # a source smaller than twice the input is decoded in full (half size would be upsampled)
+    small = tmp_path / "small.jpg"
+    cv2.imwrite(str(small), img[:300, :600])
+    np.testing.assert_array_equal(read_camera(small, "reduced_2")[0], reference(small)[0])
+
+
+def test_no_camera_cache_leaves_the_store_as_before(stores):
+    root, manifest = open_store(stores["plain"])
+    assert manifest.camera_cache is None and "camera_cache" not in manifest.to_dict()
+    assert "cam_image" not in root and "cam_image_src_hw" not in root
+    cached_root, cached = open_store(stores["cached"])
+    assert cached.config_hash != manifest.config_hash  # the cache enters the hash only when on
+    for name in ("sd", "gt", "pose", "cam_path", "cam_intrinsics", "done"):
+        np.testing.assert_array_equal(np.asarray(root[name][:]), np.asarray(cached_root[name][:]))
+
+
+def test_samples_whose_images_are_absent_get_no_cache_and_a_note(av2_world, tmp_path):
+    # the generated av2 world has camera calibrations but no images (as an av2 root of maps and poses)
+    from sdprep.pipeline import prepare_world
+
+    align = prepare_world(av2_world, tmp_path, []).align_dir
+    base = dict(dataset="av2", dataroot=av2_world.dataroot, align_dir=align, split="train")
+    summary = rasterize(RasterConfig(store=tmp_path / "s.zarr", **base))  # type: ignore[arg-type]
+    assert any(n.startswith("no camera cache: camera image") for n in summary.notes), summary.notes
+    root, manifest = open_store(tmp_path / "s.zarr")
+    assert manifest.camera_channels and manifest.camera_cache is None
+    assert "cam_image" not in root and "camera_cache" not in dict(root.attrs["sdprep"])
+    # asked for explicitly, the cache needs the images: one line naming the file and the way out
+    with pytest.raises(
+        InputFileError, match=r"\.jpg not found: restore the file, or rasterize with --no-camera"
+    ):
+        rasterize(RasterConfig(store=tmp_path / "t.zarr", camera_cache=True, **base))  # type: ignore[arg-type]
+
+
+def test_cli_flag_and_resume_with_the_cache(stores, boston_world, boston_align, tmp_path):
+    store = tmp_path / "s.zarr"
+    args = ["rasterize", "--dataroot", str(boston_world.dataroot), "--align", str(boston_align)]
+    res = CliRunner().invoke(cli, [*args, "--store", str(store), "--shard-size", "4", "--no-camera-cache"])
+    assert res.exit_code == 0, res.output
+    assert open_store(store).manifest.camera_cache is None
+    # a cached store whose shard 1 was torn: resume redoes that shard and it equals the clean store
+    torn = tmp_path / "torn.zarr"
+    base = dict(dataset="nuscenes", dataroot=boston_world.dataroot, align_dir=boston_align, shard_size=4)
+    summary = rasterize(RasterConfig(store=torn, **base))  # type: ignore[arg-type]
+    assert summary.camera_bytes_per_sample > 0 and summary.bytes_per_sample <= 8 * 1024  # tiles apart
+    assert any(line.startswith("camera cache: ") for line in summary.lines())
+    root = open_store(torn, mode="r+").root
+    root["done"][4:8] = False
+    root["cam_image"][4:8] = 0
+    rasterize(RasterConfig(store=torn, resume=True, **base))  # type: ignore[arg-type]
+    assert read_done(open_store(torn).root).all()
+    clean = np.asarray(open_store(stores["cached"]).root["cam_image"][:])
+    np.testing.assert_array_equal(np.asarray(open_store(torn).root["cam_image"][:]), clean)
+    # the cached store cannot be resumed with --no-camera-cache (another config hash)
+    with pytest.raises(InputFileError, match="another configuration"):
+        rasterize(RasterConfig(store=torn, resume=True, camera_cache=False, **base))  # type: ignore[arg-type]
+
+
+def test_missing_camera_image_names_the_file_and_the_flag(boston_world, boston_align, tmp_path):
+    import shutil
+
+    root = tmp_path / "world"
+    shutil.copytree(boston_world.dataroot, root)
+    victim = next(root.glob("samples/CAM_FRONT/*.jpg"))
+    victim.unlink()
+    cfg = RasterConfig(dataset="nuscenes", dataroot=root, align_dir=boston_align, store=tmp_path / "s.zarr")
+    with pytest.raises(InputFileError, match=f"{victim.name}.*--no-camera-cache"):
+        rasterize(cfg)
