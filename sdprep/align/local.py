@@ -305,12 +305,6 @@ def _held_out(
     return residual_of(np.concatenate(offsets))
 
 
-def _stats(res: Residual) -> ResidualStats:
-    if res.n == 0 or not math.isfinite(res.median):
-        return ResidualStats(None, None, 0)
-    return ResidualStats(res.median, res.p90, res.n)
-
-
 @dataclass(frozen=True)
 class _Points:
     """OSM points on the HD map (N, 2) after the similarity, their normals, and the points off it (K, 2)."""
@@ -351,7 +345,7 @@ def fit_local(field_: CentreField, samples: Samples, similarity: Similarity, cfg
     pts, nrm = obs.points, obs.normals
     folds = holdout_folds(samples.subset(on), cfg.holdout_piece_m)
     candidates = tuple(
-        LocalCandidate(c, s, _stats(_held_out(field_, obs, folds, c, s, cfg)))
+        LocalCandidate(c, s, _held_out(field_, obs, folds, c, s, cfg).stats())
         for c in cfg.cell_sizes_m
         for s in cfg.smoothness
     )
@@ -377,10 +371,10 @@ def fit_local(field_: CentreField, samples: Samples, similarity: Similarity, cfg
         huber_m=cfg.huber_m,
         max_shift_m=round(max_shift, 3),
         median_shift_m=round(float(np.median(shift)), 3) if shift.size else 0.0,
-        residual_before_m=_stats(before),
-        residual_after_m=_stats(after),
+        residual_before_m=before.stats(),
+        residual_after_m=after.stats(),
         holdout_piece_m=cfg.holdout_piece_m,
-        held_out_city_wide_m=_stats(before),
+        held_out_city_wide_m=before.stats(),
         held_out_local_m=held,
         candidates=candidates,
         cells=cell_stats(grid, pts_all[both], sec0.offset_m[both], sec1.offset_m[both]),

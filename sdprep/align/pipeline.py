@@ -13,7 +13,6 @@ Outputs, under the align folder ``OUT``:
 from __future__ import annotations
 
 import datetime as dt
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -186,12 +185,6 @@ def _fmt_box(box: tuple[float, float, float, float]) -> str:
     return f"lat {box[1]:.4f}..{box[3]:.4f}, lon {box[0]:.4f}..{box[2]:.4f}"
 
 
-def _residual_stats(res: Residual) -> ResidualStats:
-    if res.n == 0 or not math.isfinite(res.median):
-        return ResidualStats(None, None, 0)
-    return ResidualStats(res.median, res.p90, res.n)
-
-
 @dataclass(frozen=True)
 class _Placed:
     """OSM road ways of a city in its map frame, and the HD surface they are measured against."""
@@ -279,8 +272,8 @@ def align_city(cfg: AlignConfig) -> AlignResult:
         projection_k=float(placed.projection.scale),
         refinement=correction,
         refine=state,
-        residual_before_m=_residual_stats(before),
-        residual_after_m=_residual_stats(after),
+        residual_before_m=before.stats(),
+        residual_after_m=after.stats(),
         osm_file=str(Path(cfg.osm).resolve()),
         osm_sha256=sha256_of(Path(cfg.osm)),
         hd_map=placed.surface.source,

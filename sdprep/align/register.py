@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from sdprep.align.surface import CentreField, CrossSections
 from sdprep.frames.poses import rotation_2d
 from sdprep.frames.similarity import Similarity
+from sdprep.records import ResidualStats
 
 F64 = NDArray[np.float64]
 
@@ -36,9 +37,11 @@ class Residual:
     p90: float
     n: int
 
-    def to_dict(self) -> dict[str, float | int]:
-        """As the alignment record stores it."""
-        return {"median": self.median, "p90": self.p90, "n": self.n}
+    def stats(self) -> ResidualStats:
+        """As the alignment record stores it (median and p90 None when nothing was measured)."""
+        if self.n == 0 or not math.isfinite(self.median):
+            return ResidualStats(None, None, 0)
+        return ResidualStats(self.median, self.p90, self.n)
 
 
 @dataclass(frozen=True)
