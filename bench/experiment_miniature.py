@@ -30,6 +30,12 @@ def main() -> None:
         default=None,
         help="also evaluate every run in the workdir on both splits of a world of this seed",
     )
+    parser.add_argument(
+        "--epochs",
+        type=int,
+        default=None,
+        help="train each variant this many epochs instead of --minutes (results independent of machine load)",
+    )
     parser.add_argument("--keyframes", type=int, default=40)
     parser.add_argument("--batch-size", type=int, default=4)
     parser.add_argument("--lr", type=float, default=1e-3)
@@ -69,7 +75,8 @@ def run(args: argparse.Namespace, t: Path) -> None:
         init: tuple[Path, ...] = ()
         if args.init_branches and variant in ("add", "concat", "cross_attn"):
             init = tuple(newest(t, v) for v in ("lss", "sd_only"))
-        tag = f"{variant}-w{args.width}-b{args.batch_size}-lr{args.lr:g}-{minutes:g}min" + (
+        budget = f"{minutes:g}min" if args.epochs is None else f"{args.epochs}ep"
+        tag = f"{variant}-w{args.width}-b{args.batch_size}-lr{args.lr:g}-{budget}" + (
             "-from-branches" if init else ""
         )
         out = t / (tag + ("-noise" if args.noise else ""))
@@ -78,21 +85,21 @@ def run(args: argparse.Namespace, t: Path) -> None:
                 store=t / "mini_train.zarr",
                 out=out,
                 variant=variant,
-                epochs=1000,
+                epochs=1000 if args.epochs is None else args.epochs,
                 batch_size=args.batch_size,
                 lr=args.lr,
                 width=args.width,
                 noise=args.noise,
                 init_weights=init,
                 workers=2,
-                max_minutes=minutes,
+                max_minutes=minutes if args.epochs is None else None,
             ),
             log=lambda s, v=variant: print(f"  {v}: {s}", flush=True),
         )
         result = evaluate(t / "mini_val.zarr", out / "checkpoint.pt", out=out / "eval.json")
         noisy = evaluate(t / "mini_val.zarr", out / "checkpoint.pt", out=out / "eval-noise.json", noise=True)
         results[variant] = {"clean": result["iou"], "noise": noisy["iou"]}
-        print(f"\n{variant} ({minutes:g} min of CPU training), held-out scenes:", flush=True)
+        print(f"\n{variant} ({budget} of CPU training), held-out scenes:", flush=True)
         print(format_table(result["iou"]), flush=True)
         print(f"{variant}, same scenes, SD shifted <= 10 m / rotated <= 10 deg (seed 0):", flush=True)
         print(format_table(noisy["iou"]), flush=True)

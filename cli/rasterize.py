@@ -75,7 +75,12 @@ _SOURCE_OPTIONS: list[Decorator] = [
         "manifest and printed).",
     ),
     click.option(
-        "--store", "store", type=click.Path(path_type=Path), required=True, help="The store, PATH.zarr."
+        "--store",
+        "store",
+        metavar="PATH|URL",
+        required=True,
+        help="The store: a folder PATH.zarr, or an object-store URL such as s3://bucket/prefix/train.zarr "
+        "(endpoint and credentials from the environment / ~/.aws, never options; docs/scale.md).",
     ),
 ]
 # The tile grid and the channels burnt into it.
@@ -153,7 +158,9 @@ _RUN_OPTIONS: list[Decorator] = [
         "--scheduler",
         default=None,
         metavar="ADDRESS",
-        help="A dask.distributed scheduler (tcp://host:8786); the store must be on a shared file system.",
+        help="A dask.distributed scheduler (tcp://host:8786). Each worker opens the store itself: an "
+        "object-store URL (s3://...) needs no shared disk, only the same endpoint and credentials on "
+        "every worker; the HD-map and OSM layers are sent to each worker once.",
     ),
     click.option("--resume", is_flag=True, help="Complete an interrupted store of the same configuration."),
     click.option(
@@ -187,7 +194,7 @@ def rasterize(
     split_file: Path | None,
     align_dir: Path | None,
     allow_missing_sd: bool,
-    store: Path,
+    store: str,
     tile_range: tuple[float, float, float, float],
     resolution: float,
     sd_channels: tuple[str, ...],

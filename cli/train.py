@@ -32,9 +32,17 @@ _D = TrainConfig.default
 
 
 @click.command()
-@click.option("--store", type=click.Path(path_type=Path), required=True, help="Training store (PATH.zarr).")
 @click.option(
-    "--val-store", type=click.Path(path_type=Path), default=None, help="Held-out store, evaluated each epoch."
+    "--store",
+    metavar="PATH|URL",
+    required=True,
+    help="Training store (PATH.zarr or a URL, e.g. s3://bucket/train.zarr).",
+)
+@click.option(
+    "--val-store",
+    metavar="PATH|URL",
+    default=None,
+    help="Held-out store (path or URL), evaluated each epoch.",
 )
 @click.option(
     "--model",
@@ -99,8 +107,8 @@ _D = TrainConfig.default
 )
 @handle_errors
 def train(
-    store: Path,
-    val_store: Path | None,
+    store: str,
+    val_store: str | None,
     variant: str,
     out_dir: Path,
     epochs: int,
@@ -150,7 +158,7 @@ def train(
 
 
 @click.command(help=f"IoU per class and distance band ({_BANDS}) and the mean.")
-@click.option("--store", type=click.Path(path_type=Path), required=True, help="Store to evaluate on.")
+@click.option("--store", metavar="PATH|URL", required=True, help="Store to evaluate on (path or URL).")
 @click.option(
     "--checkpoint",
     type=click.Path(dir_okay=False, path_type=Path),
@@ -171,7 +179,7 @@ def train(
     help="Also write the table as JSON.",
 )
 @handle_errors
-def evaluate(store: Path, checkpoint: Path, noise: bool, seed: int, out_file: Path | None) -> None:
+def evaluate(store: str, checkpoint: Path, noise: bool, seed: int, out_file: Path | None) -> None:
     """IoU per class and distance band and the mean (the help text, with the bands, is set above)."""
     from sdprep.bev.metrics import format_table
     from sdprep.bev.train import evaluate as run

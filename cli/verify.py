@@ -63,7 +63,12 @@ def threshold_options(fn: F) -> F:
 
 
 @click.command()
-@click.option("--store", type=click.Path(path_type=Path), required=True, help="The store (PATH.zarr).")
+@click.option(
+    "--store",
+    metavar="PATH|URL",
+    required=True,
+    help="The store (PATH.zarr, or a URL such as s3://bucket/train.zarr).",
+)
 @click.option(
     "--out",
     "out_dir",
@@ -83,7 +88,7 @@ def threshold_options(fn: F) -> F:
 @click.option("--no-figures", is_flag=True, help="Metrics and checks only.")
 @handle_errors
 def verify(
-    store: Path, out_dir: Path, samples: int, metric_samples: int, no_figures: bool, **thresholds: Any
+    store: str, out_dir: Path, samples: int, metric_samples: int, no_figures: bool, **thresholds: Any
 ) -> None:
     """Check a store: integrity, OSM-to-HD alignment per distance band, overlay PNGs.
 

@@ -39,3 +39,7 @@ class NotBuiltError(SdprepError, NotImplementedError):
 
 class AlignmentError(SdprepError, ValueError):
     """OSM and the HD map cannot be aligned as asked (no overlap, no HD roads near OSM roads ...)."""
+
+
+class StoreAccessError(SdprepError, OSError):
+    """A store could not be reached, read or written (endpoint down, bucket missing, access denied)."""

@@ -83,10 +83,10 @@ class ModelConfig:
 class TrainConfig:
     """One training run (``sdprep train``; the CLI takes its defaults from here)."""
 
-    store: Path
+    store: str | Path  # a folder or an object-store URL (docs/scale.md)
     out: Path
     variant: Variant = "concat"
-    val_store: Path | None = None
+    val_store: str | Path | None = None
     epochs: int = 10
     batch_size: int = 4
     lr: float = 1e-3

@@ -55,7 +55,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
 
     def __init__(
         self,
-        store: Path,
+        store: str | Path,
         indices: list[int] | None = None,
         cameras: bool = False,
         noise: SdNoise | None = None,

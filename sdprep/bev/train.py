@@ -258,7 +258,7 @@ def train(cfg: TrainConfig, log: Log = print) -> dict[str, Any]:
 
 
 def evaluate(
-    store: Path,
+    store: str | Path,
     checkpoint: Path,
     out: Path | None = None,
     noise: bool = False,

@@ -41,7 +41,7 @@ class RasterConfig:
     dataset: Literal["nuscenes", "av2"]
     dataroot: Path
     align_dir: Path | None
-    store: Path
+    store: str | Path  # a folder or an object-store URL (docs/scale.md)
     version: str | None = "v1.0-mini"
     split: str = "mini_train"
     split_file: Path | None = None

@@ -4,8 +4,9 @@ The driver :func:`rasterize` loads the samples (through the dataset adapter), re
 records (:mod:`sdprep.align.io`), builds the manifest and its config hash
 (:mod:`sdprep.store.manifest`), creates the store (or reopens it for ``--resume`` after checking
 the hash), takes the writer lock and hands out whole shards to an executor
-(:mod:`sdprep.raster.executors`). A worker (:mod:`sdprep.raster.worker`; any process, any machine
-with the store on a shared file system) renders its shard, writes it and sets its ``done`` flags.
+(:mod:`sdprep.raster.executors`). A worker (:mod:`sdprep.raster.worker`; any process, on any
+machine that reaches the store: a local folder, a shared file system or object storage) renders its
+shard, writes it and sets its ``done`` flags.
 Rendering is deterministic, so the bytes do not depend on the worker count or on resumption.
 """
 
@@ -28,6 +29,7 @@ from sdprep.raster.config import RasterConfig, RenderJob
 from sdprep.raster.executors import Shard, execute
 from sdprep.raster.worker import Payload, install_context, release_context, render_shard
 from sdprep.records import StoreManifest
+from sdprep.store.location import StoreLocation, store_errors
 from sdprep.store.manifest import build_manifest, missing_camera_image
 from sdprep.store.zarr_store import create_store, open_store, read_done, writer_lock
 
@@ -36,7 +38,7 @@ from sdprep.store.zarr_store import create_store, open_store, read_done, writer_
 class RasterSummary:
     """What the run did."""
 
-    store: Path
+    store: str
     n_samples: int
     rendered: int
     seconds: float
@@ -96,7 +98,7 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
     )
     alignments, sd_missing = read_alignments(cfg.align_dir, (s.city for s in samples), cfg.allow_missing_sd)
     manifest = build_manifest(cfg, samples, alignments, sd_missing)
-    store = Path(cfg.store)
+    store = StoreLocation.parse(cfg.store)
     if store.exists():
         _check_resumable(store, cfg.resume, manifest)
     notes: list[str] = []
@@ -104,7 +106,8 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
         if note:
             notes.append(note)
         root = _open_or_create(store, manifest, samples)
-        todo = pending_shards(read_done(root), manifest.shard_size)
+        with store_errors(store, "read the done flags of"):
+            todo = pending_shards(read_done(root), manifest.shard_size)
         cache = manifest.camera_cache
         job = RenderJob.for_run(cfg, manifest.config_hash, None if cache is None else cache.decode)
         # The driver builds the layers once through the dataset's API (a bad HD map fails here,
@@ -121,7 +124,7 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
     return _summary(store, len(samples), rendered, seconds, notes)
 
 
-def _check_resumable(store: Path, resume: bool, manifest: StoreManifest) -> None:
+def _check_resumable(store: StoreLocation, resume: bool, manifest: StoreManifest) -> None:
     """An existing store is completed only with ``--resume`` and only when written by this config."""
     if not resume:
         raise InputFileError(f"store {store} exists: pass --resume to complete it, or choose another --store")
@@ -133,9 +136,9 @@ def _check_resumable(store: Path, resume: bool, manifest: StoreManifest) -> None
         )
 
 
-def _open_or_create(store: Path, manifest: StoreManifest, samples: list[Sample]) -> Any:
+def _open_or_create(store: StoreLocation, manifest: StoreManifest, samples: list[Sample]) -> Any:
     """The store's root group, created (per-sample arrays written, nothing done) when it is new."""
-    if (store / "zarr.json").exists():
+    if store.has_group():
         return open_store(store, mode="r+").root
     sd_shape = (len(manifest.sd_channels), *manifest.sd_tile.shape)
     gt_shape = (len(manifest.gt_channels), *manifest.tile.shape)
@@ -173,16 +176,16 @@ def _camera_notes(cfg: RasterConfig, manifest: StoreManifest, samples: list[Samp
     ]
 
 
-def _summary(store: Path, n: int, rendered: int, seconds: float, notes: list[str]) -> RasterSummary:
+def _summary(store: StoreLocation, n: int, rendered: int, seconds: float, notes: list[str]) -> RasterSummary:
     root = open_store(store).root
-    empty = int(np.asarray(root["empty_gt"][:]).sum())
-    files = [p for p in store.rglob("*") if p.is_file()]
-    cam = store / "cam_image"
-    cam_size = sum(p.stat().st_size for p in files if p.is_relative_to(cam))
-    size = sum(p.stat().st_size for p in files) - cam_size
+    with store_errors(store, "read"):
+        empty = int(np.asarray(root["empty_gt"][:]).sum())
+    files = store.sizes()
+    cam_size = sum(size for name, size in files.items() if name.startswith("cam_image/"))
+    size = sum(files.values()) - cam_size
     if empty:
         notes.append(f"{empty} samples have an empty GT tile (their pose lies off the HD map)")
-    return RasterSummary(store, n, rendered, seconds, size / n, empty, len(files), notes, cam_size / n)
+    return RasterSummary(store.url, n, rendered, seconds, size / n, empty, len(files), notes, cam_size / n)
 
 
 # RenderJob and render_shard were importable from here before the split; kept for their callers.

@@ -33,9 +33,9 @@ class RenderContext:
     """A worker's open store and per-city rasterizers for one run."""
 
     def __init__(self, job: RenderJob, payload: Payload) -> None:
-        import zarr
+        from sdprep.store.zarr_store import open_store
 
-        self.root: Any = zarr.open_group(job.store, mode="r+", zarr_format=3)
+        self.root: Any = open_store(job.store, mode="r+").root
         sd_tile = job.tile.with_margin(job.sd_margin_px)
         self.gt = {city: TileRasterizer(job.tile, gt) for city, (gt, _) in payload.items()}
         self.sd = {city: TileRasterizer(sd_tile, sd) for city, (_, sd) in payload.items()}
@@ -87,16 +87,20 @@ def render_shard(job: RenderJob, s0: int, s1: int, payload: Payload | None = Non
     The process's context comes from its initializer (local pool), the driver (serial), or is built
     from ``payload`` on first use (dask).
     """
+    from sdprep.store.location import StoreLocation, store_errors
     from sdprep.store.zarr_store import write_shard
 
     ctx = _context(job, payload)
-    poses = ctx.root["pose"][s0:s1]
-    cities = ctx.root["city"][s0:s1]
+    store = StoreLocation.parse(job.store)
+    with store_errors(store, "read"):
+        poses = ctx.root["pose"][s0:s1]
+        cities = ctx.root["city"][s0:s1]
     sd = np.stack([ctx.sd[str(c)].render(tuple(p)) for p, c in zip(poses, cities, strict=True)])
     gt = np.stack([ctx.gt[str(c)].render(tuple(p)) for p, c in zip(poses, cities, strict=True)])
     empty = np.asarray(~gt.reshape(len(gt), -1).any(axis=1), dtype=bool)
     cams = None if job.camera_decode is None else camera_cache(ctx.root, job, s0, s1)
-    write_shard(ctx.root, s0, sd, gt, empty, cams)
+    with store_errors(store, "write"):
+        write_shard(ctx.root, s0, sd, gt, empty, cams)
     return s1 - s0, int(empty.sum())
 
 

@@ -4,14 +4,16 @@ A zarr read call costs ~1 ms of event-loop and thread hand-offs whatever it deco
 two-worker Dataset at ~3,000 samples/s, while the decode itself runs at ~50,000 default tiles/s.
 For the layout :func:`sdprep.store.zarr_store.create_store` writes (shards along the sample axis of
 ``sharding_indexed`` with the index at the end, ``bytes`` + ``blosc`` inside, ``bytes`` + ``crc32c``
-on the index, a local folder) :class:`ShardReader` reads the shard file once, checks the index
-checksum and decodes each chunk with Blosc straight into the output. Any other layout (a store
-written by another tool, a remote store) is read through zarr; :attr:`ShardReader.direct` says
-which. Tests hold both paths to identical arrays, missing chunks and shards included.
+on the index) :class:`ShardReader` reads the shard once, as one object (a file read, or one GET
+on object storage: never a request per sample or per chunk), checks the index checksum and decodes
+each chunk with Blosc straight into the output. Any other layout (a store written by another tool)
+is read through zarr; :attr:`ShardReader.direct` says which. Tests hold both paths to identical
+arrays, missing chunks and shards included, on a local folder and on S3.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -28,9 +30,36 @@ from sdprep.errors import InputFileError
 _MISSING = np.uint64(2**64 - 1)
 
 
-def _direct_layout(array: Any) -> tuple[Path, int, int] | None:
-    """(array folder, samples per chunk, chunks per shard) when the fast path applies, else None."""
-    if not isinstance(array.store, LocalStore) or array.metadata.zarr_format != 3:
+Fetch = Callable[[str], "bytes | None"]  # shard key (relative to the array) -> its bytes, None if absent
+
+
+def _fetcher(array: Any) -> tuple[Fetch, str]:
+    """How to get one shard's bytes in one read, and the array's location (for messages)."""
+    if isinstance(array.store, LocalStore):
+        folder = Path(array.store.root) / array.path
+
+        def read_file(key: str) -> bytes | None:
+            try:
+                return bytes((folder / key).read_bytes())
+            except FileNotFoundError:  # zarr writes no shard whose chunks are all fill value
+                return None
+
+        return read_file, str(folder)
+    from zarr.core.buffer import default_buffer_prototype
+    from zarr.core.sync import sync
+
+    store, prefix = array.store, array.path
+
+    def get(key: str) -> bytes | None:
+        buf = sync(store.get(f"{prefix}/{key}", prototype=default_buffer_prototype()))
+        return None if buf is None else bytes(buf.to_bytes())
+
+    return get, f"{store}/{prefix}"
+
+
+def _direct_layout(array: Any) -> tuple[Fetch, str, int, int] | None:
+    """(fetch, where, samples per chunk, chunks per shard) when the fast path applies, else None."""
+    if array.metadata.zarr_format != 3:
         return None
     codecs = array.metadata.codecs
     if len(codecs) != 1 or not isinstance(codecs[0], ShardingCodec):
@@ -47,7 +76,8 @@ def _direct_layout(array: Any) -> tuple[Path, int, int] | None:
     shape, shard, chunk = array.shape, array.shards, sharding.chunk_shape
     if tuple(shard[1:]) != tuple(shape[1:]) or tuple(chunk[1:]) != tuple(shape[1:]) or shard[0] % chunk[0]:
         return None
-    return Path(array.store.root) / array.path, int(chunk[0]), int(shard[0] // chunk[0])
+    fetch, where = _fetcher(array)
+    return fetch, where, int(chunk[0]), int(shard[0] // chunk[0])
 
 
 class ShardReader:
@@ -71,14 +101,13 @@ class ShardReader:
             raise IndexError(f"shard {s} out of range for {n} samples")
         if self._layout is None:
             return np.asarray(self.array[lo:hi])
-        folder, per_chunk, n_chunks = self._layout
+        fetch, where, per_chunk, n_chunks = self._layout
         rest = tuple(self.array.shape[1:])
         out = np.full((hi - lo, *rest), self.array.fill_value, np.uint8)
         key = self.array.metadata.encode_chunk_key((s,) + (0,) * len(rest))
-        path = folder / key
-        try:
-            data = path.read_bytes()
-        except FileNotFoundError:  # zarr writes no shard whose chunks are all fill value
+        path = f"{where}/{key}"
+        data = fetch(key)
+        if data is None:
             return out
         index_len = 16 * n_chunks
         if len(data) < index_len + 4:

@@ -1,15 +1,17 @@
 """The zarr v3 store (docs/contract.md section 6): layout, creation, shard writes, done flags, the lock.
 
 Layout. Tile arrays (``sd``, ``gt``) have chunks of 8 samples (8, C, H, W), grouped into shards of
-``shard_size`` (default 64) samples along N: a shard is one file, so a 34k-sample nuScenes store
-has ~530 files per array and a million-frame av2 store ~16k (one file per sample per array would
-be a million). Chunks are compressed with Blosc(zstd level 5, no shuffle): on 0/1 uint8 tiles that is
-~800 B per default sample (240x) and decodes at ~50,000 samples/s on one core, where bit-shuffle
-saved another third of the bytes but decoded 8x slower, the Dataset's bottleneck (measured in
+``shard_size`` (default 64) samples along N: a shard is one file (one object on S3), so a
+34k-sample nuScenes store has ~530 files per array and a million-frame av2 store ~16k (one file
+per sample per array would be a million). Chunks are compressed with Blosc(zstd level 5, no
+shuffle): on 0/1 uint8 tiles that is ~800 B per default sample (240x) and decodes at ~50,000
+samples/s on one core, where bit-shuffle saved another third of the bytes but decoded 8x slower,
+the Dataset's bottleneck (measured in
 docs/rasterize.md). A single-sample read costs a shard-index lookup and one chunk decode (8 tiles);
 :class:`sdprep.store.shard_read.ShardReader` decodes whole shards without zarr's per-call cost.
 Workers always write whole shards (never two writers on one file), then set that shard's ``done``
-flags; ``done`` is chunked by shard too.
+flags; ``done`` is chunked by shard too. The store may be a folder or an object-store URL
+(:mod:`sdprep.store.location`, docs/scale.md); the lock is a file or an object created only if absent.
 
 Per-sample arrays: ``pose`` float64 (N, 3), ``sample_token`` / ``city`` str (N,), ``timestamp_us``
 int64 (N,), ``done`` bool (N,), ``empty_gt`` bool (N,) (no GT pixel in the tile, e.g. a pose outside
@@ -43,6 +45,7 @@ from zarr.codecs import BloscCodec, BloscShuffle
 from sdprep.datasets.samples import Sample
 from sdprep.errors import InputFileError
 from sdprep.records import CameraCache, StoreManifest
+from sdprep.store.location import StoreLocation, storage_errors, store_errors
 
 LOCK_NAME: Final[str] = ".sdprep-writer.lock"
 #: The root group attribute that holds the manifest (docs/contract.md section 6).
@@ -66,48 +69,53 @@ def camera_compressors() -> list[Any]:
 
 
 def create_store(
-    path: Path,
+    location: str | Path | StoreLocation,
     manifest: StoreManifest,
     samples: list[Sample],
     sd_shape: tuple[int, int, int],
     gt_shape: tuple[int, int, int],
     shard_size: int,
 ) -> Any:
-    """A new store at ``path`` holding the per-sample arrays, empty tile arrays and ``done`` = False."""
-    n = len(samples)
-    if (Path(path) / "zarr.json").exists():
-        raise InputFileError(f"store {path} exists already")
-    root: Any = zarr.open_group(str(path), mode="a", zarr_format=3)  # the folder may hold the writer lock
-    for name, shape in (("sd", sd_shape), ("gt", gt_shape)):
-        root.create_array(
-            name,
-            shape=(n, *shape),
-            dtype="uint8",
-            chunks=(math.gcd(SAMPLES_PER_CHUNK, min(shard_size, n)), *shape),
-            shards=(min(shard_size, n), *shape),
-            compressors=tile_compressors(),
-            fill_value=0,
-            dimension_names=("sample", "channel", "row", "col"),
+    """A new store at ``location`` holding the per-sample arrays, empty tile arrays and ``done`` = False."""
+    loc = StoreLocation.parse(location)
+    if loc.has_group():
+        raise InputFileError(f"store {loc} exists already")
+    with store_errors(loc, "create"):
+        n = len(samples)
+        # mode "a": the location may hold the writer lock already
+        root: Any = zarr.open_group(loc.zarr_store(read_only=False), mode="a", zarr_format=3)
+        for name, shape in (("sd", sd_shape), ("gt", gt_shape)):
+            root.create_array(
+                name,
+                shape=(n, *shape),
+                dtype="uint8",
+                chunks=(math.gcd(SAMPLES_PER_CHUNK, min(shard_size, n)), *shape),
+                shards=(min(shard_size, n), *shape),
+                compressors=tile_compressors(),
+                fill_value=0,
+                dimension_names=("sample", "channel", "row", "col"),
+            )
+        flat = min(shard_size, n)
+        root.create_array("pose", shape=(n, 3), dtype="float64", chunks=(flat, 3))[:] = np.array(
+            [s.pose for s in samples]
         )
-    flat = min(shard_size, n)
-    root.create_array("pose", shape=(n, 3), dtype="float64", chunks=(flat, 3))[:] = np.array(
-        [s.pose for s in samples]
-    )
-    root.create_array("sample_token", shape=(n,), dtype=str, chunks=(flat,))[:] = np.array(
-        [s.token for s in samples]
-    )
-    root.create_array("city", shape=(n,), dtype=str, chunks=(flat,))[:] = np.array([s.city for s in samples])
-    root.create_array("timestamp_us", shape=(n,), dtype="int64", chunks=(flat,))[:] = np.array(
-        [s.timestamp_us for s in samples], dtype=np.int64
-    )
-    if manifest.camera_channels:
-        _write_cameras(root, samples, manifest.camera_channels, flat)
-    if manifest.camera_cache is not None:
-        _create_camera_cache(root, manifest.camera_cache, len(manifest.camera_channels), n, flat)
-    root.create_array("empty_gt", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
-    root.create_array("done", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
-    root.attrs[MANIFEST_ATTR] = manifest.to_dict()
-    return root
+        root.create_array("sample_token", shape=(n,), dtype=str, chunks=(flat,))[:] = np.array(
+            [s.token for s in samples]
+        )
+        root.create_array("city", shape=(n,), dtype=str, chunks=(flat,))[:] = np.array(
+            [s.city for s in samples]
+        )
+        root.create_array("timestamp_us", shape=(n,), dtype="int64", chunks=(flat,))[:] = np.array(
+            [s.timestamp_us for s in samples], dtype=np.int64
+        )
+        if manifest.camera_channels:
+            _write_cameras(root, samples, manifest.camera_channels, flat)
+        if manifest.camera_cache is not None:
+            _create_camera_cache(root, manifest.camera_cache, len(manifest.camera_channels), n, flat)
+        root.create_array("empty_gt", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
+        root.create_array("done", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
+        root.attrs[MANIFEST_ATTR] = manifest.to_dict()
+        return root
 
 
 def _write_cameras(root: Any, samples: list[Sample], channels: tuple[str, ...], flat: int) -> None:
@@ -155,25 +163,29 @@ class OpenedStore(NamedTuple):
     manifest: StoreManifest
 
 
-def open_store(location: str | Path, mode: Literal["r", "r+"] = "r") -> OpenedStore:
-    """Open the sdprep store at ``location``: the root group and its :class:`StoreManifest`.
+def open_store(location: str | Path | StoreLocation, mode: Literal["r", "r+"] = "r") -> OpenedStore:
+    """Open the sdprep store at ``location`` (a folder or a URL): the root group and its manifest.
 
-    Every reader of a store (rasterize ``--resume``, verify, the Dataset, train, evaluate) opens it
-    here and nowhere else. Errors name the store: :class:`InputFileError` when it is not found, not a
-    zarr v3 group or has no ``sdprep`` manifest; :class:`SchemaError` when the manifest breaks
-    ``store.schema.json``.
+    Every reader of a store (rasterize ``--resume``, its workers, verify, the Dataset, train,
+    evaluate) opens it here and nowhere else. Errors name the store: :class:`InputFileError` when it
+    is not found, not a zarr v3 group or has no ``sdprep`` manifest; :class:`SchemaError` when the
+    manifest breaks ``store.schema.json``; :class:`StoreAccessError` when object storage cannot be
+    reached or denies access.
     """
-    path = Path(location)
-    if not path.is_dir():
-        raise InputFileError(f"store {path} not found (expected a folder written by `sdprep rasterize`)")
-    try:
-        root: Any = zarr.open_group(str(path), mode=mode, zarr_format=3)
-        doc = root.attrs[MANIFEST_ATTR]
-    except (KeyError, FileNotFoundError, ValueError, TypeError) as exc:
-        raise InputFileError(
-            f"{path} is not an sdprep store (no readable zarr v3 group with an 'sdprep' manifest)"
-        ) from exc
-    manifest = StoreManifest.from_dict(dict(doc), source=f"manifest of {path}")  # SchemaError names the field
+    loc = StoreLocation.parse(location)
+    if loc.local is not None and not loc.local.is_dir():
+        raise InputFileError(f"store {loc} not found (expected a folder written by `sdprep rasterize`)")
+    if loc.remote and not loc.has_group():
+        raise InputFileError(f"store {loc} not found: {loc.why_missing()}")
+    with store_errors(loc, "open"):
+        try:
+            root: Any = zarr.open_group(loc.zarr_store(read_only=mode == "r"), mode=mode, zarr_format=3)
+            doc = root.attrs[MANIFEST_ATTR]
+        except (KeyError, FileNotFoundError, ValueError, TypeError) as exc:
+            raise InputFileError(
+                f"{loc} is not an sdprep store (no readable zarr v3 group with an 'sdprep' manifest)"
+            ) from exc
+    manifest = StoreManifest.from_dict(dict(doc), source=f"manifest of {loc}")  # SchemaError names the field
     return OpenedStore(root, manifest)
 
 
@@ -183,9 +195,12 @@ def read_done(root: Any) -> NDArray[np.bool_]:
     n = arr.shape[0]
     step = arr.chunks[0]
     out = np.zeros(n, dtype=bool)
+    unreachable = storage_errors()
     for s0 in range(0, n, step):
         try:
             out[s0 : s0 + step] = arr[s0 : s0 + step]
+        except unreachable:
+            raise  # the store cannot be read: not a torn shard (the caller names the store)
         except Exception:  # noqa: BLE001 - any decode error means: redo this shard
             out[s0 : s0 + step] = False
     return out
@@ -225,32 +240,90 @@ def _pid_alive(pid: int) -> bool:
 
 
 @contextmanager
-def writer_lock(path: Path) -> Iterator[str | None]:
+def writer_lock(location: str | Path | StoreLocation) -> Iterator[str | None]:
     """Hold the store's writer lock; yields a note when a stale lock (its process gone) was taken over.
 
-    A second writer on the same store is refused with the holder's host and pid.
+    The lock is a file (an object, on object storage) created only if absent: ``O_EXCL`` locally, a
+    conditional put (``If-None-Match``) on S3. A second writer on the same store is refused with the
+    holder's host and pid; a lock left by a dead process of this host is taken over.
     """
-    lock = Path(path) / LOCK_NAME
-    lock.parent.mkdir(parents=True, exist_ok=True)
+    loc = StoreLocation.parse(location)
     me = f"{socket.gethostname()} {os.getpid()}"
+    if loc.local is not None:
+        acquire, holder, release = _local_lock(loc.local / LOCK_NAME)
+    else:
+        acquire, holder, release = _object_lock(loc)
     note = None
-    try:
-        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-    except FileExistsError:
-        holder = lock.read_text().strip() if lock.exists() else ""
-        host, _, pid = holder.partition(" ")
+    if not acquire(me):
+        held = holder()
+        host, _, pid = held.partition(" ")
         if host == socket.gethostname() and pid.isdigit() and not _pid_alive(int(pid)):
             note = f"took over a stale writer lock of pid {pid} (that process is gone)"
-            lock.unlink()
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            release()
+            acquired = acquire(me)
         else:
+            acquired = False
+        if not acquired:
             raise InputFileError(
-                f"store {path} is being written by {holder or 'another process'} (lock {lock}): wait for it "
-                "to finish, or remove the lock file if that process is gone"
+                f"store {loc} is being written by {held or 'another process'} (lock {loc.url}/{LOCK_NAME}): "
+                "wait for it to finish, or remove the lock if that process is gone"
             ) from None
-    with os.fdopen(fd, "w") as fh:
-        fh.write(me)
     try:
         yield note
     finally:
-        lock.unlink(missing_ok=True)
+        release()
+
+
+LockOps = tuple[Any, Any, Any]  # acquire(text) -> bool, holder() -> str, release() -> None
+
+
+def _local_lock(lock: Path) -> LockOps:
+    def acquire(text: str) -> bool:
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            return False
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        return True
+
+    def holder() -> str:
+        return lock.read_text().strip() if lock.exists() else ""
+
+    return acquire, holder, lambda: lock.unlink(missing_ok=True)
+
+
+def _object_lock(loc: StoreLocation) -> LockOps:
+    key = loc.key(LOCK_NAME)
+
+    def acquire(text: str) -> bool:
+        with store_errors(loc, "lock"):
+            try:
+                with loc.fs.open(key, "xb") as fh:  # s3fs: a put with If-None-Match: *
+                    fh.write(text.encode())
+            except FileExistsError:
+                return False
+            except (NotImplementedError, ValueError) as exc:
+                raise InputFileError(
+                    f"store {loc}: this object store offers no create-if-absent write ({exc}), so the "
+                    "writer lock cannot be held; use an s3:// store or a local folder"
+                ) from exc
+        return True
+
+    def holder() -> str:
+        with store_errors(loc, "read the lock of"):
+            try:
+                return bytes(loc.fs.cat_file(key)).decode(errors="replace").strip()
+            except FileNotFoundError:
+                return ""
+
+    def release() -> None:
+        with store_errors(loc, "unlock"):
+            try:
+                loc.fs.rm_file(key)
+            except FileNotFoundError:
+                pass
+            loc.fs.invalidate_cache()
+
+    return acquire, holder, release

@@ -123,6 +123,13 @@ def _sample_png(root: Any, manifest: StoreManifest, i: int, folder: Path) -> Pat
         plt.close("all")
 
 
+def _store_name(root: Any) -> str:
+    """The store's folder name (``train.zarr``), for a local folder or an object-store URL."""
+    store = getattr(root, "store", None)
+    where = getattr(store, "root", None) or getattr(store, "path", None)
+    return Path(str(where)).name if where else "the store"
+
+
 def _contact_sheet(root: Any, manifest: StoreManifest, picks: list[int], path: Path) -> Path:
     """The ``picks`` samples side by side, two per row."""
     import matplotlib.pyplot as plt
@@ -141,7 +148,7 @@ def _contact_sheet(root: Any, manifest: StoreManifest, picks: list[int], path: P
         else:
             ax.axis("off")
     fig.suptitle(
-        f"{len(picks)} samples of {Path(str(root.store)).name if hasattr(root, 'store') else 'store'}: "
+        f"{len(picks)} samples of {_store_name(root)}: "
         f"GT grey/blue/white/yellow, SD road red; {ORIENTATION}",
         fontsize=9,
     )

@@ -27,6 +27,7 @@ from sdprep.errors import SchemaError
 from sdprep.frames.tile import DISTANCE_BANDS_M
 from sdprep.records import AlignmentRecord, StoreManifest
 from sdprep.schema import validate
+from sdprep.store.location import StoreLocation
 from sdprep.store.zarr_store import open_store, read_done
 from sdprep.verify.checks import Check, Thresholds, city_checks
 from sdprep.verify.metrics import BandAccumulator, accumulate, band_accumulators
@@ -237,7 +238,7 @@ def city_reports(
 
 
 def report_document(
-    store: Path,
+    store: str | Path,
     th: Thresholds,
     checks: list[Check],
     *,
@@ -251,7 +252,7 @@ def report_document(
         "schema_version": 1,
         "sdprep_version": __version__,
         "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-        "store": str(Path(store).resolve()),
+        "store": StoreLocation.parse(store).resolved(),
         "config_hash": config_hash,
         "metric_samples": metric_samples,
         "thresholds": asdict(th),
@@ -272,7 +273,7 @@ def write_report(out: Path, report: VerifyReport) -> VerifyReport:
 
 
 def verify_store(
-    store: Path,
+    store: str | Path,
     out: Path,
     samples: int = 8,
     metric_samples: int = 500,
