@@ -7,7 +7,7 @@ STAMP := $(VENV)/.sdprep-installed
 TORCH ?= torch==2.13.0
 PIP := $(BIN)/python -m pip
 
-.PHONY: install demo test lint bench gpu-check figures constraints clean
+.PHONY: install demo test lint bench bench-scale gpu-check figures constraints clean
 
 install: $(STAMP)
 
@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml constraints.txt
 	# opencv-python; both run on the tested set above, so they come without their declared deps
 	# (docs/install.md explains).
 	$(PIP) install -q -c constraints.txt --no-deps nuscenes-devkit==1.2.0 av2==0.3.6
-	$(BIN)/python -c "import nuscenes.map_expansion.map_api, av2.map.map_api, osmium, zarr, torch, sdprep_cli.main"
+	$(BIN)/python -c "import nuscenes.map_expansion.map_api, av2.map.map_api, osmium, zarr, s3fs, moto.server, torch, sdprep_cli.main"
 	touch $@
 
 demo: install
@@ -34,6 +34,11 @@ bench: install
 	$(BIN)/python bench/bench_rasterize.py
 	$(BIN)/python bench/bench_bev.py
 	$(BIN)/python bench/bench_cameras.py
+
+# Every stage at the real dataset sizes (34,850 nuScenes samples on the four maps' real extents, a 10 M-node
+# PBF, a 700-log av2 city): wall time, samples/s and peak RSS per process; tens of minutes, several GB of disk.
+bench-scale: install
+	$(BIN)/python bench/bench_scale.py
 
 # Train (AMP), torchrun over every GPU (NCCL), evaluate and per-variant FPS on CUDA, in under 5 minutes;
 # one JSON report (gpu_check.json), exit 1 on a failure; without CUDA one line and exit 0 (docs/model.md).

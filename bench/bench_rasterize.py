@@ -4,12 +4,19 @@ World: a generated city-sized boston-seaport map (3 x 2 districts, 2.7 km x 1.4 
 real map's core) with 40 scenes of 50 keyframes (v1.0-trainval scene names). Reports:
 - GT only, per sample, four layers: sdprep's TileRasterizer vs NuScenesMap.get_map_mask on the same
   patches (the devkit scans every record per call), and the ratio;
+- the two tile renderers (sdprep.raster.tiles): vector (the default, per tile) and city raster
+  (drawn once per city, cut by warpAffine): CPU ms per tile and IoU against the devkit;
+- where one sample's time goes in a worker (GT, SD, stacking, compression + shard write), per shard;
+- the per-sample cost on one core as the scale issue measured it: two serial rasterize runs of 16
+  and 32 scenes, (t_32 - t_16) / (n_32 - n_16), so that start-up cancels;
 - end to end (samples -> SD + GT -> sharded zarr store) with 1 and 2 worker processes: samples/s
   over the whole run and over the rendering phase, bytes/sample, files, peak RSS.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import resource
 import tempfile
 import time
@@ -49,7 +56,11 @@ def main() -> None:
             f"world: {world.truth['n_samples']} keyframes, {len(world.truth['roads'])} roads, built, aligned "
             f"in {time.perf_counter() - t:.0f} s"
         )
+        print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
         gt_only(world)
+        renderers(world)
+        breakdown(world, align, Path(tmp))
+        per_sample_cost(world, align, Path(tmp))
         end_to_end(align, Path(tmp))
     me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
@@ -88,6 +99,136 @@ def gt_only(world: World) -> None:
     print(
         f"GT only, per sample: sdprep {ours_ms:.2f} ms ({len(samples)} samples), devkit get_map_mask "
         f"{dev_ms:.1f} ms ({len(sub)} samples, {failures} raised TypeError): {dev_ms / ours_ms:.0f}x"
+    )
+
+
+def renderers(world: World) -> None:
+    """VectorRasterizer vs CityRasterizer: CPU ms per GT tile, and IoU against the devkit."""
+    from nuscenes.map_expansion.map_api import NuScenesMap
+
+    from sdprep.datasets import get_adapter
+    from sdprep.frames import TileSpec
+    from sdprep.raster.tiles import CityRasterizer, VectorRasterizer
+
+    samples = get_adapter("nuscenes").load_samples(world.dataroot, SPLIT, VERSION, None, 1)
+    tile = TileSpec()
+    layers = get_adapter("nuscenes").gt_layers(world.dataroot, world.city, 2.0).layers
+    nmap = NuScenesMap(dataroot=str(world.dataroot), map_name=world.city)
+    reference = []
+    for s in samples[:: max(1, len(samples) // 150)]:
+        patch, angle = tile.devkit_patch(np.array(s.pose))
+        try:
+            dev = nmap.get_map_mask(patch, angle, ["lane", "road_segment"], canvas_size=tile.shape)
+        except TypeError:
+            continue
+        reference.append((s.pose, dev.astype(bool)))
+    print(
+        f"{'GT renderer':<14}{'build s':>9}{'ms/tile':>9}{'IoU lane':>10}{'IoU road':>10}"
+        f"{'min/tile':>10}{'MB':>6}"
+    )
+    for name, make in (("vector", VectorRasterizer), ("city raster", CityRasterizer)):
+        t = time.process_time()
+        r = make(tile, layers)
+        build = time.process_time() - t
+        t = time.process_time()
+        for s in samples:
+            r.render(s.pose)
+        ms = (time.process_time() - t) / len(samples) * 1e3
+        inter, union, per = np.zeros(2), np.zeros(2), []
+        for pose, dev in reference:
+            ours = r.render(pose)[:2].astype(bool)
+            i, u = (ours & dev).reshape(2, -1).sum(1), (ours | dev).reshape(2, -1).sum(1)
+            inter, union = inter + i, union + u
+            per += [a / b for a, b, d in zip(i, u, dev.reshape(2, -1).sum(1), strict=True) if d > 500]
+        mb = getattr(r, "raster", np.zeros(0)).nbytes / 1e6
+        iou = inter / union
+        print(f"{name:<14}{build:>9.2f}{ms:>9.3f}{iou[0]:>10.4f}{iou[1]:>10.4f}{min(per):>10.4f}{mb:>6.0f}")
+
+
+def breakdown(world: World, align: AlignConfig, tmp: Path) -> None:
+    """One worker's time per sample by part, over the store's shards (CPU time, one process)."""
+    from sdprep.align.io import read_alignments
+    from sdprep.datasets import get_adapter
+    from sdprep.raster import RasterConfig
+    from sdprep.raster.config import RenderJob
+    from sdprep.raster.job import build_payload
+    from sdprep.raster.worker import RenderContext
+    from sdprep.store.manifest import build_manifest
+    from sdprep.store.zarr_store import create_store, open_store, write_shard
+
+    adapter_samples = get_adapter("nuscenes")
+    cfg = RasterConfig(
+        dataset="nuscenes",
+        dataroot=world.dataroot,
+        version=VERSION,
+        split=SPLIT,
+        align_dir=align.out,
+        store=tmp / "breakdown.zarr",
+    )
+    t = time.process_time()
+    samples = adapter_samples.load_samples(cfg.dataroot, SPLIT, VERSION, None, 1)
+    t_samples = time.process_time() - t
+    alignments, missing = read_alignments(cfg.align_dir, (s.city for s in samples), False)
+    manifest = build_manifest(cfg, samples, alignments, missing)
+    create_store(cfg.store, manifest, samples, (1, *manifest.sd_tile.shape), (4, *manifest.tile.shape), 64)
+    job = RenderJob.for_run(cfg, manifest.config_hash, None)
+    payload, _ = build_payload(job, manifest)
+    ctx = RenderContext(job, payload)
+    root = open_store(cfg.store, mode="r+").root
+    parts = dict.fromkeys(("read pose/city", "SD", "GT", "stack + empty", "compress + write"), 0.0)
+    n = len(samples)
+    for s0 in range(0, n, 64):
+        s1 = min(s0 + 64, n)
+        t0 = time.process_time()
+        poses, cities = root["pose"][s0:s1], root["city"][s0:s1]
+        t1 = time.process_time()
+        sd = [ctx.sd[str(c)].render(tuple(p)) for p, c in zip(poses, cities, strict=True)]
+        t2 = time.process_time()
+        gt = [ctx.gt[str(c)].render(tuple(p)) for p, c in zip(poses, cities, strict=True)]
+        t3 = time.process_time()
+        sd_a, gt_a = np.stack(sd), np.stack(gt)
+        empty = ~gt_a.reshape(len(gt_a), -1).any(axis=1)
+        t4 = time.process_time()
+        write_shard(root, s0, sd_a, gt_a, empty)
+        t5 = time.process_time()
+        for k, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True):
+            parts[k] += dt
+    total = sum(parts.values())
+    print(
+        f"per sample in a worker (CPU ms, {n} samples): "
+        + ", ".join(f"{k} {v / n * 1e3:.3f}" for k, v in parts.items())
+        + f"; total {total / n * 1e3:.3f}; driver: load_samples {t_samples / n * 1e3:.3f}"
+    )
+
+
+def per_sample_cost(world: World, align: AlignConfig, tmp: Path) -> None:
+    """(t_b - t_a) / (n_b - n_a) of two serial rasterize runs (16 and 32 scenes), without camera cache."""
+    from sdprep.raster import RasterConfig, rasterize
+
+    scenes = sorted(world.truth["scenes"])
+    runs = []
+    for k in (len(scenes) // 2, len(scenes)):
+        split_file = tmp / f"scenes_{k}.json"
+        split_file.write_text(json.dumps({"part": scenes[:k]}))
+        store = tmp / f"cost_{k}.zarr"
+        cfg = RasterConfig(
+            dataset="nuscenes",
+            dataroot=world.dataroot,
+            version=VERSION,
+            split="part",
+            split_file=split_file,
+            align_dir=align.out,
+            store=store,
+            workers=1,
+            camera_cache=False,  # tables, GT, SD, compression, write: the issue's per-sample cost
+        )
+        t = time.perf_counter()
+        summary = rasterize(cfg)
+        runs.append((summary.n_samples, time.perf_counter() - t, summary.seconds))
+    (na, ta, ra), (nb, tb, rb) = runs
+    print(
+        f"per-sample cost, one core (serial runs of {na} and {nb} samples): "
+        f"{(tb - ta) / (nb - na) * 1e3:.2f} ms whole run, {(rb - ra) / (nb - na) * 1e3:.2f} ms render phase"
     )
 
 

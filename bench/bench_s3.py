@@ -4,7 +4,7 @@ Builds a generated world with cameras, then in one process: ``rasterize`` (defau
 on, 2 workers) into a local folder and into ``s3://bench/train.zarr`` on moto's S3 server
 (``moto_server``, its own process on localhost, reached over HTTP as AWS is), checks that the two
 stores hold equal arrays, and times StoreDataset through make_loader(batch_size=8, num_workers=2),
-the second epoch, on both: SD + GT only, and with cameras (from the store's camera cache). Also
+epochs after the first, on both: SD + GT only, and with cameras (from the store's camera cache). Also
 the bytes and the objects per sample. Usage: python bench/bench_s3.py [--keyframes 40]
 """
 
@@ -23,18 +23,21 @@ from typing import Any
 import numpy as np
 
 
-def loader_rate(store: str, epochs: int = 2, **kw: Any) -> float:
-    """Samples/s of the last of ``epochs`` epochs of make_loader(batch 8, 2 workers) over ``store``."""
+def loader_rate(store: str, timed_epochs: int, **kw: Any) -> float:
+    """Samples/s of make_loader(batch 8, 2 workers) over ``store``, epochs 1 .. ``timed_epochs``.
+
+    Epoch 0 (workers starting, each opening the store) is not timed.
+    """
     from sdprep.bev.dataset import StoreDataset, make_loader
 
     loader = make_loader(StoreDataset(store, **kw), batch_size=8, num_workers=2)
-    rate = 0.0
-    for epoch in range(epochs):  # epoch 0 starts the workers and opens the store in each
+    loader.set_epoch(0)
+    sum(len(b["gt"]) for b in loader)
+    n, t = 0, time.perf_counter()
+    for epoch in range(1, timed_epochs + 1):
         loader.set_epoch(epoch)
-        t = time.perf_counter()
-        n = sum(len(b["gt"]) for b in loader)
-        rate = n / (time.perf_counter() - t)
-    return rate
+        n += sum(len(b["gt"]) for b in loader)
+    return n / (time.perf_counter() - t)
 
 
 def start_server() -> tuple[subprocess.Popen[bytes], str]:
@@ -99,7 +102,7 @@ def main() -> None:
                   f"{'Dataset SD+GT/s':>16} {'with cameras/s':>15}")  # fmt: skip
             for name, store in stores.items():
                 rate, s = write[name]
-                plain, cams = loader_rate(store), loader_rate(store, cameras=True)
+                plain, cams = loader_rate(store, 10), loader_rate(store, 2, cameras=True)
                 kb = (s.bytes_per_sample + s.camera_bytes_per_sample) / 1024
                 print(f"{name:<22} {rate:>12.0f} {s.n_files:>8} {kb:>10.0f} {plain:>16.0f} {cams:>15.0f}")
     finally:

@@ -8,11 +8,15 @@ nuScenes dataroot: the tables (``<dataroot>/<version>/``) and the map expansion
 from __future__ import annotations
 
 import json
+import re
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final
+from typing import TYPE_CHECKING, Any, Final, NamedTuple
 
 import numpy as np
 import shapely
+from numpy.typing import NDArray
 
 from sdprep.datasets.samples import CameraCalib, Sample
 from sdprep.errors import ConfigError, InputFileError
@@ -76,12 +80,67 @@ def split_scenes(version: str, split: str, split_file: Path | None = None) -> li
 
 
 def load_samples(dataroot: Path, version: str, split: str, split_file: Path | None = None) -> list[Sample]:
-    """Keyframes of the split's scenes in ``dataroot``: the LIDAR_TOP ego pose, six cameras each."""
+    """Keyframes of the split's scenes in ``dataroot``: the LIDAR_TOP ego pose, six cameras each.
+
+    Reads only what a sample needs (:func:`read_keyframes`): the
+    devkit's ``NuScenes`` holds every table row as a dict (2.6 M sample_data and 2.6 M ego_pose rows
+    in v1.0-trainval, several GB), while the keyframe rows are about 7 per sample. The result is the
+    same as :func:`load_samples_devkit` (tests/synthetic/test_scale.py compares them).
+    """
+    table_root = _table_root(dataroot, version)
+    names = set(split_scenes(version, split, split_file))
+    tables = read_keyframes(table_root, ("LIDAR_TOP", *CAMERA_CHANNELS))
+    out: list[Sample] = []
+    # K and sensor-to-ego per calibrated_sensor row, built once and shared by its samples (read-only)
+    calib: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+    for scene in sorted(tables.scenes, key=lambda s: s["name"]):
+        if scene["name"] not in names:
+            continue
+        city = tables.log_location[scene["log_token"]]
+        token = scene["first_sample_token"]
+        while token:
+            sample = tables.sample[token]
+            data = tables.keyframes.get(token, {})
+            lidar = data["LIDAR_TOP"]
+            pose = tables.ego_pose[lidar.ego_pose_token]
+            yaw = float(yaw_from_quaternion(np.asarray(pose[1])))
+            cams = []
+            for channel in CAMERA_CHANNELS:
+                if channel not in data:
+                    continue
+                sd = data[channel]
+                if sd.calibrated_sensor_token not in calib:
+                    rotation, translation, intrinsic = tables.calibrated_sensor[sd.calibrated_sensor_token]
+                    k = np.asarray(intrinsic, dtype=np.float64)
+                    ext = Se3.from_quaternion(rotation, translation).matrix()
+                    k.flags.writeable = ext.flags.writeable = False
+                    calib[sd.calibrated_sensor_token] = (k, ext)
+                cams.append(CameraCalib(channel, sd.filename, *calib[sd.calibrated_sensor_token]))
+            out.append(
+                Sample(token, city, int(sample[0]), (float(pose[0][0]), float(pose[0][1]), yaw), tuple(cams))
+            )
+            token = sample[1]
+    if not out:
+        raise InputFileError(
+            f"no scene of split {split!r} is in {table_root} ({len(tables.scenes)} scenes there)"
+        )
+    return out
+
+
+def _table_root(dataroot: Path, version: str) -> Path:
     table_root = Path(dataroot) / version
     if not (table_root / "sample.json").is_file():
         raise InputFileError(
             f"{table_root} has no nuScenes tables (sample.json ...): check --dataroot and --version"
         )
+    return table_root
+
+
+def load_samples_devkit(
+    dataroot: Path, version: str, split: str, split_file: Path | None = None
+) -> list[Sample]:
+    """:func:`load_samples` through the devkit's ``NuScenes`` (every table in memory): the reference."""
+    table_root = _table_root(dataroot, version)
     from nuscenes.nuscenes import NuScenes
 
     names = set(split_scenes(version, split, split_file))
@@ -123,6 +182,134 @@ def _sample(nusc: Any, sample: dict[str, Any], city: str) -> Sample:
         int(sample["timestamp"]),
         (float(pose["translation"][0]), float(pose["translation"][1]), yaw),
         tuple(cams),
+    )
+
+
+# Characters of a table file read at a time by iter_table_rows.
+_CHUNK_CHARS: Final[int] = 1 << 24
+_SEPARATORS = re.compile(r"[\s,]*")
+_NOT_KEY_FRAME = re.compile(r'"is_key_frame"\s*:\s*false')
+_TOKEN = re.compile(r'"token"\s*:\s*"([^"]*)"')
+
+
+def iter_table_rows(path: Path, keep: Callable[[str], bool] | None = None) -> Iterator[dict[str, Any]]:
+    """The rows of a nuScenes table file (a JSON array of objects), one at a time.
+
+    ``keep`` sees each row's JSON text and decides whether it is decoded at all: a table of
+    millions of rows streams through in one pass without its rows ever being held together.
+    """
+    decoder = json.JSONDecoder()
+    with open(path, encoding="utf-8") as fh:
+        buf, pos = fh.read(_CHUNK_CHARS), 0
+        start = buf.find("[")
+        if start < 0:
+            raise InputFileError(f"{path} is not a nuScenes table (a JSON array of rows)")
+        pos = start + 1
+        while True:
+            pos = _SEPARATORS.match(buf, pos).end()  # type: ignore[union-attr]
+            end = buf.find("}", pos)
+            if pos < len(buf) and buf[pos] == "]":
+                return
+            if end < 0:  # the row runs on into the next chunk
+                more = fh.read(_CHUNK_CHARS)
+                if not more:
+                    raise InputFileError(f"{path} ends inside a row: the table file is truncated")
+                buf, pos = buf[pos:] + more, 0
+                continue
+            if buf[pos] != "{":
+                raise InputFileError(f"{path}: expected a row object at character {pos} of a chunk")
+            text = buf[pos : end + 1]
+            # The first "}" closes the row unless the row nests an object or that "}" sits in a string
+            # (an odd count of quotes before it; escapes make counting unsafe): then decode in full.
+            if "{" in text[1:] or text.count('"') % 2 or "\\" in text:
+                try:
+                    row, stop = decoder.raw_decode(buf, pos)
+                except json.JSONDecodeError:
+                    more = fh.read(_CHUNK_CHARS)
+                    if not more:
+                        raise InputFileError(f"{path} is not valid JSON near a row") from None
+                    buf, pos = buf[pos:] + more, 0
+                    continue
+                text, pos = buf[pos:stop], stop
+                if keep is None or keep(text):
+                    yield row
+                continue
+            pos = end + 1
+            if keep is None or keep(text):
+                yield json.loads(text)
+
+
+class KeyframeRow(NamedTuple):
+    """What a sample needs of one keyframe sample_data row."""
+
+    filename: str
+    ego_pose_token: str
+    calibrated_sensor_token: str
+
+
+@dataclass(frozen=True)
+class KeyframeTables:
+    """The parts of a table set that samples are made of (see :func:`read_keyframes`)."""
+
+    scenes: list[dict[str, Any]]
+    log_location: dict[str, str]
+    #: sample token -> (timestamp_us, next sample token)
+    sample: dict[str, tuple[int, str]]
+    #: sample token -> channel -> its keyframe sample_data row (the devkit's ``sample["data"]``)
+    keyframes: dict[str, dict[str, KeyframeRow]]
+    #: ego_pose token -> (translation, rotation quaternion w, x, y, z); LIDAR_TOP keyframes only
+    ego_pose: dict[str, tuple[list[float], list[float]]]
+    #: calibrated_sensor token -> (rotation, translation, camera_intrinsic)
+    calibrated_sensor: dict[str, tuple[list[float], list[float], list[list[float]]]]
+
+
+def read_keyframes(table_root: Path, channels: tuple[str, ...]) -> KeyframeTables:
+    """Scenes, logs, samples, the keyframe sample_data rows of ``channels`` and their poses.
+
+    As the devkit builds ``sample["data"]``: each keyframe row of a sample is filed under its
+    sensor's channel, a later row of the same channel replacing an earlier one. sample_data and
+    ego_pose are streamed (:func:`iter_table_rows`): sweeps are skipped undecoded and only the
+    LIDAR_TOP keyframes' poses are kept.
+    """
+
+    def table(name: str) -> list[dict[str, Any]]:
+        return list(iter_table_rows(table_root / f"{name}.json"))
+
+    channel_of_sensor = {r["token"]: r["channel"] for r in table("sensor")}
+    calib: dict[str, tuple[list[float], list[float], list[list[float]]]] = {}
+    channel_of_calib: dict[str, str] = {}
+    for r in table("calibrated_sensor"):
+        calib[r["token"]] = (r["rotation"], r["translation"], r["camera_intrinsic"])
+        channel_of_calib[r["token"]] = channel_of_sensor[r["sensor_token"]]
+    wanted = set(channels)
+    keyframes: dict[str, dict[str, KeyframeRow]] = {}
+    lidar_poses: set[str] = set()
+    for r in iter_table_rows(table_root / "sample_data.json", lambda t: _NOT_KEY_FRAME.search(t) is None):
+        channel = channel_of_calib[r["calibrated_sensor_token"]]
+        if not r["is_key_frame"] or channel not in wanted:
+            continue
+        keyframes.setdefault(r["sample_token"], {})[channel] = KeyframeRow(
+            r["filename"], r["ego_pose_token"], r["calibrated_sensor_token"]
+        )
+    for data in keyframes.values():
+        if "LIDAR_TOP" in data:
+            lidar_poses.add(data["LIDAR_TOP"].ego_pose_token)
+
+    def is_lidar_pose(text: str) -> bool:
+        m = _TOKEN.search(text)
+        return m is not None and m.group(1) in lidar_poses
+
+    poses = {
+        r["token"]: (r["translation"], r["rotation"])
+        for r in iter_table_rows(table_root / "ego_pose.json", is_lidar_pose)
+    }
+    return KeyframeTables(
+        scenes=table("scene"),
+        log_location={r["token"]: r["location"] for r in table("log")},
+        sample={r["token"]: (int(r["timestamp"]), r["next"]) for r in table("sample")},
+        keyframes=keyframes,
+        ego_pose=poses,
+        calibrated_sensor={k: v for k, v in calib.items() if channel_of_calib[k] in wanted},
     )
 
 

@@ -1,4 +1,7 @@
-"""What a store holds per sample, independent of the dataset it came from."""
+"""What a store holds per sample, independent of the dataset it came from.
+
+Slotted: a trainval split is 34k samples of seven objects each, held by the driver of a run.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +13,7 @@ from numpy.typing import NDArray
 F64 = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class CameraCalib:
     """A sample's camera: channel, image path (relative to the dataroot), K (3, 3), sensor-to-ego (4, 4)."""
 
@@ -20,7 +23,7 @@ class CameraCalib:
     sensor_to_ego: F64
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Sample:
     """One keyframe / frame: token, city, timestamp (us), ego pose (x_m, y_m, yaw_rad) in the map frame."""
 

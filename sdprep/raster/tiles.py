@@ -1,30 +1,88 @@
 """Pure rasterizing: map-frame layers -> ego-centred uint8 tiles (C, H, W) of 0/1. No files here.
 
-Per tile: the tile's footprint polygon in the map frame queries each layer's STRtree
-(``predicate="intersects"``), the candidates' vertices go through one affine to OpenCV pixel
-coordinates (centres on integers, so the u - 0.5, v - 0.5 of docs/contract.md section 3; 4 fractional
-bits), and OpenCV burns them: one ``fillPoly`` call per polygon (its exterior and holes, even-odd
-within the polygon, union across polygons) and one ``polylines`` call per line layer at the layer's
-width.
+Two renderers, one interface (``render(pose) -> (C, H, W)``); :class:`TileRasterizer` picks one.
+
+- :class:`VectorRasterizer` (the default): per tile, the tile's footprint queries each layer's
+  STRtree, the candidates' vertices go through one affine (one matrix product for the whole layer)
+  to OpenCV pixel coordinates (centres on integers, so the u - 0.5, v - 0.5 of docs/contract.md
+  section 3; 4 fractional bits), and OpenCV burns them: polygons by ``fillPoly`` (exterior and
+  holes even-odd within a polygon, union across polygons: one call per group of polygons whose
+  interiors are disjoint, :func:`overlap_groups`, instead of one per polygon), lines by one
+  ``polylines`` per layer at the layer's width. Its pixels are those of one ``fillPoly`` per
+  polygon (tests/raster/test_renderers.py), IoU ~0.997 against the devkit's ``get_map_mask``.
+- :class:`CityRasterizer` (``method="city"`` / ``"auto"``): every layer is drawn once into a
+  bit-packed raster of the whole city at :data:`CITY_OVERSAMPLE` pixels per tile pixel along each
+  axis (bit c = channel c); a tile is one ``cv2.warpAffine`` (nearest) of it plus a bit unpacking,
+  so its cost does not depend on how many polygons the tile holds (~10x faster per tile on a
+  generated Boston map; bench/bench_rasterize.py measures both). The oversampling is odd so that
+  every tile pixel centre falls on a city-raster pixel centre (an even factor samples on pixel
+  edges: a half-pixel shift). Polygons get an outline of :data:`POLYGON_OUTLINE_PX` and lines
+  :data:`LINE_EXTRA_PX` city pixels more width, which approximates the outward bias of
+  ``fillPoly`` at tile resolution; but that bias depends on each edge's angle to the *tile* grid,
+  which a city raster cannot know: IoU ~0.985 against the devkit over a split, down to ~0.93 on
+  single tiles whose roads run along the tile axes (the reference test asks 0.95 per tile). It
+  costs (extent / res * oversample)^2 bytes per rasterizer (~110 MB for singapore-queenstown at
+  1 m/px) and is not used beyond :data:`MAX_CITY_RASTER_PX` or OpenCV's 32767-pixel remap limit.
 """
 
 from __future__ import annotations
+
+import math
+from typing import Final, Literal
 
 import cv2
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
 from sdprep.raster.layers import Layer
 
 SHIFT = 4
 _ONE = 1 << SHIFT
+I64 = NDArray[np.int64]
+Method = Literal["auto", "city", "vector"]
+
+#: City-raster pixels per tile pixel along each axis; odd (see the module docstring).
+CITY_OVERSAMPLE: Final[int] = 3
+#: Outline (city pixels) drawn around every polygon of the city raster; measured against the
+#: devkit on generated maps (1: IoU 0.94, 2: 0.986, 3: 0.95).
+POLYGON_OUTLINE_PX: Final[int] = 2
+#: City pixels added to a line's width (its width_m at the city resolution), measured the same way.
+LINE_EXTRA_PX: Final[int] = 1
+#: Largest city raster (pixels = bytes) a CityRasterizer allocates; beyond it the vector renderer.
+MAX_CITY_RASTER_PX: Final[int] = 200_000_000
+_NEAREST_INVERSE: Final[int] = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
+#: cv2.warpAffine computes source coordinates as 16-bit integers.
+_MAX_SIDE_PX: Final[int] = 32_000
+#: Names the renderer and its constants, so that a store can record what drew it.
+RENDERER_ID: Final[str] = (
+    f"city-raster x{CITY_OVERSAMPLE} outline {POLYGON_OUTLINE_PX} line+{LINE_EXTRA_PX} / vector"
+)
 
 
-class TileRasterizer:
-    """Renders a fixed list of layers on a fixed tile grid for any ego pose."""
+def ranges(starts: I64, stops: I64) -> I64:
+    """The concatenation of ``arange(a, b)`` for each (a, b) of ``starts``, ``stops``, vectorised."""
+    lengths = stops - starts
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, np.int64)
+    ends = np.cumsum(lengths)
+    out: I64 = np.arange(total, dtype=np.int64) + np.repeat(starts - (ends - lengths), lengths)
+    return out
+
+
+def _rotation(yaw: float) -> NDArray[np.float64]:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+class VectorRasterizer:
+    """Renders a fixed list of layers on a fixed tile grid for any ego pose, geometry per tile.
+
+    A layer's vertices are one flat (M, 2) array with ring and part offsets, so that a tile
+    transforms all its candidates' vertices in one matrix product instead of one per ring.
+    """
 
     def __init__(self, tile: TileSpec, layers: list[Layer]) -> None:
         self.tile = tile
@@ -42,34 +100,203 @@ class TileRasterizer:
                 [tile.x_min_m - pad, tile.y_max_m + pad],
             ]
         )
+        # ring r of a layer is xy[ring[r]:ring[r + 1]]; part p owns rings part[p] .. part[p + 1]
+        self._xy, self._ring, self._part = [], [], []
+        for layer in layers:
+            rings = [r for part in layer.parts for r in part]
+            self._xy.append(np.ascontiguousarray(np.concatenate(rings)) if rings else np.zeros((0, 2)))
+            self._ring.append(np.concatenate([[0], np.cumsum([len(r) for r in rings])]).astype(np.int64))
+            parts = np.cumsum([len(p) for p in layer.parts])
+            self._part.append(np.concatenate([[0], parts]).astype(np.int64))
+        self._simple = [bool(np.all(np.diff(p) == 1)) for p in self._part]
+        self._group = [overlap_groups(layer) if layer.kind == "polygon" else None for layer in layers]
 
     def footprint(self, pose: tuple[float, float, float]) -> shapely.Polygon:
         """The tile (grown by the widest line) as a polygon in the map frame."""
-        x, y, yaw = pose
-        pts = self._corners_ego @ rotation_2d(yaw).T + [x, y]
-        return shapely.Polygon(pts)
+        x, y, yaw = (float(v) for v in pose)
+        return shapely.Polygon(self._corners_ego @ _rotation(yaw).T + [x, y])
 
     def render(self, pose: tuple[float, float, float]) -> NDArray[np.uint8]:
         """(C, H, W) uint8 0/1 for the ego pose (x_m, y_m, yaw_rad) in the map frame."""
         h, w = self.tile.shape
         out = np.zeros((len(self.layers), h, w), np.uint8)
         box = self.footprint(pose)
-        a = self.tile.map_to_pixel_affine(np.array(pose))
+        a = self.tile.map_to_pixel_affine(np.asarray(pose, dtype=np.float64))
         lin = a[:, :2].T * _ONE
         off = (a[:, 2] - 0.5) * _ONE
-
-        def px(coords: NDArray[np.float64]) -> NDArray[np.int32]:
-            return np.round(coords @ lin + off).astype(np.int32)
-
         for c, layer in enumerate(self.layers):
             idx = layer.tree.query(box, predicate="intersects")
             if idx.size == 0:
                 continue
-            canvas = out[c]
-            if layer.kind == "polygon":
-                for i in idx:
-                    cv2.fillPoly(canvas, [px(r) for r in layer.parts[i]], 1, lineType=cv2.LINE_8, shift=SHIFT)
+            group = self._group[c]
+            if group is not None and idx.size > 1:
+                # polygons in group order: one fillPoly per group (see overlap_groups)
+                g = group[idx]
+                order = np.argsort(g, kind="stable")
+                idx, g = idx[order], g[order]
+            ring = self._ring[c]
+            if self._simple[c]:  # every part one ring: ring p is part p
+                r0, r1 = idx, idx + 1
+                v0, v1 = ring[idx], ring[idx + 1]
             else:
-                lines = [px(layer.parts[i][0]) for i in idx]
-                cv2.polylines(canvas, lines, False, 1, self._thickness[c], lineType=cv2.LINE_8, shift=SHIFT)
+                r0, r1 = self._part[c][idx], self._part[c][idx + 1]
+                rings = ranges(r0, r1)  # the candidates' rings, part by part
+                v0, v1 = ring[rings], ring[rings + 1]
+            q = np.round(self._xy[c][ranges(v0, v1)] @ lin + off).astype(np.int32)
+            cuts = np.cumsum(v1 - v0).tolist()
+            pieces = [q[a:b] for a, b in zip([0, *cuts[:-1]], cuts, strict=True)]
+            canvas = out[c]
+            if layer.kind == "line":
+                cv2.polylines(canvas, pieces, False, 1, self._thickness[c], lineType=cv2.LINE_8, shift=SHIFT)
+            elif group is None or idx.size == 1 or g[0] == g[-1]:
+                cv2.fillPoly(canvas, pieces, 1, lineType=cv2.LINE_8, shift=SHIFT)
+            else:
+                # ring offset of each group's first polygon, and the end
+                first = np.flatnonzero(np.concatenate([[True], g[1:] != g[:-1], [True]]))
+                at = (first if self._simple[c] else np.concatenate([[0], np.cumsum(r1 - r0)])[first]).tolist()
+                for k in range(len(at) - 1):
+                    cv2.fillPoly(canvas, pieces[at[k] : at[k + 1]], 1, lineType=cv2.LINE_8, shift=SHIFT)
         return out
+
+
+def overlap_groups(layer: Layer) -> NDArray[np.int64]:
+    """(P,) a group number per polygon part such that no two parts of a group share interior points.
+
+    ``cv2.fillPoly`` fills even-odd across the rings of one call, so overlapping polygons must be
+    burnt by separate calls (union), while polygons with disjoint interiors (touching or not) can
+    share one: one call per group instead of one per polygon. Greedy colouring in part order.
+    """
+    n = len(layer.parts)
+    group = np.zeros(n, np.int64)
+    if n < 2:
+        return group
+    geoms = layer.tree.geometries
+    a, b = layer.tree.query(geoms, predicate="intersects")
+    keep = a < b
+    a, b = a[keep], b[keep]
+    inner = shapely.relate_pattern(geoms[a], geoms[b], "T********")
+    a, b = a[inner], b[inner]
+    order = np.argsort(b, kind="stable")
+    a, b = a[order], b[order]
+    starts = np.searchsorted(b, np.arange(n + 1))
+    for p in range(n):
+        s0, s1 = starts[p], starts[p + 1]
+        if s0 == s1:
+            continue
+        used = set(group[a[s0:s1]].tolist())
+        g = 0
+        while g in used:
+            g += 1
+        group[p] = g
+    return group
+
+
+def city_bounds(tile: TileSpec, layers: list[Layer]) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1) map-frame metres of every layer's geometry, grown by the widest line + a pixel."""
+    geoms = [layer.tree.geometries for layer in layers if len(layer.tree.geometries)]
+    if not geoms:
+        return 0.0, 0.0, tile.res_m_per_px, tile.res_m_per_px
+    x0, y0, x1, y1 = (float(v) for v in shapely.total_bounds(np.concatenate(geoms)))
+    pad = max((layer.width_m for layer in layers), default=0.0) + tile.res_m_per_px
+    return x0 - pad, y0 - pad, x1 + pad, y1 + pad
+
+
+def city_raster_shape(
+    tile: TileSpec, layers: list[Layer], oversample: int = CITY_OVERSAMPLE
+) -> tuple[int, int]:
+    """(rows, cols) of the city raster of ``layers`` for ``tile``'s resolution."""
+    x0, y0, x1, y1 = city_bounds(tile, layers)
+    res = tile.res_m_per_px / oversample
+    return max(1, math.ceil((y1 - y0) / res)), max(1, math.ceil((x1 - x0) / res))
+
+
+class CityRasterizer:
+    """Renders the layers once into a bit-packed city raster, then cuts each tile from it.
+
+    ``raster`` (rows, cols) uint8: bit c is channel c; row r / column q cover map y / x in
+    ``origin_m + [r, r + 1) * res_m_per_px`` (north up the rows: no flip, only a frame).
+    """
+
+    def __init__(
+        self,
+        tile: TileSpec,
+        layers: list[Layer],
+        oversample: int = CITY_OVERSAMPLE,
+        outline_px: int = POLYGON_OUTLINE_PX,
+        line_extra_px: int = LINE_EXTRA_PX,
+    ) -> None:
+        if len(layers) > 8:
+            raise ValueError(f"CityRasterizer packs at most 8 channels in a byte, got {len(layers)}")
+        self.tile = tile
+        self.layers = layers
+        self.oversample = oversample
+        self.res_m_per_px = res = tile.res_m_per_px / oversample
+        x0, y0, _, _ = city_bounds(tile, layers)
+        self.origin_m = (x0, y0)
+        shape = city_raster_shape(tile, layers, oversample)
+        self.raster = np.zeros(shape, np.uint8)
+        scratch = np.zeros(shape, np.uint8)
+        lin = np.eye(2) / res * _ONE
+        off = (-np.array([x0, y0]) / res - 0.5) * _ONE
+        for c, layer in enumerate(layers):
+            scratch[:] = 0
+            parts = [[np.round(r @ lin + off).astype(np.int32) for r in part] for part in layer.parts]
+            if layer.kind == "line":
+                thickness = max(1, round(layer.width_m / res)) + line_extra_px
+                cv2.polylines(scratch, [p[0] for p in parts], False, 1, thickness, cv2.LINE_8, SHIFT)
+            else:
+                for part in parts:
+                    cv2.fillPoly(scratch, part, 1, lineType=cv2.LINE_8, shift=SHIFT)
+                if outline_px:
+                    rings = [r for part in parts for r in part]
+                    cv2.polylines(scratch, rings, True, 1, outline_px, cv2.LINE_8, SHIFT)
+            self.raster |= scratch << np.uint8(c)
+        del scratch
+        self._shifts = np.arange(len(layers), dtype=np.uint8)[:, None, None]
+
+    def render(self, pose: tuple[float, float, float]) -> NDArray[np.uint8]:
+        """(C, H, W) uint8 0/1 for the ego pose (x_m, y_m, yaw_rad) in the map frame."""
+        t = self.tile
+        x, y, yaw = (float(v) for v in pose)
+        c, s = math.cos(yaw), math.sin(yaw)
+        k = float(self.oversample)
+        # tile pixel (j, i), centre (x_min + (j + 0.5) res, y_min + (i + 0.5) res) in the ego frame,
+        # -> map frame -> city-raster pixel coordinates (OpenCV: centres on integers)
+        ex, ey = t.x_min_m + 0.5 * t.res_m_per_px, t.y_min_m + 0.5 * t.res_m_per_px
+        mx, my = x + c * ex - s * ey, y + s * ex + c * ey
+        m = np.array(
+            [
+                [c * k, -s * k, (mx - self.origin_m[0]) / self.res_m_per_px - 0.5],
+                [s * k, c * k, (my - self.origin_m[1]) / self.res_m_per_px - 0.5],
+            ]
+        )
+        h, w = t.shape
+        cut: NDArray[np.uint8] = np.asarray(
+            cv2.warpAffine(self.raster, m, (w, h), flags=_NEAREST_INVERSE, borderValue=0),
+            np.uint8,
+        )
+        out: NDArray[np.uint8] = (cut[None] >> self._shifts) & np.uint8(1)
+        return out
+
+
+class TileRasterizer:
+    """The tile renderer of a city: :class:`VectorRasterizer` (default) or :class:`CityRasterizer`.
+
+    ``method``: ``vector`` (the default: the store's bytes as before, IoU ~0.997 against the
+    devkit), ``city`` or ``auto`` (city raster unless it would exceed :data:`MAX_CITY_RASTER_PX`,
+    OpenCV's side limit or 8 channels). ``self.method`` says which one renders.
+    """
+
+    def __init__(self, tile: TileSpec, layers: list[Layer], method: Method = "vector") -> None:
+        self.tile = tile
+        self.layers = layers
+        if method == "auto":
+            rows, cols = city_raster_shape(tile, layers)
+            fits = rows * cols <= MAX_CITY_RASTER_PX and max(rows, cols) <= _MAX_SIDE_PX
+            method = "city" if fits and len(layers) <= 8 else "vector"
+        self.method: Method = method
+        self._impl = CityRasterizer(tile, layers) if method == "city" else VectorRasterizer(tile, layers)
+
+    def render(self, pose: tuple[float, float, float]) -> NDArray[np.uint8]:
+        """(C, H, W) uint8 0/1 for the ego pose (x_m, y_m, yaw_rad) in the map frame."""
+        return self._impl.render(pose)

@@ -33,9 +33,14 @@ class RenderContext:
     """A worker's open store and per-city rasterizers for one run."""
 
     def __init__(self, job: RenderJob, payload: Payload) -> None:
-        from sdprep.store.zarr_store import open_store
+        import zarr
 
-        self.root: Any = open_store(job.store, mode="r+").root
+        from sdprep.store.location import StoreLocation, store_errors
+
+        # the driver created the store and checked its manifest; a worker only writes into it
+        store = StoreLocation.parse(job.store)
+        with store_errors(store, "open"):
+            self.root: Any = zarr.open_group(store.zarr_store(read_only=False), mode="r+", zarr_format=3)
         sd_tile = job.tile.with_margin(job.sd_margin_px)
         self.gt = {city: TileRasterizer(job.tile, gt) for city, (gt, _) in payload.items()}
         self.sd = {city: TileRasterizer(sd_tile, sd) for city, (_, sd) in payload.items()}

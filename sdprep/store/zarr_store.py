@@ -56,6 +56,10 @@ MANIFEST_ATTR: Final[str] = "sdprep"
 SAMPLES_PER_CHUNK: Final[int] = 8
 # Samples per chunk of ``cam_image``: one sample's six 128 x 352 images are 811 kB raw already.
 CAMERA_SAMPLES_PER_CHUNK: Final[int] = 2
+# Chunks of the per-sample arrays written per call when a store is created: 64 chunks of 64 samples
+# hold ~14 MB of Python-side values at most, whatever the split's size (a million av2 frames whole
+# took ~3.5 GB), and zarr writes the 64 concurrently.
+FILL_CHUNKS: Final[int] = 64
 
 
 def tile_compressors() -> list[Any]:
@@ -96,18 +100,17 @@ def create_store(
                 dimension_names=("sample", "channel", "row", "col"),
             )
         flat = min(shard_size, n)
-        root.create_array("pose", shape=(n, 3), dtype="float64", chunks=(flat, 3))[:] = np.array(
-            [s.pose for s in samples]
-        )
-        root.create_array("sample_token", shape=(n,), dtype=str, chunks=(flat,))[:] = np.array(
-            [s.token for s in samples]
-        )
-        root.create_array("city", shape=(n,), dtype=str, chunks=(flat,))[:] = np.array(
-            [s.city for s in samples]
-        )
-        root.create_array("timestamp_us", shape=(n,), dtype="int64", chunks=(flat,))[:] = np.array(
-            [s.timestamp_us for s in samples], dtype=np.int64
-        )
+        per_sample: list[tuple[str, Any, tuple[int, ...], Any]] = [
+            ("pose", "float64", (3,), lambda s: s.pose),
+            ("sample_token", str, (), lambda s: s.token),
+            ("city", str, (), lambda s: s.city),
+            ("timestamp_us", "int64", (), lambda s: s.timestamp_us),
+        ]
+        for name, dtype, rest, value in per_sample:  # a run of chunks at a time: no whole-split copies
+            arr = root.create_array(name, shape=(n, *rest), dtype=dtype, chunks=(flat, *rest))
+            _fill(
+                arr, flat, lambda s0, s1, v=value, d=dtype: np.array([v(x) for x in samples[s0:s1]], dtype=d)
+            )
         if manifest.camera_channels:
             _write_cameras(root, samples, manifest.camera_channels, flat)
         if manifest.camera_cache is not None:
@@ -124,20 +127,36 @@ def _write_cameras(root: Any, samples: list[Sample], channels: tuple[str, ...], 
     A sample without a camera of a channel keeps an empty path and zero matrices there.
     """
     n, k = len(samples), len(channels)
-    paths = np.full((n, k), "", dtype=object)
-    intr = np.zeros((n, k, 3, 3))
-    ext = np.zeros((n, k, 4, 4))
-    for i, s in enumerate(samples):
-        by_channel = {c.channel: c for c in s.cameras}
-        for j, ch in enumerate(channels):
-            if ch in by_channel:
-                cam = by_channel[ch]
-                paths[i, j], intr[i, j], ext[i, j] = cam.path, cam.intrinsics, cam.sensor_to_ego
-    root.create_array("cam_path", shape=(n, k), dtype=str, chunks=(flat, k))[:] = paths.astype(str)
-    root.create_array("cam_intrinsics", shape=(n, k, 3, 3), dtype="float64", chunks=(flat, k, 3, 3))[:] = intr
-    root.create_array("cam_sensor_to_ego", shape=(n, k, 4, 4), dtype="float64", chunks=(flat, k, 4, 4))[:] = (
-        ext
+    arrays = (
+        root.create_array("cam_path", shape=(n, k), dtype=str, chunks=(flat, k)),
+        root.create_array("cam_intrinsics", shape=(n, k, 3, 3), dtype="float64", chunks=(flat, k, 3, 3)),
+        root.create_array("cam_sensor_to_ego", shape=(n, k, 4, 4), dtype="float64", chunks=(flat, k, 4, 4)),
     )
+    for s0 in range(0, n, flat * FILL_CHUNKS):  # a run of chunks at a time: no whole-split copies
+        block = samples[s0 : s0 + flat * FILL_CHUNKS]
+        paths = np.full((len(block), k), "", dtype=object)
+        intr = np.zeros((len(block), k, 3, 3))
+        ext = np.zeros((len(block), k, 4, 4))
+        for b, s in enumerate(block):
+            by_channel = {c.channel: c for c in s.cameras}
+            for c, ch in enumerate(channels):
+                if ch in by_channel:
+                    cam = by_channel[ch]
+                    paths[b, c], intr[b, c], ext[b, c] = cam.path, cam.intrinsics, cam.sensor_to_ego
+        for arr, values in zip(arrays, (paths.astype(str), intr, ext), strict=True):
+            arr[s0 : s0 + len(block)] = values
+
+
+def _fill(arr: Any, flat: int, block: Any) -> None:
+    """Write ``arr`` in runs of :data:`FILL_CHUNKS` chunks, ``block(s0, s1)`` giving samples s0 .. s1.
+
+    Memory stays bounded (no whole-split copy) while zarr still writes the chunks of a run
+    concurrently (one request each on object storage).
+    """
+    n, step = arr.shape[0], flat * FILL_CHUNKS
+    for s0 in range(0, n, step):
+        s1 = min(s0 + step, n)
+        arr[s0:s1] = block(s0, s1)
 
 
 def _create_camera_cache(root: Any, cache: CameraCache, k: int, n: int, shard: int) -> None:

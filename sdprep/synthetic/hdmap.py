@@ -145,6 +145,8 @@ def nuscenes_map_json(
     def add_polygon(poly: Polygon) -> str:
         # Snap to the 0.1 mm grid the JSON is written at, keeping the polygon valid there.
         poly = shapely.set_precision(poly, NODE_GRID_M)
+        if poly.geom_type != "Polygon":  # snapping split a sliver off: keep the polygon, drop the sliver
+            poly = max(_polygons(poly) or list(getattr(poly, "geoms", [])), key=lambda g: g.area)
         t = token()
         ext = np.asarray(poly.exterior.coords)[:-1]
         holes = [

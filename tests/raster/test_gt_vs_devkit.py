@@ -56,8 +56,9 @@ def test_gt_agrees_with_get_map_mask(boston_world):
                 near_dev.append(near(dev[k], ours[k]))
     assert devkit_failures < len(samples) // 4
     iou = inter / union
-    assert iou[0] >= 0.98 and iou[1] >= 0.98, iou
-    assert min(per_sample) >= 0.95
+    # the default (vector) renderer: ~0.996 over the split and >= 0.98 on every tile of this world
+    assert iou[0] >= 0.99 and iou[1] >= 0.99, iou
+    assert min(per_sample) >= 0.97, min(per_sample)
     assert np.mean(near_ours) >= 0.98 and np.mean(near_dev) >= 0.98
     assert min(near_ours) >= 0.9 and min(near_dev) >= 0.9
 

@@ -1,0 +1,359 @@
+"""Full-size benchmark (make bench-scale; not part of the test suite): every stage at the real sizes.
+
+Inputs (sdprep.synthetic.scale): the four nuScenes maps at their real extents, v1.0-trainval tables
+of 850 scenes x 41 keyframes (34,850 samples; LIDAR_TOP and six camera keyframe rows each, the
+images not written) with 70 LIDAR_TOP sweeps per keyframe (2.6 M sample_data and ego_pose rows, as
+the real tables hold), one OSM PBF of the five cities' streets plus 10 M far-away nodes, and an av2
+Pittsburgh of 700 logs.
+
+Each stage runs in its own interpreter (``--stage``) so that its peak RSS is its own; a sampler
+thread there records the peak RSS of that process and of each of its children (the rasterize
+helper, the DataLoader workers) and ``ru_maxrss`` gives the exact peak of the stage's own process.
+Stages: OSM import (whole PBF), align (each city, ``--refine``), sample loading (the adapter on the
+full tables), rasterize with ``--workers 2`` at a quarter, half and all of the scenes (split files
+over the same tables, so that only the sample count changes), verify, and one Dataset epoch
+(StoreDataset + make_loader, 2 workers). The per-sample cost on one core is measured as the
+issue did: two serial rasterize runs (a quarter and a half of the samples), the difference of
+their wall times over the difference of their sample counts, so that start-up cancels.
+
+    python bench/bench_scale.py [--workdir DIR] [--scenes 850] [--sweeps 70] [--padding-nodes 10000000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+SIZES = ("quarter", "half", "all")
+
+
+class PeakSampler:
+    """Peak RSS (MB) of this process and of each descendant, sampled every ``period_s``."""
+
+    def __init__(self, period_s: float = 0.1) -> None:
+        import psutil
+
+        self._me = psutil.Process()
+        self.peaks: dict[int, tuple[str, float]] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(period_s,), daemon=True)
+
+    def _run(self, period_s: float) -> None:
+        import psutil
+
+        while not self._stop.is_set():
+            for p in [self._me, *self._me.children(recursive=True)]:
+                try:
+                    rss = p.memory_info().rss / 2**20
+                    name = "self" if p.pid == self._me.pid else f"child {p.pid}"
+                except psutil.Error:
+                    continue
+                if rss > self.peaks.get(p.pid, ("", 0.0))[1]:
+                    self.peaks[p.pid] = (name, rss)
+            self._stop.wait(period_s)
+
+    def __enter__(self) -> PeakSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def children_mb(self) -> list[float]:
+        """Peak RSS of every child seen, largest first."""
+        return sorted((mb for name, mb in self.peaks.values() if name != "self"), reverse=True)
+
+
+def _measure(fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    with PeakSampler() as sampler:
+        t = time.perf_counter()
+        out = fn()
+        out["wall_s"] = time.perf_counter() - t
+    out["rss_self_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    out["rss_children_mb"] = [round(mb) for mb in sampler.children_mb()]
+    out["rss_children_max_mb"] = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return out
+
+
+# ---- stages (run in a fresh interpreter each) ----------------------------------------------------
+
+
+def stage_generate(a: dict[str, Any]) -> dict[str, Any]:
+    """Write the inputs; returns their sizes."""
+    from sdprep.synthetic.scale import ScaleConfig, build_scale_inputs
+
+    cfg = ScaleConfig(
+        n_scenes=a["scenes"],
+        keyframes_per_scene=a["keyframes_per_scene"],
+        sweeps_per_keyframe=a["sweeps"],
+        osm_padding_nodes=a["padding_nodes"],
+        av2_logs=a["av2_logs"],
+    )
+    inp = build_scale_inputs(cfg, Path(a["workdir"]) / "inputs")
+    return {
+        "keyframes": inp.n_keyframes,
+        "sample_data_rows": inp.n_sample_data,
+        "osm_nodes": inp.osm_nodes,
+        "osm_mb": inp.osm_pbf.stat().st_size / 1e6,
+        "av2_logs": inp.av2_logs,
+    }
+
+
+def stage_import(a: dict[str, Any]) -> dict[str, Any]:
+    """Sdprep's OSM importer over the whole PBF (no bbox)."""
+    from sdprep.osm import read_road_ways
+
+    ways, stats = read_road_ways(Path(a["pbf"]))
+    return {"kept": len(ways), "ways_read": stats.ways_read}
+
+
+def stage_align(a: dict[str, Any]) -> dict[str, Any]:
+    """``sdprep align --refine`` of one city from the big PBF."""
+    from sdprep.align.pipeline import AlignConfig, align_city
+
+    cfg = AlignConfig(
+        dataset=a["dataset"],
+        city=a["city"],
+        dataroot=Path(a["dataroot"]),
+        osm=Path(a["pbf"]),
+        out=Path(a["out"]),
+        refine=True,
+    )
+    res = align_city(cfg)
+    after = res.record.residual_after_m
+    return {"kept_ways": res.stats.kept, "residual_after_median_m": getattr(after, "median", None)}
+
+
+def stage_samples(a: dict[str, Any]) -> dict[str, Any]:
+    """The nuScenes adapter's load_samples on the full tables (every sample_data row is read)."""
+    from sdprep.datasets import get_adapter
+
+    samples = get_adapter("nuscenes").load_samples(
+        Path(a["dataroot"]), a["split"], "v1.0-trainval", Path(a["split_file"]), 1
+    )
+    return {"samples": len(samples)}
+
+
+def stage_samples_devkit(a: dict[str, Any]) -> dict[str, Any]:
+    """The same samples through the devkit's NuScenes (every table row held as a dict): the reference."""
+    from sdprep.datasets.nuscenes import load_samples_devkit
+
+    samples = load_samples_devkit(Path(a["dataroot"]), "v1.0-trainval", a["split"], Path(a["split_file"]))
+    return {"samples": len(samples)}
+
+
+def stage_rasterize(a: dict[str, Any]) -> dict[str, Any]:
+    """``sdprep rasterize`` of one split into a new store."""
+    from sdprep.raster import RasterConfig, rasterize
+
+    cfg = RasterConfig(
+        dataset="nuscenes",
+        dataroot=Path(a["dataroot"]),
+        version="v1.0-trainval",
+        split=a["split"],
+        split_file=Path(a["split_file"]),
+        align_dir=Path(a["align_dir"]),
+        store=Path(a["store"]),
+        workers=a["workers"],
+    )
+    s = rasterize(cfg)
+    return {"samples": s.n_samples, "render_s": s.seconds, "kb_per_sample": s.bytes_per_sample / 1024}
+
+
+def stage_verify(a: dict[str, Any]) -> dict[str, Any]:
+    """``sdprep verify`` of a store (default sample figures and metric samples)."""
+    from sdprep.verify.run import verify_store
+
+    rep = verify_store(Path(a["store"]), Path(a["out"]))
+    return {"ok": bool(getattr(rep, "ok", True))}
+
+
+def stage_epoch(a: dict[str, Any]) -> dict[str, Any]:
+    """One epoch of StoreDataset through make_loader (2 workers, batch 32, no cameras)."""
+    from sdprep.bev.dataset import StoreDataset, make_loader
+
+    ds = StoreDataset(Path(a["store"]))
+    loader = make_loader(ds, batch_size=32, num_workers=2)
+    loader.set_epoch(0)
+    n = 0
+    for batch in loader:
+        n += int(batch["gt"].shape[0])
+    del loader
+    return {"samples": n}
+
+
+STAGES: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
+    "generate": stage_generate,
+    "import": stage_import,
+    "align": stage_align,
+    "samples": stage_samples,
+    "samples_devkit": stage_samples_devkit,
+    "rasterize": stage_rasterize,
+    "verify": stage_verify,
+    "epoch": stage_epoch,
+}
+
+
+def run_stage(name: str, **args: Any) -> dict[str, Any]:
+    """Run stage ``name`` in a fresh interpreter; its last stdout line is its JSON result."""
+    cmd = [sys.executable, __file__, "--stage", name, "--args", json.dumps(args, default=str)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"stage {name} failed:\n{proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _row(label: str, r: dict[str, Any], n: int | None = None) -> str:
+    rate = f"{n / r['wall_s']:>10,.0f}" if n else f"{'':>10}"
+    kids = ", ".join(f"{mb}" for mb in r["rss_children_mb"][:3]) or "-"
+    return f"{label:<34}{r['wall_s']:>9.1f}{rate}{r['rss_self_mb']:>10.0f}   {kids}"
+
+
+def main() -> None:
+    """Generate the inputs (once per workdir), run every stage, print the tables."""
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--workdir", type=Path, default=None, help="keep inputs and stores here (reused)")
+    p.add_argument("--scenes", type=int, default=850)
+    p.add_argument("--keyframes-per-scene", type=int, default=41)
+    p.add_argument("--sweeps", type=int, default=70, help="LIDAR_TOP sweeps per keyframe in the tables")
+    p.add_argument("--padding-nodes", type=int, default=10_000_000)
+    p.add_argument("--av2-logs", type=int, default=700)
+    p.add_argument(
+        "--parts",
+        default="import,align,samples,rasterize,serial",
+        help="comma-separated parts to run (a rerun in the same --workdir reuses inputs and alignments)",
+    )
+    p.add_argument("--stage", choices=sorted(STAGES), help=argparse.SUPPRESS)
+    p.add_argument("--args", help=argparse.SUPPRESS)
+    ns = p.parse_args()
+    if ns.stage:
+        print(json.dumps(_measure(lambda: STAGES[ns.stage](json.loads(ns.args)))))
+        return
+    if ns.workdir is None:
+        with tempfile.TemporaryDirectory() as tmp:
+            bench(Path(tmp), ns)
+    else:
+        ns.workdir.mkdir(parents=True, exist_ok=True)
+        bench(ns.workdir, ns)
+
+
+def bench(work: Path, ns: argparse.Namespace) -> None:
+    """Every stage on the inputs in ``work`` (generated when absent)."""
+    from sdprep.frames.cities import NUSCENES_CITIES
+
+    print(f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    inputs = work / "inputs"
+    sizes_file = work / "inputs.json"
+    if not sizes_file.exists():
+        gen = run_stage(
+            "generate",
+            workdir=work,
+            scenes=ns.scenes,
+            keyframes_per_scene=ns.keyframes_per_scene,
+            sweeps=ns.sweeps,
+            padding_nodes=ns.padding_nodes,
+            av2_logs=ns.av2_logs,
+        )
+        sizes_file.write_text(json.dumps(gen))
+        print(f"generated in {gen['wall_s']:.0f} s")
+    gen = json.loads(sizes_file.read_text())
+    print(
+        f"inputs: {gen['keyframes']:,} keyframes, {gen['sample_data_rows']:,} sample_data rows, "
+        f"OSM PBF {gen['osm_nodes']:,} nodes ({gen['osm_mb']:.0f} MB), av2 {gen['av2_logs']} logs"
+    )
+    nus, pbf, split_file = (
+        inputs / "nuscenes",
+        inputs / "osm" / "scale.osm.pbf",
+        inputs / "nuscenes" / "splits.json",
+    )
+    header = f"{'stage':<34}{'wall s':>9}{'items/s':>10}{'RSS MB':>10}   children RSS MB (largest first)"
+    print(header)
+    parts = set(ns.parts.split(","))
+    if "import" in parts:
+        r = run_stage("import", pbf=pbf)
+        print(_row("OSM import (whole PBF)", r, gen["osm_nodes"]) + f"   ({r['kept']:,} road ways kept)")
+    align_dir = work / "align"
+    if "align" in parts:
+        for city in NUSCENES_CITIES:
+            r = run_stage("align", dataset="nuscenes", city=city.name, dataroot=nus, pbf=pbf, out=align_dir)
+            print(_row(f"align {city.name}", r))
+        if gen["av2_logs"]:
+            av2 = inputs / "av2"
+            r = run_stage("align", dataset="av2", city="PIT", dataroot=av2, pbf=pbf, out=work / "align_av2")
+            print(_row(f"align av2 PIT ({gen['av2_logs']} logs)", r))
+    if "samples" in parts:
+        r = run_stage("samples", dataroot=nus, split="all", split_file=split_file)
+        print(_row(f"load samples ({gen['sample_data_rows']:,} sd rows)", r, r["samples"]))
+        r = run_stage("samples_devkit", dataroot=nus, split="all", split_file=split_file)
+        print(_row("  the same through devkit NuScenes", r, r["samples"]))
+    for size in SIZES if "rasterize" in parts else ():
+        store = work / f"{size}.zarr"
+        _rm(store)
+        r = run_stage(
+            "rasterize",
+            dataroot=nus,
+            split=size,
+            split_file=split_file,
+            align_dir=align_dir,
+            store=store,
+            workers=2,
+        )
+        print(
+            _row(f"rasterize --workers 2, {size}", r, r["samples"])
+            + f"   render {r['render_s']:.1f} s = {r['samples'] / r['render_s']:,.0f}/s, "
+            + f"{r['kb_per_sample']:.1f} KB/sample"
+        )
+        v = run_stage("verify", store=store, out=work / f"verify_{size}")
+        print(_row(f"verify, {size}", v))
+        e = run_stage("epoch", store=store)
+        print(_row(f"Dataset epoch (2 workers), {size}", e, e["samples"]))
+    if "serial" in parts:
+        per_sample_cost(work, nus, split_file, align_dir)
+    print(f"load average at end {os.getloadavg()[0]:.2f}")
+
+
+def per_sample_cost(work: Path, nus: Path, split_file: Path, align_dir: Path) -> None:
+    """(t_half - t_quarter) / (n_half - n_quarter) of two serial rasterize runs: start-up cancels."""
+    serial: dict[str, dict[str, Any]] = {}
+    for size in SIZES[:2]:
+        store = work / f"serial_{size}.zarr"
+        _rm(store)
+        serial[size] = run_stage(
+            "rasterize",
+            dataroot=nus,
+            split=size,
+            split_file=split_file,
+            align_dir=align_dir,
+            store=store,
+            workers=1,
+        )
+        print(_row(f"rasterize --workers 1, {size}", serial[size], serial[size]["samples"]))
+    q, h = serial["quarter"], serial["half"]
+    dn = h["samples"] - q["samples"]
+    print(
+        f"per-sample cost on one core (difference half - quarter, {dn:,} samples): "
+        f"{(h['wall_s'] - q['wall_s']) / dn * 1e3:.2f} ms whole run, "
+        f"{(h['render_s'] - q['render_s']) / dn * 1e3:.2f} ms render phase"
+    )
+
+
+def _rm(path: Path) -> None:
+    import shutil
+
+    if path.exists():
+        shutil.rmtree(path)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,124 @@
+"""The tile renderers against each other and against a plain per-polygon OpenCV rendering."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import shapely
+
+from sdprep.datasets import get_adapter
+from sdprep.frames import TileSpec
+from sdprep.raster import tiles
+from sdprep.raster.layers import Layer
+from sdprep.raster.tiles import CityRasterizer, TileRasterizer, VectorRasterizer, overlap_groups, ranges
+
+
+def plain_render(tile: TileSpec, layers: list[Layer], pose: tuple[float, float, float]) -> np.ndarray:
+    """One fillPoly per polygon, each ring transformed on its own: the rendering before batching."""
+    out = np.zeros((len(layers), *tile.shape), np.uint8)
+    a = tile.map_to_pixel_affine(np.array(pose))
+    lin, off = a[:, :2].T * 16, (a[:, 2] - 0.5) * 16
+    for c, layer in enumerate(layers):
+        rings = [[np.round(r @ lin + off).astype(np.int32) for r in part] for part in layer.parts]
+        if layer.kind == "polygon":
+            for part in rings:
+                cv2.fillPoly(out[c], part, 1, lineType=cv2.LINE_8, shift=4)
+        elif rings:
+            width = max(1, round(layer.width_m / tile.res_m_per_px))
+            cv2.polylines(out[c], [p[0] for p in rings], False, 1, width, lineType=cv2.LINE_8, shift=4)
+    return out
+
+
+def square(x: float, y: float, side: float) -> shapely.Polygon:
+    return shapely.box(x, y, x + side, y + side)
+
+
+def test_ranges_concatenates_aranges():
+    got = ranges(np.array([3, 0, 7]), np.array([5, 0, 10]))
+    assert got.tolist() == [3, 4, 7, 8, 9]
+    assert ranges(np.array([2]), np.array([2])).size == 0
+
+
+def test_overlapping_polygons_are_burnt_as_a_union_not_xor():
+    a, b = square(0, 0, 20), square(10, 5, 20)  # overlap 10 x 15
+    hole = shapely.Polygon(square(40, 0, 30).exterior, [square(50, 10, 10).exterior.coords])
+    inside_hole = square(52, 12, 4)  # disjoint from the holed polygon's interior
+    layer = Layer.from_geometries("x", "polygon", [a, b, hole, inside_hole])
+    groups = overlap_groups(layer)
+    assert groups[0] != groups[1]
+    tile = TileSpec()
+    pose = (30.0, 10.0, 0.4)
+    ours = VectorRasterizer(tile, [layer]).render(pose)
+    assert np.array_equal(ours, plain_render(tile, [layer], pose))
+    a_px = tile.map_to_pixel_affine(np.array(pose))
+
+    def pixel(x: float, y: float) -> int:
+        u, v = a_px @ [x, y, 1.0]
+        return int(ours[0, int(v), int(u)])
+
+    assert pixel(15.0, 12.0) == 1  # inside both squares: a union (even-odd would clear it)
+    assert pixel(5.0, 2.0) == 1 and pixel(25.0, 22.0) == 1
+    assert pixel(58.0, 18.0) == 0  # in the hole, outside the small square
+    assert pixel(54.0, 14.0) == 1  # the small square inside the hole
+    assert ours.sum() >= shapely.union_all([a, b, hole, inside_hole]).area  # fillPoly grows outward
+
+
+def test_groups_never_share_interior(boston_world):
+    layers = get_adapter("nuscenes").gt_layers(boston_world.dataroot, "boston-seaport", 2.0).layers
+    for layer in layers:
+        if layer.kind != "polygon":
+            continue
+        groups = overlap_groups(layer)
+        geoms = layer.tree.geometries
+        a, b = layer.tree.query(geoms, predicate="intersects")
+        same = (a < b) & (groups[a] == groups[b])
+        assert not shapely.relate_pattern(geoms[a[same]], geoms[b[same]], "T********").any()
+
+
+def test_vector_renderer_matches_plain_rendering(boston_world, boston_align):
+    from sdprep.align.skeleton import read_skeleton
+    from sdprep.datasets.nuscenes import load_samples
+    from sdprep.raster.layers import sd_layers
+
+    root = boston_world.dataroot
+    samples = load_samples(root, "v1.0-mini", "mini_train") + load_samples(root, "v1.0-mini", "mini_val")
+    skel = read_skeleton(next((boston_align / "skeleton").glob("*.parquet")))
+    sets = [
+        (TileSpec(), get_adapter("nuscenes").gt_layers(root, "boston-seaport", 2.0).layers),
+        (
+            TileSpec().with_margin(8),
+            sd_layers(skel.ways.geometry, skel.ways.road_class, ("road",), 2.0).layers,
+        ),
+    ]
+    for tile, layers in sets:
+        r = VectorRasterizer(tile, layers)
+        for s in samples:
+            assert np.array_equal(r.render(s.pose), plain_render(tile, layers, s.pose))
+
+
+def test_city_raster_is_close_to_the_vector_renderer(boston_world):
+    from sdprep.datasets.nuscenes import load_samples
+
+    root = boston_world.dataroot
+    samples = load_samples(root, "v1.0-mini", "mini_train")
+    tile = TileSpec()
+    layers = get_adapter("nuscenes").gt_layers(root, "boston-seaport", 2.0).layers
+    city, vec = CityRasterizer(tile, layers), VectorRasterizer(tile, layers)
+    inter = np.zeros(4)
+    union = np.zeros(4)
+    for s in samples:
+        a, b = city.render(s.pose).astype(bool), vec.render(s.pose).astype(bool)
+        inter += (a & b).reshape(4, -1).sum(1)
+        union += (a | b).reshape(4, -1).sum(1)
+    iou = inter / union
+    assert iou[:2].min() >= 0.97, iou  # polygons
+    assert iou[2:].min() >= 0.9, iou  # 2 m lines: one pixel more or less is a third of them
+    assert city.render((-5000.0, -5000.0, 0.3)).sum() == 0
+
+
+def test_auto_falls_back_to_vector_beyond_the_budget(boston_world, monkeypatch):
+    layers = get_adapter("nuscenes").gt_layers(boston_world.dataroot, "boston-seaport", 2.0).layers
+    assert TileRasterizer(TileSpec(), layers).method == "vector"
+    assert TileRasterizer(TileSpec(), layers, method="auto").method == "city"
+    monkeypatch.setattr(tiles, "MAX_CITY_RASTER_PX", 1000)
+    assert TileRasterizer(TileSpec(), layers, method="auto").method == "vector"
