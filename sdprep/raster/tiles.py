@@ -35,6 +35,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
 from sdprep.raster.layers import Layer
 
@@ -70,11 +71,6 @@ def ranges(starts: I64, stops: I64) -> I64:
     ends = np.cumsum(lengths)
     out: I64 = np.arange(total, dtype=np.int64) + np.repeat(starts - (ends - lengths), lengths)
     return out
-
-
-def _rotation(yaw: float) -> NDArray[np.float64]:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s], [s, c]])
 
 
 class VectorRasterizer:
@@ -114,7 +110,7 @@ class VectorRasterizer:
     def footprint(self, pose: tuple[float, float, float]) -> shapely.Polygon:
         """The tile (grown by the widest line) as a polygon in the map frame."""
         x, y, yaw = (float(v) for v in pose)
-        return shapely.Polygon(self._corners_ego @ _rotation(yaw).T + [x, y])
+        return shapely.Polygon(self._corners_ego @ rotation_2d(yaw).T + [x, y])
 
     def render(self, pose: tuple[float, float, float]) -> NDArray[np.uint8]:
         """(C, H, W) uint8 0/1 for the ego pose (x_m, y_m, yaw_rad) in the map frame."""

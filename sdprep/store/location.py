@@ -21,10 +21,12 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from sdprep.errors import MissingDependencyError, StoreAccessError
 
+#: The writer lock's file (object) name inside a store.
+LOCK_NAME: Final[str] = ".sdprep-writer.lock"
 # Packages whose exceptions mean "the store could not be reached or written" (besides OSError).
 _STORAGE_ERROR_MODULES = (
     ("botocore.exceptions", ("BotoCoreError", "ClientError")),
@@ -114,7 +116,7 @@ class StoreLocation:
             return self.local.exists()
         with store_errors(self, "reach"):
             return bool(
-                self.fs.exists(self.key("zarr.json")) or self.fs.exists(self.key(".sdprep-writer.lock"))
+                self.fs.exists(self.key("zarr.json")) or self.fs.exists(self.key(LOCK_NAME))
             )
 
     def has_group(self) -> bool:
@@ -213,4 +215,4 @@ def store_errors(location: StoreLocation, action: str) -> Iterator[None]:
         raise StoreAccessError(describe(location, action, exc)) from exc
 
 
-__all__ = ["StoreLocation", "describe", "storage_errors", "store_errors"]
+__all__ = ["LOCK_NAME", "StoreLocation", "describe", "storage_errors", "store_errors"]

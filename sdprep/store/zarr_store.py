@@ -45,9 +45,8 @@ from zarr.codecs import BloscCodec, BloscShuffle
 from sdprep.datasets.samples import Sample
 from sdprep.errors import InputFileError
 from sdprep.records import CameraCache, StoreManifest
-from sdprep.store.location import StoreLocation, storage_errors, store_errors
+from sdprep.store.location import LOCK_NAME, StoreLocation, storage_errors, store_errors
 
-LOCK_NAME: Final[str] = ".sdprep-writer.lock"
 #: The root group attribute that holds the manifest (docs/contract.md section 6).
 MANIFEST_ATTR: Final[str] = "sdprep"
 # Samples per chunk of the tile arrays: zarr costs ~0.2 ms per chunk read whatever its size, and a
