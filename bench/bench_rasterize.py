@@ -6,9 +6,10 @@ real map's core) with 40 scenes of 50 keyframes (v1.0-trainval scene names). Rep
   patches (the devkit scans every record per call), and the ratio;
 - the two tile renderers (sdprep.raster.tiles): vector (the default, per tile) and city raster
   (drawn once per city, cut by warpAffine): CPU ms per tile and IoU against the devkit;
-- where one sample's time goes in a worker (GT, SD, stacking, compression + shard write), per shard;
-- the per-sample cost on one core as the scale issue measured it: two serial rasterize runs of 16
-  and 32 scenes, (t_32 - t_16) / (n_32 - n_16), so that start-up cancels;
+- the GT chunk codecs (bytes, encode and decode CPU per sample) on this world's tiles;
+- where one sample's time goes in a worker (GT, SD, empty flags, compression + shard write), per shard;
+- the per-sample cost on one core: serial rasterize runs of 20 and 40 scenes (best of three each),
+  (t_40 - t_20) / (n_40 - n_20), so that start-up cancels;
 - end to end (samples -> SD + GT -> sharded zarr store) with 1 and 2 worker processes: samples/s
   over the whole run and over the rendering phase, bytes/sample, files, peak RSS.
 """
@@ -59,6 +60,7 @@ def main() -> None:
         print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
         gt_only(world)
         renderers(world)
+        codecs(world)
         breakdown(world, align, Path(tmp))
         per_sample_cost(world, align, Path(tmp))
         end_to_end(align, Path(tmp))
@@ -82,9 +84,10 @@ def gt_only(world: World) -> None:
     layers = ["lane", "road_segment", "lane_divider", "road_divider"]
     print(f"HD map records: {sum(len(getattr(nmap, k)) for k in layers)} in the four layers")
     ours = TileRasterizer(tile, adapter.gt_layers(world.dataroot, world.city, 2.0).layers)
+    poses = np.array([s.pose for s in samples])
     t = time.perf_counter()
-    for s in samples:
-        ours.render(s.pose)
+    for s0 in range(0, len(poses), 64):  # a shard at a time, as a worker renders
+        ours.render_many(poses[s0 : s0 + 64])
     ours_ms = (time.perf_counter() - t) / len(samples) * 1000
     sub = samples[:: max(1, len(samples) // 150)]
     failures = 0
@@ -130,9 +133,10 @@ def renderers(world: World) -> None:
         t = time.process_time()
         r = make(tile, layers)
         build = time.process_time() - t
+        poses = np.array([s.pose for s in samples])
         t = time.process_time()
-        for s in samples:
-            r.render(s.pose)
+        for s0 in range(0, len(poses), 64):
+            r.render_many(poses[s0 : s0 + 64])
         ms = (time.process_time() - t) / len(samples) * 1e3
         inter, union, per = np.zeros(2), np.zeros(2), []
         for pose, dev in reference:
@@ -145,6 +149,44 @@ def renderers(world: World) -> None:
         print(f"{name:<14}{build:>9.2f}{ms:>9.3f}{iou[0]:>10.4f}{iou[1]:>10.4f}{min(per):>10.4f}{mb:>6.0f}")
 
 
+def codecs(world: World) -> None:
+    """Tile chunk codecs on this world's tiles (SD + GT of 320 samples, chunks of 8): CPU per sample."""
+    import numcodecs
+
+    from sdprep.datasets import get_adapter
+    from sdprep.frames import TileSpec
+    from sdprep.raster.tiles import TileRasterizer
+
+    adapter = get_adapter("nuscenes")
+    samples = adapter.load_samples(world.dataroot, SPLIT, VERSION, None, 1)[:320]
+    poses = np.array([s.pose for s in samples])
+    layers = adapter.gt_layers(world.dataroot, world.city, 2.0).layers
+    gt = TileRasterizer(TileSpec(), layers).render_many(poses)
+    chunks = [np.ascontiguousarray(gt[i : i + 8]) for i in range(0, len(gt), 8)]
+    n = len(gt)
+    options = [
+        ("Blosc zstd 5, no shuffle (before)", numcodecs.Blosc("zstd", 5, numcodecs.Blosc.NOSHUFFLE)),
+        ("Blosc zstd 2, no shuffle", numcodecs.Blosc("zstd", 2, numcodecs.Blosc.NOSHUFFLE)),
+        ("zstd 1", numcodecs.Zstd(1)),
+        ("zstd 3 (chosen)", numcodecs.Zstd(3)),
+        ("zstd 5", numcodecs.Zstd(5)),
+        ("Blosc lz4, no shuffle", numcodecs.Blosc("lz4", 5, numcodecs.Blosc.NOSHUFFLE)),
+    ]
+    print(f"{'GT chunk codec (4 channels)':<36}{'B/sample':>10}{'encode ms':>11}{'decode ms':>11}")
+    for name, codec in options:
+        enc, dec = [], []
+        for _ in range(3):  # best of three: the machine is shared
+            t = time.process_time()
+            encoded = [codec.encode(c) for c in chunks]
+            enc.append(time.process_time() - t)
+            t = time.process_time()
+            for e in encoded:
+                codec.decode(e)
+            dec.append(time.process_time() - t)
+        size = sum(len(e) for e in encoded) / n
+        print(f"{name:<36}{size:>10.0f}{min(enc) / n * 1e3:>11.3f}{min(dec) / n * 1e3:>11.3f}")
+
+
 def breakdown(world: World, align: AlignConfig, tmp: Path) -> None:
     """One worker's time per sample by part, over the store's shards (CPU time, one process)."""
     from sdprep.align.io import read_alignments
@@ -152,9 +194,9 @@ def breakdown(world: World, align: AlignConfig, tmp: Path) -> None:
     from sdprep.raster import RasterConfig
     from sdprep.raster.config import RenderJob
     from sdprep.raster.job import build_payload
-    from sdprep.raster.worker import RenderContext
+    from sdprep.raster.worker import RenderContext, render_by_city
     from sdprep.store.manifest import build_manifest
-    from sdprep.store.zarr_store import create_store, open_store, write_shard
+    from sdprep.store.zarr_store import create_store
 
     adapter_samples = get_adapter("nuscenes")
     cfg = RasterConfig(
@@ -173,23 +215,21 @@ def breakdown(world: World, align: AlignConfig, tmp: Path) -> None:
     create_store(cfg.store, manifest, samples, (1, *manifest.sd_tile.shape), (4, *manifest.tile.shape), 64)
     job = RenderJob.for_run(cfg, manifest.config_hash, None)
     payload, _ = build_payload(job, manifest)
-    ctx = RenderContext(job, payload)
-    root = open_store(cfg.store, mode="r+").root
-    parts = dict.fromkeys(("read pose/city", "SD", "GT", "stack + empty", "compress + write"), 0.0)
+    ctx = RenderContext(job, payload)  # what render_shard does, part by part
+    parts = dict.fromkeys(("read pose/city", "SD", "GT", "empty", "compress + write"), 0.0)
     n = len(samples)
     for s0 in range(0, n, 64):
         s1 = min(s0 + 64, n)
         t0 = time.process_time()
-        poses, cities = root["pose"][s0:s1], root["city"][s0:s1]
+        poses, cities = ctx.poses_and_cities(s0, s1)
         t1 = time.process_time()
-        sd = [ctx.sd[str(c)].render(tuple(p)) for p, c in zip(poses, cities, strict=True)]
+        sd_a = render_by_city(ctx.sd, poses, cities)
         t2 = time.process_time()
-        gt = [ctx.gt[str(c)].render(tuple(p)) for p, c in zip(poses, cities, strict=True)]
+        gt_a = render_by_city(ctx.gt, poses, cities)
         t3 = time.process_time()
-        sd_a, gt_a = np.stack(sd), np.stack(gt)
         empty = ~gt_a.reshape(len(gt_a), -1).any(axis=1)
         t4 = time.process_time()
-        write_shard(root, s0, sd_a, gt_a, empty)
+        ctx.writer.write(s0, sd_a, gt_a, empty)
         t5 = time.process_time()
         for k, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True):
             parts[k] += dt
@@ -201,8 +241,12 @@ def breakdown(world: World, align: AlignConfig, tmp: Path) -> None:
     )
 
 
-def per_sample_cost(world: World, align: AlignConfig, tmp: Path) -> None:
-    """(t_b - t_a) / (n_b - n_a) of two serial rasterize runs (16 and 32 scenes), without camera cache."""
+def per_sample_cost(world: World, align: AlignConfig, tmp: Path, repeats: int = 3) -> None:
+    """(t_b - t_a) / (n_b - n_a) of serial rasterize runs of half and all scenes, without camera cache.
+
+    Each size runs ``repeats`` times and keeps its fastest run: a run's start-up (the HD map's JSON,
+    the STRtrees) varies by seconds on a shared machine, as much as the difference itself.
+    """
     from sdprep.raster import RasterConfig, rasterize
 
     scenes = sorted(world.truth["scenes"])
@@ -210,24 +254,29 @@ def per_sample_cost(world: World, align: AlignConfig, tmp: Path) -> None:
     for k in (len(scenes) // 2, len(scenes)):
         split_file = tmp / f"scenes_{k}.json"
         split_file.write_text(json.dumps({"part": scenes[:k]}))
-        store = tmp / f"cost_{k}.zarr"
-        cfg = RasterConfig(
-            dataset="nuscenes",
-            dataroot=world.dataroot,
-            version=VERSION,
-            split="part",
-            split_file=split_file,
-            align_dir=align.out,
-            store=store,
-            workers=1,
-            camera_cache=False,  # tables, GT, SD, compression, write: the issue's per-sample cost
-        )
-        t = time.perf_counter()
-        summary = rasterize(cfg)
-        runs.append((summary.n_samples, time.perf_counter() - t, summary.seconds))
+        best: tuple[int, float, float] | None = None
+        for r in range(repeats):
+            store = tmp / f"cost_{k}_{r}.zarr"
+            cfg = RasterConfig(
+                dataset="nuscenes",
+                dataroot=world.dataroot,
+                version=VERSION,
+                split="part",
+                split_file=split_file,
+                align_dir=align.out,
+                store=store,
+                workers=1,
+                camera_cache=False,  # tables, GT, SD, compression, write: the issue's per-sample cost
+            )
+            t = time.perf_counter()
+            summary = rasterize(cfg)
+            run = (summary.n_samples, time.perf_counter() - t, summary.seconds)
+            best = run if best is None else (run[0], min(best[1], run[1]), min(best[2], run[2]))
+        assert best is not None
+        runs.append(best)
     (na, ta, ra), (nb, tb, rb) = runs
     print(
-        f"per-sample cost, one core (serial runs of {na} and {nb} samples): "
+        f"per-sample cost, one core (serial runs of {na} and {nb} samples, best of {repeats}): "
         f"{(tb - ta) / (nb - na) * 1e3:.2f} ms whole run, {(rb - ra) / (nb - na) * 1e3:.2f} ms render phase"
     )
 

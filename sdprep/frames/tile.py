@@ -107,11 +107,17 @@ class TileSpec:
 
     def map_to_pixel_affine(self, pose_xy_yaw: ArrayLike) -> F64:
         """(2, 3) affine A: [u, v] = A @ [x_map, y_map, 1] for the ego pose (x, y, yaw_rad), map frame."""
-        x, y, yaw = (float(v) for v in np.asarray(pose_xy_yaw, dtype=np.float64).reshape(3))
-        rot_t = rotation_2d(yaw).T  # ego_R_map
-        a = np.zeros((2, 3))
-        a[:, :2] = rot_t / self.res_m_per_px
-        a[:, 2] = (-(rot_t @ np.array([x, y])) - np.array([self.x_min_m, self.y_min_m])) / self.res_m_per_px
+        out: F64 = self.map_to_pixel_affines(np.asarray(pose_xy_yaw, dtype=np.float64).reshape(1, 3))[0]
+        return out
+
+    def map_to_pixel_affines(self, poses: ArrayLike) -> F64:
+        """(n, 2, 3) the :meth:`map_to_pixel_affine` of each ego pose (n, 3), vectorised."""
+        p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        rot_t = rotation_2d(p[:, 2]).transpose(0, 2, 1)  # ego_R_map
+        a = np.zeros((len(p), 2, 3))
+        a[:, :, :2] = rot_t / self.res_m_per_px
+        shift = rot_t[:, :, 0] * p[:, :1] + rot_t[:, :, 1] * p[:, 1:2]  # ego_R_map @ (x, y)
+        a[:, :, 2] = (-shift - np.array([self.x_min_m, self.y_min_m])) / self.res_m_per_px
         return a
 
     def devkit_patch(self, pose_xy_yaw: ArrayLike) -> tuple[tuple[float, float, float, float], float]:

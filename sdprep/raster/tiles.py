@@ -1,28 +1,32 @@
 """Pure rasterizing: map-frame layers -> ego-centred uint8 tiles (C, H, W) of 0/1. No files here.
 
-Two renderers, one interface (``render(pose) -> (C, H, W)``); :class:`TileRasterizer` picks one.
+Two renderers, one interface (``render(pose) -> (C, H, W)``, ``render_many(poses) -> (n, C, H, W)``);
+:class:`TileRasterizer` picks one.
 
-- :class:`VectorRasterizer` (the default): per tile, the tile's footprint queries each layer's
-  STRtree, the candidates' vertices go through one affine (one matrix product for the whole layer)
-  to OpenCV pixel coordinates (centres on integers, so the u - 0.5, v - 0.5 of docs/contract.md
-  section 3; 4 fractional bits), and OpenCV burns them: polygons by ``fillPoly`` (exterior and
-  holes even-odd within a polygon, union across polygons: one call per group of polygons whose
-  interiors are disjoint, :func:`overlap_groups`, instead of one per polygon), lines by one
-  ``polylines`` per layer at the layer's width. Its pixels are those of one ``fillPoly`` per
-  polygon (tests/raster/test_renderers.py), IoU ~0.997 against the devkit's ``get_map_mask``.
+- :class:`VectorRasterizer` (the default): for a shard of poses at a time
+  (:meth:`VectorRasterizer.render_many`), the tiles' footprints query each layer's STRtree in one
+  vectorised call, the candidates' vertices go through their tile's affine in one elementwise pass
+  per layer (:func:`to_pixels`) to OpenCV pixel coordinates (centres on integers, so the
+  u - 0.5, v - 0.5 of docs/contract.md section 3; 4 fractional bits), and OpenCV burns them per
+  tile: polygons by ``fillPoly`` (exterior and holes even-odd within a polygon, union across
+  polygons: one call per group of polygons whose interiors are disjoint, :func:`overlap_groups`,
+  instead of one per polygon), lines by one ``polylines`` per layer at the layer's width. Its
+  pixels are those of one ``fillPoly`` per polygon, pose by pose (tests/raster/test_renderers.py),
+  IoU ~0.997 against the devkit's ``get_map_mask``; batching a shard made it ~2x faster.
 - :class:`CityRasterizer` (``method="city"`` / ``"auto"``): every layer is drawn once into a
   bit-packed raster of the whole city at :data:`CITY_OVERSAMPLE` pixels per tile pixel along each
   axis (bit c = channel c); a tile is one ``cv2.warpAffine`` (nearest) of it plus a bit unpacking,
-  so its cost does not depend on how many polygons the tile holds (~10x faster per tile on a
-  generated Boston map; bench/bench_rasterize.py measures both). The oversampling is odd so that
-  every tile pixel centre falls on a city-raster pixel centre (an even factor samples on pixel
-  edges: a half-pixel shift). Polygons get an outline of :data:`POLYGON_OUTLINE_PX` and lines
-  :data:`LINE_EXTRA_PX` city pixels more width, which approximates the outward bias of
-  ``fillPoly`` at tile resolution; but that bias depends on each edge's angle to the *tile* grid,
-  which a city raster cannot know: IoU ~0.985 against the devkit over a split, down to ~0.93 on
-  single tiles whose roads run along the tile axes (the reference test asks 0.95 per tile). It
-  costs (extent / res * oversample)^2 bytes per rasterizer (~110 MB for singapore-queenstown at
-  1 m/px) and is not used beyond :data:`MAX_CITY_RASTER_PX` or OpenCV's 32767-pixel remap limit.
+  so its cost does not depend on how many polygons the tile holds (~3.5x faster per tile than the
+  batched vector renderer on a generated Boston map; bench/bench_rasterize.py measures both). The
+  oversampling is odd so that every tile pixel centre falls on a city-raster pixel centre (an even
+  factor samples on pixel edges: a half-pixel shift). Polygons get an outline of
+  :data:`POLYGON_OUTLINE_PX` and lines :data:`LINE_EXTRA_PX` city pixels more width, which
+  approximates the outward bias of ``fillPoly`` at tile resolution; but that bias depends on each
+  edge's angle to the *tile* grid, which a city raster cannot know: IoU ~0.985 against the devkit
+  over a split, down to ~0.93 on single tiles whose roads run along the tile axes (the reference
+  test asks 0.95 per tile). It costs (extent / res * oversample)^2 bytes per rasterizer (~110 MB
+  for singapore-queenstown at 1 m/px) and is not used beyond :data:`MAX_CITY_RASTER_PX` or
+  OpenCV's 32767-pixel remap limit.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from typing import Final, Literal
 import cv2
 import numpy as np
 import shapely
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
@@ -42,6 +46,7 @@ from sdprep.raster.layers import Layer
 SHIFT = 4
 _ONE = 1 << SHIFT
 I64 = NDArray[np.int64]
+F64 = NDArray[np.float64]
 Method = Literal["auto", "city", "vector"]
 
 #: City-raster pixels per tile pixel along each axis; odd (see the module docstring).
@@ -109,50 +114,96 @@ class VectorRasterizer:
 
     def footprint(self, pose: tuple[float, float, float]) -> shapely.Polygon:
         """The tile (grown by the widest line) as a polygon in the map frame."""
-        x, y, yaw = (float(v) for v in pose)
-        return shapely.Polygon(self._corners_ego @ rotation_2d(yaw).T + [x, y])
+        return self.footprints(np.asarray([pose], dtype=np.float64))[0]
+
+    def footprints(self, poses: F64) -> NDArray[np.object_]:
+        """(n,) the tiles of the ego poses (n, 3) (grown by the widest line) as map-frame polygons."""
+        rot = rotation_2d(poses[:, 2])  # (n, 2, 2)
+        corners = self._corners_ego @ rot.transpose(0, 2, 1) + poses[:, None, :2]
+        out: NDArray[np.object_] = shapely.polygons(corners)
+        return out
 
     def render(self, pose: tuple[float, float, float]) -> NDArray[np.uint8]:
         """(C, H, W) uint8 0/1 for the ego pose (x_m, y_m, yaw_rad) in the map frame."""
-        h, w = self.tile.shape
-        out = np.zeros((len(self.layers), h, w), np.uint8)
-        box = self.footprint(pose)
-        a = self.tile.map_to_pixel_affine(np.asarray(pose, dtype=np.float64))
-        lin = a[:, :2].T * _ONE
-        off = (a[:, 2] - 0.5) * _ONE
-        for c, layer in enumerate(self.layers):
-            idx = layer.tree.query(box, predicate="intersects")
-            if idx.size == 0:
-                continue
-            group = self._group[c]
-            if group is not None and idx.size > 1:
-                # polygons in group order: one fillPoly per group (see overlap_groups)
-                g = group[idx]
-                order = np.argsort(g, kind="stable")
-                idx, g = idx[order], g[order]
-            ring = self._ring[c]
-            if self._simple[c]:  # every part one ring: ring p is part p
-                r0, r1 = idx, idx + 1
-                v0, v1 = ring[idx], ring[idx + 1]
-            else:
-                r0, r1 = self._part[c][idx], self._part[c][idx + 1]
-                rings = ranges(r0, r1)  # the candidates' rings, part by part
-                v0, v1 = ring[rings], ring[rings + 1]
-            q = np.round(self._xy[c][ranges(v0, v1)] @ lin + off).astype(np.int32)
-            cuts = np.cumsum(v1 - v0).tolist()
-            pieces = [q[a:b] for a, b in zip([0, *cuts[:-1]], cuts, strict=True)]
-            canvas = out[c]
-            if layer.kind == "line":
-                cv2.polylines(canvas, pieces, False, 1, self._thickness[c], lineType=cv2.LINE_8, shift=SHIFT)
-            elif group is None or idx.size == 1 or g[0] == g[-1]:
-                cv2.fillPoly(canvas, pieces, 1, lineType=cv2.LINE_8, shift=SHIFT)
-            else:
-                # ring offset of each group's first polygon, and the end
-                first = np.flatnonzero(np.concatenate([[True], g[1:] != g[:-1], [True]]))
-                at = (first if self._simple[c] else np.concatenate([[0], np.cumsum(r1 - r0)])[first]).tolist()
-                for k in range(len(at) - 1):
-                    cv2.fillPoly(canvas, pieces[at[k] : at[k + 1]], 1, lineType=cv2.LINE_8, shift=SHIFT)
+        out: NDArray[np.uint8] = self.render_many(np.asarray([pose], dtype=np.float64))[0]
         return out
+
+    def render_many(self, poses: ArrayLike) -> NDArray[np.uint8]:
+        """(n, C, H, W) uint8 0/1 for the ego poses (n, 3) (x_m, y_m, yaw_rad) in the map frame.
+
+        Per layer, for all the poses at once: one STRtree query (shapely's vectorised query), one
+        gather of the candidates' vertices and one affine per vertex (its tile's, :func:`to_pixels`);
+        then per tile one OpenCV call (per group of polygons).
+        """
+        p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        n = len(p)
+        h, w = self.tile.shape
+        out = np.zeros((n, len(self.layers), h, w), np.uint8)
+        if n == 0:
+            return out
+        boxes = self.footprints(p)
+        affines = self.tile.map_to_pixel_affines(p)
+        for c, layer in enumerate(self.layers):
+            which, hits = layer.tree.query(boxes, predicate="intersects")
+            if hits.size:
+                self._burn_layer(c, out[:, c], which, hits, affines)
+        return out
+
+    def _burn_layer(self, c: int, canvas: NDArray[np.uint8], which: I64, hits: I64, affines: F64) -> None:
+        """Draw layer ``c``'s parts ``hits`` into the tiles ``which`` of ``canvas`` (n, H, W)."""
+        layer = self.layers[c]
+        group = self._group[c]
+        if group is not None:  # per tile, polygons in group order: one fillPoly per group (overlap_groups)
+            order = np.lexsort((group[hits], which))
+            which, hits = which[order], hits[order]
+        elif which.size > 1 and bool(np.any(which[1:] < which[:-1])):  # tiles in order (as shapely gives)
+            order = np.argsort(which, kind="stable")
+            which, hits = which[order], hits[order]
+        ring = self._ring[c]
+        if self._simple[c]:  # every part one ring: ring p is part p
+            rings, ring_tile = hits, which
+        else:
+            r0, r1 = self._part[c][hits], self._part[c][hits + 1]
+            rings = ranges(r0, r1)  # the candidates' rings, part by part
+            ring_tile = np.repeat(which, r1 - r0)
+        v0, v1 = ring[rings], ring[rings + 1]
+        n = canvas.shape[0]
+        counts = np.bincount(ring_tile, weights=v1 - v0, minlength=n).astype(np.int64)  # vertices per tile
+        q = to_pixels(self._xy[c][ranges(v0, v1)], affines, counts)
+        cuts = np.cumsum(v1 - v0).tolist()
+        pieces = [q[a:b] for a, b in zip([0, *cuts[:-1]], cuts, strict=True)]
+        # tile t's rings are pieces[first[t]:first[t + 1]]
+        first = np.searchsorted(ring_tile, np.arange(n + 1)).tolist()
+        if layer.kind == "line":
+            for t in range(n):
+                if first[t] < first[t + 1]:
+                    lines = pieces[first[t] : first[t + 1]]
+                    cv2.polylines(canvas[t], lines, False, 1, self._thickness[c], cv2.LINE_8, SHIFT)
+            return
+        # rings of one tile and one group are burnt by one fillPoly call
+        key = which if group is None else which * (int(group.max()) + 1) + group[hits]
+        part_key = key if self._simple[c] else np.repeat(key, r1 - r0)
+        runs = np.flatnonzero(np.concatenate([[True], part_key[1:] != part_key[:-1], [True]])).tolist()
+        for a, b in zip(runs[:-1], runs[1:], strict=True):
+            cv2.fillPoly(canvas[int(ring_tile[a])], pieces[a:b], 1, lineType=cv2.LINE_8, shift=SHIFT)
+
+
+def to_pixels(xy: F64, affines: F64, counts: I64 | None = None) -> NDArray[np.int32]:
+    """(M, 2) OpenCV fixed-point pixel coordinates of the map-frame points ``xy`` (M, 2).
+
+    The first ``counts[0]`` points go through ``affines[0]`` (n, 2, 3), the next ``counts[1]``
+    through ``affines[1]``, and so on (all through ``affines[0]`` when ``counts`` is None), to pixel
+    coordinates with centres on integers and :data:`SHIFT` fractional bits. Elementwise products
+    and sums, not a matrix product, whose fused multiply-adds would round differently from one call
+    to another.
+    """
+    x, y = xy[:, 0], xy[:, 1]
+    a = np.ascontiguousarray(affines.reshape(-1, 6).T)  # (6, n): a coefficient's values per tile
+    col = [a[k, 0] if counts is None else np.repeat(a[k], counts) for k in range(6)]
+    u = x * col[0] + y * col[1] + (col[2] - 0.5)
+    v = x * col[3] + y * col[4] + (col[5] - 0.5)
+    out: NDArray[np.int32] = np.round(np.stack([u, v], axis=1) * _ONE).astype(np.int32)
+    return out
 
 
 def overlap_groups(layer: Layer) -> NDArray[np.int64]:
@@ -274,6 +325,14 @@ class CityRasterizer:
         out: NDArray[np.uint8] = (cut[None] >> self._shifts) & np.uint8(1)
         return out
 
+    def render_many(self, poses: ArrayLike) -> NDArray[np.uint8]:
+        """(n, C, H, W) uint8 0/1 for the ego poses (n, 3) (x_m, y_m, yaw_rad) in the map frame."""
+        p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        out = np.zeros((len(p), len(self.layers), *self.tile.shape), np.uint8)
+        for i, pose in enumerate(p):
+            out[i] = self.render((pose[0], pose[1], pose[2]))
+        return out
+
 
 class TileRasterizer:
     """The tile renderer of a city: :class:`VectorRasterizer` (default) or :class:`CityRasterizer`.
@@ -296,3 +355,7 @@ class TileRasterizer:
     def render(self, pose: tuple[float, float, float]) -> NDArray[np.uint8]:
         """(C, H, W) uint8 0/1 for the ego pose (x_m, y_m, yaw_rad) in the map frame."""
         return self._impl.render(pose)
+
+    def render_many(self, poses: ArrayLike) -> NDArray[np.uint8]:
+        """(n, C, H, W) uint8 0/1 for the ego poses (n, 3) (x_m, y_m, yaw_rad) in the map frame."""
+        return self._impl.render_many(poses)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Final
 
@@ -21,6 +22,7 @@ from numpy.typing import NDArray
 from sdprep.raster.config import RenderJob, RunKey
 from sdprep.raster.layers import Layer
 from sdprep.raster.tiles import TileRasterizer
+from sdprep.store.zarr_store import ShardWriter
 
 #: city -> (GT layers, SD layers): what the driver hands to every worker (picklable).
 Payload = dict[str, tuple[list[Layer], list[Layer]]]
@@ -44,6 +46,38 @@ class RenderContext:
         sd_tile = job.tile.with_margin(job.sd_margin_px)
         self.gt = {city: TileRasterizer(job.tile, gt) for city, (gt, _) in payload.items()}
         self.sd = {city: TileRasterizer(sd_tile, sd) for city, (_, sd) in payload.items()}
+        self._table: tuple[int, int, NDArray[np.float64], NDArray[np.str_]] | None = None
+
+    @cached_property
+    def pose(self) -> Any:
+        """The store's ``pose`` array, opened once per run (not once per shard)."""
+        return self.root["pose"]
+
+    @cached_property
+    def city(self) -> Any:
+        """The store's ``city`` array, opened once per run."""
+        return self.root["city"]
+
+    def poses_and_cities(self, s0: int, s1: int) -> tuple[NDArray[np.float64], NDArray[np.str_]]:
+        """Samples s0 .. s1's poses (n, 3) and cities (n,), from the chunk of them last read.
+
+        ``pose`` and ``city`` are chunked by many shards (``TABLE_CHUNK``): a process rendering
+        consecutive shards reads and decodes each chunk once, not once per shard.
+        """
+        step = int(self.pose.chunks[0])
+        c0, c1 = s0 // step * step, min(-(-s1 // step) * step, int(self.pose.shape[0]))
+        table = self._table  # one read: a dask worker's threads share this context
+        if table is None or not (table[0] <= s0 and s1 <= table[1]):
+            poses = np.asarray(self.pose[c0:c1], dtype=np.float64)
+            cities = np.array([str(c) for c in self.city[c0:c1]])
+            table = self._table = (c0, c1, poses, cities)
+        t0, _, poses, cities = table
+        return poses[s0 - t0 : s1 - t0], cities[s0 - t0 : s1 - t0]
+
+    @cached_property
+    def writer(self) -> ShardWriter:
+        """The run's shard writer (its arrays opened once)."""
+        return ShardWriter(self.root)
 
 
 _CONTEXTS: OrderedDict[RunKey, RenderContext] = OrderedDict()
@@ -93,20 +127,33 @@ def render_shard(job: RenderJob, s0: int, s1: int, payload: Payload | None = Non
     from ``payload`` on first use (dask).
     """
     from sdprep.store.location import StoreLocation, store_errors
-    from sdprep.store.zarr_store import write_shard
 
     ctx = _context(job, payload)
     store = StoreLocation.parse(job.store)
     with store_errors(store, "read"):
-        poses = ctx.root["pose"][s0:s1]
-        cities = ctx.root["city"][s0:s1]
-    sd = np.stack([ctx.sd[str(c)].render(tuple(p)) for p, c in zip(poses, cities, strict=True)])
-    gt = np.stack([ctx.gt[str(c)].render(tuple(p)) for p, c in zip(poses, cities, strict=True)])
+        poses, cities = ctx.poses_and_cities(s0, s1)
+    sd = render_by_city(ctx.sd, poses, cities)
+    gt = render_by_city(ctx.gt, poses, cities)
     empty = np.asarray(~gt.reshape(len(gt), -1).any(axis=1), dtype=bool)
     cams = None if job.camera_decode is None else camera_cache(ctx.root, job, s0, s1)
     with store_errors(store, "write"):
-        write_shard(ctx.root, s0, sd, gt, empty, cams)
+        ctx.writer.write(s0, sd, gt, empty, cams)
     return s1 - s0, int(empty.sum())
+
+
+def render_by_city(
+    rasterizers: dict[str, TileRasterizer], poses: NDArray[np.float64], cities: NDArray[np.str_]
+) -> NDArray[np.uint8]:
+    """(n, C, H, W) tiles of the poses (n, 3), each by its city's rasterizer, a city at a time."""
+    names = np.unique(cities)
+    if len(names) == 1:
+        return rasterizers[str(names[0])].render_many(poses)
+    parts = {str(c): rasterizers[str(c)].render_many(poses[cities == c]) for c in names}
+    first = next(iter(parts.values()))
+    out = np.zeros((len(poses), *first.shape[1:]), np.uint8)
+    for c, tiles in parts.items():
+        out[cities == c] = tiles
+    return out
 
 
 def camera_cache(root: Any, job: RenderJob, s0: int, s1: int) -> tuple[NDArray[np.uint8], NDArray[np.int32]]:
@@ -140,5 +187,6 @@ __all__ = [
     "camera_cache",
     "install_context",
     "release_context",
+    "render_by_city",
     "render_shard",
 ]

@@ -3,12 +3,13 @@
 A zarr read call costs ~1 ms of event-loop and thread hand-offs whatever it decodes, which capped a
 two-worker Dataset at ~3,000 samples/s, while the decode itself runs at ~50,000 default tiles/s.
 For the layout :func:`sdprep.store.zarr_store.create_store` writes (shards along the sample axis of
-``sharding_indexed`` with the index at the end, ``bytes`` + ``blosc`` inside, ``bytes`` + ``crc32c``
-on the index) :class:`ShardReader` reads the shard once, as one object (a file read, or one GET
-on object storage: never a request per sample or per chunk), checks the index checksum and decodes
-each chunk with Blosc straight into the output. Any other layout (a store written by another tool)
-is read through zarr; :attr:`ShardReader.direct` says which. Tests hold both paths to identical
-arrays, missing chunks and shards included, on a local folder and on S3.
+``sharding_indexed`` with the index at the end, ``bytes`` + ``zstd`` inside (or ``blosc``, the codec of
+earlier stores), ``bytes`` + ``crc32c`` on the index) :class:`ShardReader` reads the shard once, as
+one object (a file read, or one GET on object storage: never a request per sample or per chunk),
+checks the index checksum and decodes each chunk (a damaged one is an error naming the file). Any
+other layout (a store written by another tool) is read through zarr; :attr:`ShardReader.direct`
+says which. Tests hold both paths to identical arrays, missing chunks and shards included, on a
+local folder and on S3.
 """
 
 from __future__ import annotations
@@ -19,9 +20,10 @@ from typing import Any
 
 import google_crc32c
 import numcodecs.blosc
+import numcodecs.zstd
 import numpy as np
 from numpy.typing import NDArray
-from zarr.codecs import BloscCodec, BytesCodec, Crc32cCodec, ShardingCodec
+from zarr.codecs import BloscCodec, BytesCodec, Crc32cCodec, ShardingCodec, ZstdCodec
 from zarr.codecs.sharding import ShardingCodecIndexLocation
 from zarr.storage import LocalStore
 
@@ -57,9 +59,16 @@ def _fetcher(array: Any) -> tuple[Fetch, str]:
     return get, f"{store}/{prefix}"
 
 
-def _direct_layout(array: Any) -> tuple[Fetch, str, int, int] | None:
-    """(fetch, where, samples per chunk, chunks per shard) when the fast path applies, else None."""
-    if array.metadata.zarr_format != 3:
+def tile_layout(array: Any) -> tuple[ShardingCodec, Any] | None:
+    """(sharding codec, chunk compressor) when ``array`` has sdprep's tile layout, else None.
+
+    The layout :func:`sdprep.store.zarr_store.create_store` writes: uint8, zarr v3, one
+    ``sharding_indexed`` codec with shards and chunks along the first axis only, ``bytes`` and one
+    compressor (zstd, or the Blosc of earlier stores) inside, ``bytes`` + ``crc32c`` on the index,
+    the index at the end. Both direct paths (:class:`ShardReader`,
+    :class:`sdprep.store.shard_write.ShardEncoder`) apply to it only.
+    """
+    if array.metadata.zarr_format != 3 or array.dtype != np.uint8:
         return None
     codecs = array.metadata.codecs
     if len(codecs) != 1 or not isinstance(codecs[0], ShardingCodec):
@@ -68,16 +77,27 @@ def _direct_layout(array: Any) -> tuple[Fetch, str, int, int] | None:
     inner, index = sharding.codecs, sharding.index_codecs
     if (
         sharding.index_location != ShardingCodecIndexLocation.end
-        or [type(c) for c in inner] != [BytesCodec, BloscCodec]
+        or len(inner) != 2
+        or type(inner[0]) is not BytesCodec
+        or type(inner[1]) not in (BloscCodec, ZstdCodec)
         or [type(c) for c in index] != [BytesCodec, Crc32cCodec]
-        or array.dtype != np.uint8
     ):
         return None
     shape, shard, chunk = array.shape, array.shards, sharding.chunk_shape
     if tuple(shard[1:]) != tuple(shape[1:]) or tuple(chunk[1:]) != tuple(shape[1:]) or shard[0] % chunk[0]:
         return None
+    return sharding, inner[1]
+
+
+def _direct_layout(array: Any) -> tuple[Fetch, str, int, int, bool] | None:
+    """(fetch, where, samples per chunk, chunks per shard, zstd (else Blosc)) for the fast path, else None."""
+    layout = tile_layout(array)
+    if layout is None:
+        return None
+    sharding, compressor = layout
+    per_chunk = int(sharding.chunk_shape[0])
     fetch, where = _fetcher(array)
-    return fetch, where, int(chunk[0]), int(shard[0] // chunk[0])
+    return fetch, where, per_chunk, int(array.shards[0]) // per_chunk, isinstance(compressor, ZstdCodec)
 
 
 class ShardReader:
@@ -101,7 +121,7 @@ class ShardReader:
             raise IndexError(f"shard {s} out of range for {n} samples")
         if self._layout is None:
             return np.asarray(self.array[lo:hi])
-        fetch, where, per_chunk, n_chunks = self._layout
+        fetch, where, per_chunk, n_chunks, zstd = self._layout
         rest = tuple(self.array.shape[1:])
         out = np.full((hi - lo, *rest), self.array.fill_value, np.uint8)
         key = self.array.metadata.encode_chunk_key((s,) + (0,) * len(rest))
@@ -124,6 +144,11 @@ class ShardReader:
             if offset == _MISSING or c0 >= c1:
                 continue
             src = data[int(offset) : int(offset + length)]
+            if zstd:
+                out[c0:c1] = _zstd_chunk(src, chunk_bytes, f"{path}: chunk {c}").reshape(per_chunk, *rest)[
+                    : c1 - c0
+                ]
+                continue
             size = int.from_bytes(src[4:8], "little") if len(src) >= 16 else -1  # Blosc header: nbytes
             if size != chunk_bytes:
                 raise InputFileError(
@@ -137,4 +162,15 @@ class ShardReader:
         return out
 
 
-__all__ = ["ShardReader"]
+def _zstd_chunk(src: bytes, chunk_bytes: int, where: str) -> NDArray[np.uint8]:
+    """One zstd chunk decoded, (chunk_bytes,) uint8; a damaged or wrong-sized one is an error."""
+    try:
+        raw = numcodecs.zstd.decompress(src)
+    except RuntimeError as exc:
+        raise InputFileError(f"{where} does not decode ({exc}; corrupt file)") from None
+    if len(raw) != chunk_bytes:
+        raise InputFileError(f"{where} holds {len(raw)} bytes, not {chunk_bytes} (corrupt file)")
+    return np.frombuffer(raw, np.uint8)
+
+
+__all__ = ["ShardReader", "tile_layout"]

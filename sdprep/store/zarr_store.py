@@ -3,20 +3,22 @@
 Layout. Tile arrays (``sd``, ``gt``) have chunks of 8 samples (8, C, H, W), grouped into shards of
 ``shard_size`` (default 64) samples along N: a shard is one file (one object on S3), so a
 34k-sample nuScenes store has ~530 files per array and a million-frame av2 store ~16k (one file
-per sample per array would be a million). Chunks are compressed with Blosc(zstd level 5, no
-shuffle): on 0/1 uint8 tiles that is ~800 B per default sample (240x) and decodes at ~50,000
-samples/s on one core, where bit-shuffle saved another third of the bytes but decoded 8x slower,
-the Dataset's bottleneck (measured in
-docs/rasterize.md). A single-sample read costs a shard-index lookup and one chunk decode (8 tiles);
+per sample per array would be a million). Chunks are compressed with zstd level 3 (zarr's core
+``zstd`` codec, :func:`tile_compressors`): on 0/1 uint8 tiles ~1.2 kB per default sample, compressed
+5.7x faster than the Blosc(zstd level 5) of earlier stores for 40 % more bytes, and decoded as fast
+(measured in docs/rasterize.md; stores written with Blosc stay readable, their codec is in their
+metadata). A single-sample read costs a shard-index lookup and one chunk decode (8 tiles);
 :class:`sdprep.store.shard_read.ShardReader` decodes whole shards without zarr's per-call cost.
-Workers always write whole shards (never two writers on one file), then set that shard's ``done``
-flags; ``done`` is chunked by shard too. The store may be a folder or an object-store URL
-(:mod:`sdprep.store.location`, docs/scale.md); the lock is a file or an object created only if absent.
+Workers always write whole shards (never two writers on one file) through a :class:`ShardWriter`,
+then set that shard's ``done`` flags; ``done`` is chunked by shard too. The store may be a folder
+or an object-store URL (:mod:`sdprep.store.location`, docs/scale.md); the lock is a file or an
+object created only if absent.
 
 Per-sample arrays: ``pose`` float64 (N, 3), ``sample_token`` / ``city`` str (N,), ``timestamp_us``
 int64 (N,), ``done`` bool (N,), ``empty_gt`` bool (N,) (no GT pixel in the tile, e.g. a pose outside
 the HD map) and, when the samples have cameras, ``cam_path`` str (N, K), ``cam_intrinsics`` float64
-(N, K, 3, 3), ``cam_sensor_to_ego`` float64 (N, K, 4, 4) with K = len(manifest camera_channels).
+(N, K, 3, 3), ``cam_sensor_to_ego`` float64 (N, K, 4, 4) with K = len(manifest camera_channels);
+chunks of :data:`TABLE_CHUNK` samples, except ``done`` and ``empty_gt`` (by shard: workers write them).
 
 Camera cache (manifest ``camera_cache``, on by default for samples with cameras): ``cam_image``
 uint8 (N, K, H, W, 3) BGR, each camera resized to the model's input
@@ -40,7 +42,7 @@ from typing import Any, Final, Literal, NamedTuple
 import numpy as np
 import zarr
 from numpy.typing import NDArray
-from zarr.codecs import BloscCodec, BloscShuffle
+from zarr.codecs import BloscCodec, BloscShuffle, ZstdCodec
 
 from sdprep.datasets.samples import Sample
 from sdprep.errors import InputFileError
@@ -55,15 +57,25 @@ MANIFEST_ATTR: Final[str] = "sdprep"
 SAMPLES_PER_CHUNK: Final[int] = 8
 # Samples per chunk of ``cam_image``: one sample's six 128 x 352 images are 811 kB raw already.
 CAMERA_SAMPLES_PER_CHUNK: Final[int] = 2
-# Chunks of the per-sample arrays written per call when a store is created: 64 chunks of 64 samples
-# hold ~14 MB of Python-side values at most, whatever the split's size (a million av2 frames whole
-# took ~3.5 GB), and zarr writes the 64 concurrently.
-FILL_CHUNKS: Final[int] = 64
+#: Samples per chunk of the per-sample arrays the driver writes once (pose, tokens, cities,
+#: timestamps, camera paths and matrices): zarr costs ~1 ms per chunk written whatever its size,
+#: which at chunks of a shard (64) was about a tenth of the whole per-sample cost (docs/scale.md).
+#: ``done`` and ``empty_gt``, which workers write, stay chunked by shard.
+TABLE_CHUNK: Final[int] = 1024
+#: Samples written per call when a store is created: a few MB of Python-side values, whatever
+#: the split's size (a million av2 frames whole took ~3.5 GB); zarr writes the run's chunks
+#: concurrently.
+FILL_SAMPLES: Final[int] = 4 * TABLE_CHUNK
+#: zstd level of the tile chunks: level 3 compressed a default GT sample in 0.14 ms to ~1.2 kB on a
+#: slow day, where Blosc's zstd level 5 (zstd's level 9) took 0.78 ms for 880 B (docs/rasterize.md).
+TILE_ZSTD_LEVEL: Final[int] = 3
+#: The arrays a worker writes per shard, in this order (``done`` last, docs/contract.md section 6).
+SHARD_ARRAYS: Final[tuple[str, ...]] = ("sd", "gt", "empty_gt", "cam_image", "cam_image_src_hw", "done")
 
 
 def tile_compressors() -> list[Any]:
-    """The compressor of the tile arrays' chunks (inside the sharding codec)."""
-    return [BloscCodec(cname="zstd", clevel=5, shuffle=BloscShuffle.noshuffle, typesize=1)]
+    """The compressor of the tile arrays' chunks (inside the sharding codec): zstd level 3."""
+    return [ZstdCodec(level=TILE_ZSTD_LEVEL)]
 
 
 def camera_compressors() -> list[Any]:
@@ -99,6 +111,7 @@ def create_store(
                 dimension_names=("sample", "channel", "row", "col"),
             )
         flat = min(shard_size, n)
+        table = min(TABLE_CHUNK, n)
         per_sample: list[tuple[str, Any, tuple[int, ...], Any]] = [
             ("pose", "float64", (3,), lambda s: s.pose),
             ("sample_token", str, (), lambda s: s.token),
@@ -106,12 +119,10 @@ def create_store(
             ("timestamp_us", "int64", (), lambda s: s.timestamp_us),
         ]
         for name, dtype, rest, value in per_sample:  # a run of chunks at a time: no whole-split copies
-            arr = root.create_array(name, shape=(n, *rest), dtype=dtype, chunks=(flat, *rest))
-            _fill(
-                arr, flat, lambda s0, s1, v=value, d=dtype: np.array([v(x) for x in samples[s0:s1]], dtype=d)
-            )
+            arr = root.create_array(name, shape=(n, *rest), dtype=dtype, chunks=(table, *rest))
+            _fill(arr, lambda s0, s1, v=value, d=dtype: np.array([v(x) for x in samples[s0:s1]], dtype=d))
         if manifest.camera_channels:
-            _write_cameras(root, samples, manifest.camera_channels, flat)
+            _write_cameras(root, samples, manifest.camera_channels, table)
         if manifest.camera_cache is not None:
             _create_camera_cache(root, manifest.camera_cache, len(manifest.camera_channels), n, flat)
         root.create_array("empty_gt", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
@@ -120,19 +131,19 @@ def create_store(
         return root
 
 
-def _write_cameras(root: Any, samples: list[Sample], channels: tuple[str, ...], flat: int) -> None:
+def _write_cameras(root: Any, samples: list[Sample], channels: tuple[str, ...], table: int) -> None:
     """``cam_path`` (N, K), ``cam_intrinsics`` (N, K, 3, 3), ``cam_sensor_to_ego`` (N, K, 4, 4), K channels.
 
     A sample without a camera of a channel keeps an empty path and zero matrices there.
     """
     n, k = len(samples), len(channels)
     arrays = (
-        root.create_array("cam_path", shape=(n, k), dtype=str, chunks=(flat, k)),
-        root.create_array("cam_intrinsics", shape=(n, k, 3, 3), dtype="float64", chunks=(flat, k, 3, 3)),
-        root.create_array("cam_sensor_to_ego", shape=(n, k, 4, 4), dtype="float64", chunks=(flat, k, 4, 4)),
+        root.create_array("cam_path", shape=(n, k), dtype=str, chunks=(table, k)),
+        root.create_array("cam_intrinsics", shape=(n, k, 3, 3), dtype="float64", chunks=(table, k, 3, 3)),
+        root.create_array("cam_sensor_to_ego", shape=(n, k, 4, 4), dtype="float64", chunks=(table, k, 4, 4)),
     )
-    for s0 in range(0, n, flat * FILL_CHUNKS):  # a run of chunks at a time: no whole-split copies
-        block = samples[s0 : s0 + flat * FILL_CHUNKS]
+    for s0 in range(0, n, FILL_SAMPLES):  # a run of chunks at a time: no whole-split copies
+        block = samples[s0 : s0 + FILL_SAMPLES]
         paths = np.full((len(block), k), "", dtype=object)
         intr = np.zeros((len(block), k, 3, 3))
         ext = np.zeros((len(block), k, 4, 4))
@@ -146,15 +157,15 @@ def _write_cameras(root: Any, samples: list[Sample], channels: tuple[str, ...], 
             arr[s0 : s0 + len(block)] = values
 
 
-def _fill(arr: Any, flat: int, block: Any) -> None:
-    """Write ``arr`` in runs of :data:`FILL_CHUNKS` chunks, ``block(s0, s1)`` giving samples s0 .. s1.
+def _fill(arr: Any, block: Any) -> None:
+    """Write ``arr`` in runs of :data:`FILL_SAMPLES` samples, ``block(s0, s1)`` giving samples s0 .. s1.
 
     Memory stays bounded (no whole-split copy) while zarr still writes the chunks of a run
     concurrently (one request each on object storage).
     """
-    n, step = arr.shape[0], flat * FILL_CHUNKS
-    for s0 in range(0, n, step):
-        s1 = min(s0 + step, n)
+    n = arr.shape[0]
+    for s0 in range(0, n, FILL_SAMPLES):
+        s1 = min(s0 + FILL_SAMPLES, n)
         arr[s0:s1] = block(s0, s1)
 
 
@@ -224,27 +235,53 @@ def read_done(root: Any) -> NDArray[np.bool_]:
     return out
 
 
-def write_shard(
-    root: Any,
-    s0: int,
-    sd: NDArray[np.uint8],
-    gt: NDArray[np.uint8],
-    empty: NDArray[np.bool_],
-    cameras: tuple[NDArray[np.uint8], NDArray[np.int32]] | None = None,
-) -> None:
-    """Write samples s0 .. s0 + len(sd) (one whole shard), then mark them done.
+class ShardWriter:
+    """Writes whole shards into an open store: tiles (and camera cache), then the ``done`` flags.
 
-    ``cameras``: the shard's camera cache, ``cam_image`` (n, K, H, W, 3) and ``cam_image_src_hw``
-    (n, K, 2), for a store that has one.
+    It opens the arrays once (a store's metadata is not read again per shard: on S3 that is a GET
+    per array per shard). The tile arrays' shards are encoded directly
+    (:class:`sdprep.store.shard_write.ShardEncoder`, one object per shard); the others go through
+    zarr with ``write_empty_chunks`` on, because the check it skips, each chunk compared with its
+    fill value, cost more CPU than compressing the chunk (docs/scale.md). All-zero chunks are
+    stored as a few bytes of zstd, not left out.
     """
-    s1 = s0 + len(sd)
-    root["sd"][s0:s1] = sd
-    root["gt"][s0:s1] = gt
-    root["empty_gt"][s0:s1] = empty
-    if cameras is not None:
-        root["cam_image"][s0:s1] = cameras[0]
-        root["cam_image_src_hw"][s0:s1] = cameras[1]
-    root["done"][s0:s1] = True
+
+    def __init__(self, root: Any) -> None:
+        from sdprep.store.shard_write import shard_encoder
+
+        names = [name for name in SHARD_ARRAYS if name in root]
+        self.arrays = {name: root[name].with_config({"write_empty_chunks": True}) for name in names}
+        self.encoders = {name: shard_encoder(self.arrays[name]) for name in ("sd", "gt")}
+
+    def _tiles(self, name: str, s0: int, block: NDArray[np.uint8]) -> None:
+        encoder = self.encoders[name]
+        if encoder is None:
+            self.arrays[name][s0 : s0 + len(block)] = block
+        else:
+            encoder.write(s0, block)
+
+    def write(
+        self,
+        s0: int,
+        sd: NDArray[np.uint8],
+        gt: NDArray[np.uint8],
+        empty: NDArray[np.bool_],
+        cameras: tuple[NDArray[np.uint8], NDArray[np.int32]] | None = None,
+    ) -> None:
+        """Write samples s0 .. s0 + len(sd) (one whole shard), then mark them done.
+
+        ``cameras``: the shard's camera cache, ``cam_image`` (n, K, H, W, 3) and ``cam_image_src_hw``
+        (n, K, 2), for a store that has one.
+        """
+        s1 = s0 + len(sd)
+        a = self.arrays
+        self._tiles("sd", s0, sd)
+        self._tiles("gt", s0, gt)
+        a["empty_gt"][s0:s1] = empty
+        if cameras is not None:
+            a["cam_image"][s0:s1] = cameras[0]
+            a["cam_image_src_hw"][s0:s1] = cameras[1]
+        a["done"][s0:s1] = True
 
 
 def _pid_alive(pid: int) -> bool:

@@ -10,16 +10,22 @@ from sdprep.datasets import get_adapter
 from sdprep.frames import TileSpec
 from sdprep.raster import tiles
 from sdprep.raster.layers import Layer
-from sdprep.raster.tiles import CityRasterizer, TileRasterizer, VectorRasterizer, overlap_groups, ranges
+from sdprep.raster.tiles import (
+    CityRasterizer,
+    TileRasterizer,
+    VectorRasterizer,
+    overlap_groups,
+    ranges,
+    to_pixels,
+)
 
 
 def plain_render(tile: TileSpec, layers: list[Layer], pose: tuple[float, float, float]) -> np.ndarray:
     """One fillPoly per polygon, each ring transformed on its own: the rendering before batching."""
     out = np.zeros((len(layers), *tile.shape), np.uint8)
-    a = tile.map_to_pixel_affine(np.array(pose))
-    lin, off = a[:, :2].T * 16, (a[:, 2] - 0.5) * 16
+    a = tile.map_to_pixel_affine(np.array(pose))[None]
     for c, layer in enumerate(layers):
-        rings = [[np.round(r @ lin + off).astype(np.int32) for r in part] for part in layer.parts]
+        rings = [[to_pixels(r, a) for r in part] for part in layer.parts]
         if layer.kind == "polygon":
             for part in rings:
                 cv2.fillPoly(out[c], part, 1, lineType=cv2.LINE_8, shift=4)
@@ -90,10 +96,16 @@ def test_vector_renderer_matches_plain_rendering(boston_world, boston_align):
             sd_layers(skel.ways.geometry, skel.ways.road_class, ("road",), 2.0).layers,
         ),
     ]
+    poses = [s.pose for s in samples] + [(-5000.0, -5000.0, 0.3)]  # and one off the map
     for tile, layers in sets:
         r = VectorRasterizer(tile, layers)
-        for s in samples:
-            assert np.array_equal(r.render(s.pose), plain_render(tile, layers, s.pose))
+        batch = r.render_many(np.array(poses))  # a worker renders a shard at a time
+        assert batch.shape == (len(poses), len(layers), *tile.shape)
+        for pose, drawn in zip(poses, batch, strict=True):
+            expected = plain_render(tile, layers, pose)
+            assert np.array_equal(drawn, expected)
+            assert np.array_equal(r.render(pose), expected)
+        assert not batch[-1].any()
 
 
 def test_city_raster_is_close_to_the_vector_renderer(boston_world):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import zarr
-from zarr.codecs import ZstdCodec
+from zarr.codecs import BloscCodec, BloscShuffle, GzipCodec
 
 from sdprep.errors import InputFileError
 from sdprep.store.shard_read import ShardReader
@@ -32,8 +32,16 @@ def tile_array(tmp_path, compressors, n=37, shard=16, chunk=8):
     return arr, data
 
 
-def test_direct_reads_equal_zarr_including_absent_chunks_shards_and_the_ragged_end(tmp_path):
-    arr, data = tile_array(tmp_path, tile_compressors())
+#: today's tile codec (zstd) and the Blosc(zstd 5) of stores written before it: both decode directly
+CODECS = {
+    "zstd": tile_compressors,
+    "blosc": lambda: [BloscCodec(cname="zstd", clevel=5, shuffle=BloscShuffle.noshuffle, typesize=1)],
+}
+
+
+@pytest.mark.parametrize("codec", sorted(CODECS))
+def test_direct_reads_equal_zarr_including_absent_chunks_shards_and_the_ragged_end(tmp_path, codec):
+    arr, data = tile_array(tmp_path, CODECS[codec]())
     reader = ShardReader(arr)
     assert reader.direct
     assert not (tmp_path / "t.zarr" / "gt" / "c" / "1" / "0" / "0" / "0").exists()
@@ -45,23 +53,24 @@ def test_direct_reads_equal_zarr_including_absent_chunks_shards_and_the_ragged_e
 
 
 def test_other_layouts_are_read_through_zarr(tmp_path):
-    arr, data = tile_array(tmp_path, [ZstdCodec(level=3)])
+    arr, data = tile_array(tmp_path, [GzipCodec(level=3)])
     reader = ShardReader(arr)
     assert not reader.direct
     np.testing.assert_array_equal(reader.read(2), data[32:])
 
 
+@pytest.mark.parametrize("codec", sorted(CODECS))
 @pytest.mark.parametrize("damage", ["index", "truncate", "chunk"])
-def test_a_damaged_shard_is_an_error_naming_the_file(tmp_path, damage):
-    arr, _ = tile_array(tmp_path, tile_compressors())
+def test_a_damaged_shard_is_an_error_naming_the_file(tmp_path, damage, codec):
+    arr, _ = tile_array(tmp_path, CODECS[codec]())
     path = tmp_path / "t.zarr" / "gt" / "c" / "0" / "0" / "0" / "0"
     raw = bytearray(path.read_bytes())
     if damage == "index":
         raw[-10] ^= 0xFF
     elif damage == "truncate":
         raw = raw[:10]
-    else:  # a chunk's Blosc header claims another size
-        raw[4] ^= 0x01
+    else:  # a chunk's header claims another size (Blosc: nbytes; zstd: the frame's content size)
+        raw[4 if codec == "blosc" else 5] ^= 0x01
     path.write_bytes(bytes(raw))
     with pytest.raises(InputFileError, match=str(path)):
         ShardReader(arr).read(0)
