@@ -18,7 +18,7 @@ Per-sample arrays: ``pose`` float64 (N, 3), ``sample_token`` / ``city`` str (N,)
 int64 (N,), ``done`` bool (N,), ``empty_gt`` bool (N,) (no GT pixel in the tile, e.g. a pose outside
 the HD map) and, when the samples have cameras, ``cam_path`` str (N, K), ``cam_intrinsics`` float64
 (N, K, 3, 3), ``cam_sensor_to_ego`` float64 (N, K, 4, 4) with K = len(manifest camera_channels);
-chunks of :data:`TABLE_CHUNK` samples, except ``done`` and ``empty_gt`` (by shard: workers write them).
+the first four in chunks of :data:`TABLE_CHUNK` samples, the others by shard.
 
 Camera cache (manifest ``camera_cache``, on by default for samples with cameras): ``cam_image``
 uint8 (N, K, H, W, 3) BGR, each camera resized to the model's input
@@ -57,10 +57,11 @@ MANIFEST_ATTR: Final[str] = "sdprep"
 SAMPLES_PER_CHUNK: Final[int] = 8
 # Samples per chunk of ``cam_image``: one sample's six 128 x 352 images are 811 kB raw already.
 CAMERA_SAMPLES_PER_CHUNK: Final[int] = 2
-#: Samples per chunk of the per-sample arrays the driver writes once (pose, tokens, cities,
-#: timestamps, camera paths and matrices): zarr costs ~1 ms per chunk written whatever its size,
-#: which at chunks of a shard (64) was about a tenth of the whole per-sample cost (docs/scale.md).
-#: ``done`` and ``empty_gt``, which workers write, stay chunked by shard.
+#: Samples per chunk of ``pose``, ``sample_token``, ``city`` and ``timestamp_us``, which the driver
+#: writes once and readers take whole (the Dataset, verify) or a chunk at a time (workers): zarr
+#: costs ~1 ms per chunk written whatever its size (docs/scale.md). ``done`` and ``empty_gt``
+#: (workers write them) and the camera arrays (the Dataset reads them a shard at a time) stay
+#: chunked by shard.
 TABLE_CHUNK: Final[int] = 1024
 #: Samples written per call when a store is created: a few MB of Python-side values, whatever
 #: the split's size (a million av2 frames whole took ~3.5 GB); zarr writes the run's chunks
@@ -122,7 +123,7 @@ def create_store(
             arr = root.create_array(name, shape=(n, *rest), dtype=dtype, chunks=(table, *rest))
             _fill(arr, lambda s0, s1, v=value, d=dtype: np.array([v(x) for x in samples[s0:s1]], dtype=d))
         if manifest.camera_channels:
-            _write_cameras(root, samples, manifest.camera_channels, table)
+            _write_cameras(root, samples, manifest.camera_channels, flat)  # the Dataset reads them by shard
         if manifest.camera_cache is not None:
             _create_camera_cache(root, manifest.camera_cache, len(manifest.camera_channels), n, flat)
         root.create_array("empty_gt", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
@@ -131,16 +132,16 @@ def create_store(
         return root
 
 
-def _write_cameras(root: Any, samples: list[Sample], channels: tuple[str, ...], table: int) -> None:
+def _write_cameras(root: Any, samples: list[Sample], channels: tuple[str, ...], flat: int) -> None:
     """``cam_path`` (N, K), ``cam_intrinsics`` (N, K, 3, 3), ``cam_sensor_to_ego`` (N, K, 4, 4), K channels.
 
     A sample without a camera of a channel keeps an empty path and zero matrices there.
     """
     n, k = len(samples), len(channels)
     arrays = (
-        root.create_array("cam_path", shape=(n, k), dtype=str, chunks=(table, k)),
-        root.create_array("cam_intrinsics", shape=(n, k, 3, 3), dtype="float64", chunks=(table, k, 3, 3)),
-        root.create_array("cam_sensor_to_ego", shape=(n, k, 4, 4), dtype="float64", chunks=(table, k, 4, 4)),
+        root.create_array("cam_path", shape=(n, k), dtype=str, chunks=(flat, k)),
+        root.create_array("cam_intrinsics", shape=(n, k, 3, 3), dtype="float64", chunks=(flat, k, 3, 3)),
+        root.create_array("cam_sensor_to_ego", shape=(n, k, 4, 4), dtype="float64", chunks=(flat, k, 4, 4)),
     )
     for s0 in range(0, n, FILL_SAMPLES):  # a run of chunks at a time: no whole-split copies
         block = samples[s0 : s0 + FILL_SAMPLES]
