@@ -29,7 +29,8 @@ from zarr.storage import LocalStore
 
 from sdprep.errors import InputFileError
 
-_MISSING = np.uint64(2**64 - 1)
+#: The index entry of a chunk that is not stored (zarr's sharding codec: both fields all ones).
+MISSING = np.uint64(2**64 - 1)
 
 
 Fetch = Callable[[str], "bytes | None"]  # shard key (relative to the array) -> its bytes, None if absent
@@ -141,7 +142,7 @@ class ShardReader:
         chunk_bytes = per_chunk * int(np.prod(rest))
         for c, (offset, length) in enumerate(index):
             c0, c1 = c * per_chunk, min((c + 1) * per_chunk, hi - lo)
-            if offset == _MISSING or c0 >= c1:
+            if offset == MISSING or c0 >= c1:
                 continue
             src = data[int(offset) : int(offset + length)]
             if zstd:
@@ -173,4 +174,4 @@ def _zstd_chunk(src: bytes, chunk_bytes: int, where: str) -> NDArray[np.uint8]:
     return np.frombuffer(raw, np.uint8)
 
 
-__all__ = ["ShardReader", "tile_layout"]
+__all__ = ["MISSING", "ShardReader", "tile_layout"]

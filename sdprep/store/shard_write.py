@@ -16,7 +16,7 @@ resumed) goes through zarr: :func:`shard_encoder` returns None.
 
 from __future__ import annotations
 
-from typing import Any, Final
+from typing import Any
 
 import google_crc32c
 import numcodecs.zstd
@@ -24,10 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from zarr.codecs import ShardingCodec, ZstdCodec
 
-from sdprep.store.shard_read import tile_layout
-
-#: The index entry of a chunk that is not stored (zarr's sharding codec: both fields all ones).
-MISSING: Final[int] = 2**64 - 1
+from sdprep.store.shard_read import MISSING, tile_layout
 
 
 class ShardEncoder:
@@ -85,4 +82,4 @@ def shard_encoder(array: Any) -> ShardEncoder | None:
     return ShardEncoder(array, *layout)
 
 
-__all__ = ["MISSING", "ShardEncoder", "shard_encoder"]
+__all__ = ["ShardEncoder", "shard_encoder"]

@@ -143,8 +143,9 @@ def _write_cameras(root: Any, samples: list[Sample], channels: tuple[str, ...], 
         root.create_array("cam_intrinsics", shape=(n, k, 3, 3), dtype="float64", chunks=(flat, k, 3, 3)),
         root.create_array("cam_sensor_to_ego", shape=(n, k, 4, 4), dtype="float64", chunks=(flat, k, 4, 4)),
     )
-    for s0 in range(0, n, FILL_SAMPLES):  # a run of chunks at a time: no whole-split copies
-        block = samples[s0 : s0 + FILL_SAMPLES]
+    step = max(1, FILL_SAMPLES // flat) * flat  # whole chunks per run: no chunk written twice
+    for s0 in range(0, n, step):  # a run of chunks at a time: no whole-split copies
+        block = samples[s0 : s0 + step]
         paths = np.full((len(block), k), "", dtype=object)
         intr = np.zeros((len(block), k, 3, 3))
         ext = np.zeros((len(block), k, 4, 4))
