@@ -12,9 +12,12 @@ helper, the DataLoader workers) and ``ru_maxrss`` gives the exact peak of the st
 Stages: OSM import (whole PBF), align (each city, ``--refine``), sample loading (the adapter on the
 full tables), rasterize with ``--workers 2`` at a quarter, half and all of the scenes (split files
 over the same tables, so that only the sample count changes), verify, and one Dataset epoch
-(StoreDataset + make_loader, 2 workers). The per-sample cost on one core is measured as the
-issue did: two serial rasterize runs (a quarter and a half of the samples), the difference of
-their wall times over the difference of their sample counts, so that start-up cancels.
+(StoreDataset + make_loader, 2 workers). GT only on the full-size maps (part ``devkit``): the
+devkit's get_map_mask against sdprep's renderer on 50 samples of each city, ms per sample and IoU.
+The per-sample cost on one core (part ``serial``) is measured from serial rasterize runs of a
+quarter and of all the samples (best of two each): the difference of their wall times over the
+difference of their sample counts, so that start-up cancels; it is then set against the devkit's
+GT-only cost.
 
     python bench/bench_scale.py [--workdir DIR] [--scenes 850] [--sweeps 70] [--padding-nodes 10000000]
 """
@@ -193,6 +196,67 @@ def stage_epoch(a: dict[str, Any]) -> dict[str, Any]:
     return {"samples": n}
 
 
+def stage_devkit(a: dict[str, Any]) -> dict[str, Any]:
+    """GT only on the full-size maps: the devkit's get_map_mask and sdprep's renderer on the same poses.
+
+    ``a["per_city"]`` samples of each city, spread over its scenes; per sample, four layers. IoU of
+    lane and road_segment against the devkit over all of them, and the worst tile (with > 500 devkit
+    pixels). Dividers the devkit fails on (its shapely 2 ``TypeError``) leave that sample out.
+    """
+    import numpy as np
+    from nuscenes.map_expansion.map_api import NuScenesMap
+
+    from sdprep.datasets import get_adapter
+    from sdprep.frames import TileSpec
+    from sdprep.raster.tiles import TileRasterizer
+
+    adapter = get_adapter("nuscenes")
+    dataroot = Path(a["dataroot"])
+    samples = adapter.load_samples(dataroot, a["split"], "v1.0-trainval", Path(a["split_file"]), 1)
+    tile = TileSpec()
+    layers = ["lane", "road_segment", "lane_divider", "road_divider"]
+    dev_s = ours_s = 0.0
+    n = failures = 0
+    inter, union, worst = np.zeros(2), np.zeros(2), 1.0
+    for city in sorted({s.city for s in samples}):
+        mine = [s for s in samples if s.city == city]
+        sub = mine[:: max(1, len(mine) // a["per_city"])][: a["per_city"]]
+        nmap = NuScenesMap(dataroot=str(dataroot), map_name=city)
+        ours = TileRasterizer(tile, adapter.gt_layers(dataroot, city, 2.0).layers)
+        poses = np.array([s.pose for s in sub])
+        t = time.perf_counter()
+        tiles = ours.render_many(poses)
+        ours_s += time.perf_counter() - t
+        for s, mask in zip(sub, tiles, strict=True):
+            patch, angle = tile.devkit_patch(np.array(s.pose))
+            t = time.perf_counter()
+            try:
+                dev = nmap.get_map_mask(patch, angle, layers, canvas_size=tile.shape)
+            except TypeError:
+                failures += 1
+                continue
+            finally:
+                dev_s += time.perf_counter() - t
+            n += 1
+            d, o = dev[:2].astype(bool), mask[:2].astype(bool)
+            i, u = (o & d).reshape(2, -1).sum(1), (o | d).reshape(2, -1).sum(1)
+            inter, union = inter + i, union + u
+            for ii, uu, dd in zip(i, u, d.reshape(2, -1).sum(1), strict=True):
+                if dd > 500:
+                    worst = min(worst, ii / uu)
+    total = n + failures
+    iou = inter / union
+    return {
+        "samples": total,
+        "devkit_failures": failures,
+        "devkit_ms": dev_s / total * 1e3,
+        "ours_gt_ms": ours_s / total * 1e3,
+        "iou_lane": float(iou[0]),
+        "iou_road": float(iou[1]),
+        "iou_worst_tile": float(worst),
+    }
+
+
 STAGES: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "generate": stage_generate,
     "import": stage_import,
@@ -202,6 +266,7 @@ STAGES: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "rasterize": stage_rasterize,
     "verify": stage_verify,
     "epoch": stage_epoch,
+    "devkit": stage_devkit,
 }
 
 
@@ -231,7 +296,7 @@ def main() -> None:
     p.add_argument("--av2-logs", type=int, default=700)
     p.add_argument(
         "--parts",
-        default="import,align,samples,rasterize,serial",
+        default="import,align,samples,rasterize,devkit,serial",
         help="comma-separated parts to run (a rerun in the same --workdir reuses inputs and alignments)",
     )
     p.add_argument("--stage", choices=sorted(STAGES), help=argparse.SUPPRESS)
@@ -299,16 +364,7 @@ def bench(work: Path, ns: argparse.Namespace) -> None:
         print(_row("  the same through devkit NuScenes", r, r["samples"]))
     for size in SIZES if "rasterize" in parts else ():
         store = work / f"{size}.zarr"
-        _rm(store)
-        r = run_stage(
-            "rasterize",
-            dataroot=nus,
-            split=size,
-            split_file=split_file,
-            align_dir=align_dir,
-            store=store,
-            workers=2,
-        )
+        r = rasterize_stage(nus, size, split_file, align_dir, store, workers=2)
         print(
             _row(f"rasterize --workers 2, {size}", r, r["samples"])
             + f"   render {r['render_s']:.1f} s = {r['samples'] / r['render_s']:,.0f}/s, "
@@ -318,33 +374,69 @@ def bench(work: Path, ns: argparse.Namespace) -> None:
         print(_row(f"verify, {size}", v))
         e = run_stage("epoch", store=store)
         print(_row(f"Dataset epoch (2 workers), {size}", e, e["samples"]))
+    devkit_ms = None
+    if "devkit" in parts:
+        d = run_stage("devkit", dataroot=nus, split="all", split_file=split_file, per_city=50)
+        devkit_ms = d["devkit_ms"]
+        print(
+            f"GT only on the full-size maps ({d['samples']} samples, {d['devkit_failures']} raised "
+            f"TypeError in the devkit): devkit get_map_mask {d['devkit_ms']:.1f} ms, sdprep "
+            f"{d['ours_gt_ms']:.2f} ms per sample; IoU lane {d['iou_lane']:.4f}, road "
+            f"{d['iou_road']:.4f}, worst tile {d['iou_worst_tile']:.4f}"
+        )
     if "serial" in parts:
-        per_sample_cost(work, nus, split_file, align_dir)
+        per_sample_cost(work, nus, split_file, align_dir, devkit_ms)
     print(f"load average at end {os.getloadavg()[0]:.2f}")
 
 
-def per_sample_cost(work: Path, nus: Path, split_file: Path, align_dir: Path) -> None:
-    """(t_half - t_quarter) / (n_half - n_quarter) of two serial rasterize runs: start-up cancels."""
+def per_sample_cost(
+    work: Path,
+    nus: Path,
+    split_file: Path,
+    align_dir: Path,
+    devkit_ms: float | None = None,
+    repeats: int = 2,
+) -> None:
+    """(t_all - t_quarter) / (n_all - n_quarter) of serial rasterize runs: start-up cancels.
+
+    Each size runs ``repeats`` times and keeps its fastest run: a run's start-up (reading the full
+    tables, the HD maps, the STRtrees; about a minute) varies by seconds between runs, which over
+    the 26,000 samples between a quarter and all is ~0.2 ms per sample. With ``devkit_ms`` (the
+    ``devkit`` part, run first) the whole-run cost is also given as a ratio to the devkit's GT-only
+    cost on the same maps.
+    """
     serial: dict[str, dict[str, Any]] = {}
-    for size in SIZES[:2]:
-        store = work / f"serial_{size}.zarr"
-        _rm(store)
-        serial[size] = run_stage(
-            "rasterize",
-            dataroot=nus,
-            split=size,
-            split_file=split_file,
-            align_dir=align_dir,
-            store=store,
-            workers=1,
-        )
-        print(_row(f"rasterize --workers 1, {size}", serial[size], serial[size]["samples"]))
-    q, h = serial["quarter"], serial["half"]
+    for size in ("quarter", "all"):
+        for _ in range(repeats):
+            r = rasterize_stage(nus, size, split_file, align_dir, work / f"serial_{size}.zarr", workers=1)
+            print(_row(f"rasterize --workers 1, {size}", r, r["samples"]))
+            if size not in serial or r["wall_s"] < serial[size]["wall_s"]:
+                serial[size] = r
+        _rm(work / f"serial_{size}.zarr")
+    q, h = serial["quarter"], serial["all"]
     dn = h["samples"] - q["samples"]
+    whole_ms = (h["wall_s"] - q["wall_s"]) / dn * 1e3
+    ratio = f", {devkit_ms / whole_ms:.0f}x the devkit's GT alone" if devkit_ms else ""
     print(
-        f"per-sample cost on one core (difference half - quarter, {dn:,} samples): "
-        f"{(h['wall_s'] - q['wall_s']) / dn * 1e3:.2f} ms whole run, "
+        f"per-sample cost on one core (difference all - quarter, best of {repeats}, {dn:,} samples): "
+        f"{whole_ms:.2f} ms whole run{ratio}, "
         f"{(h['render_s'] - q['render_s']) / dn * 1e3:.2f} ms render phase"
+    )
+
+
+def rasterize_stage(
+    nus: Path, split: str, split_file: Path, align_dir: Path, store: Path, workers: int
+) -> dict[str, Any]:
+    """The ``rasterize`` stage of ``split`` into a new ``store`` (removed first when present)."""
+    _rm(store)
+    return run_stage(
+        "rasterize",
+        dataroot=nus,
+        split=split,
+        split_file=split_file,
+        align_dir=align_dir,
+        store=store,
+        workers=workers,
     )
 
 

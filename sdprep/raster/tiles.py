@@ -7,8 +7,10 @@ Two renderers, one interface (``render(pose) -> (C, H, W)``, ``render_many(poses
   (:meth:`VectorRasterizer.render_many`), the tiles' footprints query each layer's STRtree in one
   vectorised call, the candidates' vertices go through their tile's affine in one elementwise pass
   per layer (:func:`to_pixels`) to OpenCV pixel coordinates (centres on integers, so the
-  u - 0.5, v - 0.5 of docs/contract.md section 3; 4 fractional bits), and OpenCV burns them per
-  tile: polygons by ``fillPoly`` (exterior and holes even-odd within a polygon, union across
+  u - 0.5, v - 0.5 of docs/contract.md section 3; 4 fractional bits), vertex runs far outside
+  their tile are left out where that changes no pixel (:func:`cull_outside`: OpenCV's own cost
+  is per vertex, and about half of a candidate's vertices lie beyond the tile), and OpenCV burns
+  them per tile: polygons by ``fillPoly`` (exterior and holes even-odd within a polygon, union across
   polygons: one call per group of polygons whose interiors are disjoint, :func:`overlap_groups`,
   instead of one per polygon), lines by one ``polylines`` per layer at the layer's width. Its
   pixels are those of one ``fillPoly`` per polygon, pose by pose (tests/raster/test_renderers.py),
@@ -58,6 +60,9 @@ POLYGON_OUTLINE_PX: Final[int] = 2
 LINE_EXTRA_PX: Final[int] = 1
 #: Largest city raster (pixels = bytes) a CityRasterizer allocates; beyond it the vector renderer.
 MAX_CITY_RASTER_PX: Final[int] = 200_000_000
+#: Pixels beyond the tile (plus half a line's width) past which vertex runs are culled: OpenCV
+#: rounds coordinates to whole pixels, so 2 would do; 4 leaves room.
+CULL_MARGIN_PX: Final[int] = 4
 _NEAREST_INVERSE: Final[int] = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
 #: cv2.warpAffine computes source coordinates as 16-bit integers.
 _MAX_SIDE_PX: Final[int] = 32_000
@@ -81,8 +86,9 @@ def ranges(starts: I64, stops: I64) -> I64:
 class VectorRasterizer:
     """Renders a fixed list of layers on a fixed tile grid for any ego pose, geometry per tile.
 
-    A layer's vertices are one flat (M, 2) array with ring and part offsets, so that a tile
-    transforms all its candidates' vertices in one matrix product instead of one per ring.
+    A layer's vertices are one flat (M, 2) array with ring and part offsets (:func:`drawing_rings`),
+    so that a shard of tiles transforms all its candidates' vertices in one pass instead of one per
+    ring.
     """
 
     def __init__(self, tile: TileSpec, layers: list[Layer]) -> None:
@@ -104,12 +110,13 @@ class VectorRasterizer:
         # ring r of a layer is xy[ring[r]:ring[r + 1]]; part p owns rings part[p] .. part[p + 1]
         self._xy, self._ring, self._part = [], [], []
         for layer in layers:
-            rings = [r for part in layer.parts for r in part]
-            self._xy.append(np.ascontiguousarray(np.concatenate(rings)) if rings else np.zeros((0, 2)))
-            self._ring.append(np.concatenate([[0], np.cumsum([len(r) for r in rings])]).astype(np.int64))
-            parts = np.cumsum([len(p) for p in layer.parts])
-            self._part.append(np.concatenate([[0], parts]).astype(np.int64))
+            xy, ring, part = drawing_rings(layer)
+            self._xy.append(xy)
+            self._ring.append(ring)
+            self._part.append(part)
         self._simple = [bool(np.all(np.diff(p) == 1)) for p in self._part]
+        # beyond this many pixels outside the tile a vertex run changes nothing (cull_outside)
+        self._margin_px = [CULL_MARGIN_PX + (t + 1) // 2 for t in self._thickness]
         self._group = [overlap_groups(layer) if layer.kind == "polygon" else None for layer in layers]
 
     def footprint(self, pose: tuple[float, float, float]) -> shapely.Polygon:
@@ -159,18 +166,19 @@ class VectorRasterizer:
         elif which.size > 1 and bool(np.any(which[1:] < which[:-1])):  # tiles in order (as shapely gives)
             order = np.argsort(which, kind="stable")
             which, hits = which[order], hits[order]
-        ring = self._ring[c]
         if self._simple[c]:  # every part one ring: ring p is part p
             rings, ring_tile = hits, which
         else:
             r0, r1 = self._part[c][hits], self._part[c][hits + 1]
             rings = ranges(r0, r1)  # the candidates' rings, part by part
             ring_tile = np.repeat(which, r1 - r0)
+        ring = self._ring[c]
         v0, v1 = ring[rings], ring[rings + 1]
         n = canvas.shape[0]
         counts = np.bincount(ring_tile, weights=v1 - v0, minlength=n).astype(np.int64)  # vertices per tile
         q = to_pixels(self._xy[c][ranges(v0, v1)], affines, counts)
-        cuts = np.cumsum(v1 - v0).tolist()
+        q, lengths = cull_outside(q, v1 - v0, canvas.shape[1:], self._margin_px[c])
+        cuts = np.cumsum(lengths).tolist()
         pieces = [q[a:b] for a, b in zip([0, *cuts[:-1]], cuts, strict=True)]
         # tile t's rings are pieces[first[t]:first[t + 1]]
         first = np.searchsorted(ring_tile, np.arange(n + 1)).tolist()
@@ -186,6 +194,64 @@ class VectorRasterizer:
         runs = np.flatnonzero(np.concatenate([[True], part_key[1:] != part_key[:-1], [True]])).tolist()
         for a, b in zip(runs[:-1], runs[1:], strict=True):
             cv2.fillPoly(canvas[int(ring_tile[a])], pieces[a:b], 1, lineType=cv2.LINE_8, shift=SHIFT)
+
+
+def drawing_rings(layer: Layer) -> tuple[F64, I64, I64]:
+    """A layer's vertices: (M, 2) xy, ring offsets (R + 1,) and part offsets (P + 1,), vectorised.
+
+    Ring r is ``xy[ring[r]:ring[r + 1]]``, part p owns rings ``part[p]`` .. ``part[p + 1]``, in the
+    layer's part order (that of its STRtree). The vertices are drawn as they are: simplifying the
+    rings, even to 1/100 of a pixel, moves ~1 % of the drawn pixels, because ``fillPoly`` outlines
+    every edge between its endpoints rounded to whole pixels.
+    """
+    geoms = layer.tree.geometries
+    if len(geoms) == 0:
+        return np.zeros((0, 2)), np.zeros(1, np.int64), np.zeros(1, np.int64)
+    if layer.kind == "polygon":
+        rings, owner = shapely.get_rings(geoms, return_index=True)
+    else:
+        rings, owner = geoms, np.arange(len(geoms))
+    xy, ring_of = shapely.get_coordinates(rings, return_index=True)
+    ring = np.searchsorted(ring_of, np.arange(len(rings) + 1)).astype(np.int64)
+    part = np.searchsorted(owner, np.arange(len(geoms) + 1)).astype(np.int64)
+    return np.ascontiguousarray(xy), ring, part
+
+
+def cull_outside(
+    q: NDArray[np.int32], lengths: I64, shape: tuple[int, int], margin_px: int
+) -> tuple[NDArray[np.int32], I64]:
+    """Drop ring vertices that cannot change a pixel of the tile; returns the vertices and ring lengths.
+
+    ``q`` holds consecutive rings (or polylines) of ``lengths`` vertices in OpenCV fixed-point pixel
+    coordinates (:func:`to_pixels`) of a tile of ``shape`` (H, W). Each vertex gets one code: left
+    of the tile by more than ``margin_px``, else right of it, else above, else below, else inside.
+    An interior vertex whose two neighbours share its (outside) code is dropped. Every maximal run
+    of dropped vertices then lies, with the two kept vertices around it, in one half-plane beyond
+    the margin, and the single edge that replaces the run lies there too: an edge wholly above or
+    below the tile crosses no pixel row, one wholly left or right of it crosses each row where the
+    chain it replaces did, an odd or even number of times alike (so ``fillPoly``'s even-odd fill of
+    every pixel is unchanged), and a line segment beyond the margin (half the line's width and
+    more) draws nothing, as the segments it replaces did not. The first and last vertex of every
+    ring stay. The pixels are those of the full rings (tests/raster/test_renderers.py).
+    """
+    if len(q) == 0:
+        return q, lengths
+    h, w = shape
+    m = margin_px * _ONE
+    x, y = q[:, 0], q[:, 1]
+    cx = (x < -m).view(np.int8) | ((x > (w - 1) * _ONE + m).view(np.int8) << 1)  # 0, 1 or 2
+    cy = (y < -m).view(np.int8) | ((y > (h - 1) * _ONE + m).view(np.int8) << 1)
+    code = np.where(cx != 0, cx, cy << 2)  # left 1, right 2, else above 4, below 8, else 0
+    same = code[1:] == code[:-1]  # same[i]: vertices i and i + 1 share a code
+    drop = np.zeros(len(q), bool)
+    drop[1:-1] = (code[1:-1] != 0) & same[:-1] & same[1:]
+    ends = np.cumsum(lengths)
+    drop[ends - 1] = False  # the last vertex of each ring
+    drop[ends - lengths] = False  # and the first
+    if not drop.any():
+        return q, lengths
+    kept = np.add.reduceat(~drop, ends - lengths).astype(np.int64)
+    return q[~drop], kept
 
 
 def to_pixels(xy: F64, affines: F64, counts: I64 | None = None) -> NDArray[np.int32]:

@@ -48,33 +48,25 @@ def _after(text, marker):
     return text.split(marker, 1)[1]
 
 
-def test_demo_builds_a_world_and_says_where_it_is(runner, tmp_path):
+def test_demo_builds_a_world_prints_each_stage_and_reruns(runner, tmp_path):
+    # one demo run (a minute of CPU) checked for its files and for its printout, then run again
     out = tmp_path / "demo"
-    args = ["demo", "--out", str(out), "--scenes", "2", "--city", "onenorth", "--train-minutes", "0.1"]
+    args = ["demo", "--out", str(out), "--scenes", "2", "--city", "onenorth", "--offset", "5", "2"]
+    args += ["--train-minutes", "0.05"]
     result = runner.invoke(cli, args)
     assert result.exit_code == 0, result.output
     truth = json.loads((out / "world" / "world.json").read_text())
     assert truth["city"] == "singapore-onenorth" and truth["n_samples"] == 24
-    assert truth["refinement_true"] == {"dx_m": 4.0, "dy_m": -3.0, "yaw_deg": 0.3, "scale": 1.0}
+    assert truth["refinement_true"] == {"dx_m": 5.0, "dy_m": 2.0, "yaw_deg": 0.3, "scale": 1.0}
     assert str(out / "world" / "nuscenes") in result.output
     assert (out / "world" / "nuscenes" / "v1.0-mini" / "sample.json").is_file()
     assert (out / "world" / "osm" / "singapore-onenorth.osm.pbf").is_file()
     assert (out / "mini_train.zarr" / "zarr.json").is_file() and (out / "verify" / "verify.json").is_file()
     assert (out / "train" / "checkpoint.pt").is_file() and (out / "train" / "evaluate.json").is_file()
-    again = runner.invoke(cli, args)
-    assert again.exit_code == 0, again.output
-
-
-def test_demo_prints_each_stage_from_the_typed_results(runner, tmp_path):
-    out = tmp_path / "demo"
-    result = runner.invoke(
-        cli, ["demo", "--out", str(out), "--scenes", "2", "--offset", "5", "2", "--train-minutes", "0.05"]
-    )
-    assert result.exit_code == 0, result.output
-    record_path = out / "align" / "alignment" / "boston-seaport.json"
+    record_path = out / "align" / "alignment" / "singapore-onenorth.json"
     record = AlignmentRecord.from_dict(json.loads(record_path.read_text()), source=str(record_path))
     # the stages in order, the alignment printed between align and rasterize
-    text = _after(result.output, "[1/5] building a synthetic boston-seaport world (2 scenes)")
+    text = _after(result.output, "[1/5] building a synthetic singapore-onenorth world (2 scenes)")
     text = _after(text, "[2/5] sdprep align --refine")
     text = _after(text, "refinement accepted")
     found = record.refinement
@@ -100,6 +92,8 @@ def test_demo_prints_each_stage_from_the_typed_results(runner, tmp_path):
     text = _after(text, "Written:")
     text = _after(text, f"alignment record    {record_path}")
     assert f"store mini_val      {out / 'mini_val.zarr'}" in text
+    again = runner.invoke(cli, args)  # a demo folder is run into again
+    assert again.exit_code == 0, again.output
 
 
 def test_demo_help_shows_its_defaults(help_defaults):

@@ -14,6 +14,7 @@ from sdprep.raster.tiles import (
     CityRasterizer,
     TileRasterizer,
     VectorRasterizer,
+    cull_outside,
     overlap_groups,
     ranges,
     to_pixels,
@@ -67,6 +68,41 @@ def test_overlapping_polygons_are_burnt_as_a_union_not_xor():
     assert pixel(58.0, 18.0) == 0  # in the hole, outside the small square
     assert pixel(54.0, 14.0) == 1  # the small square inside the hole
     assert ours.sum() >= shapely.union_all([a, b, hole, inside_hole]).area  # fillPoly grows outward
+
+
+def test_culling_far_vertices_changes_no_pixel():
+    # random walks that leave the tile on every side, cross its corners and come back: culled or
+    # not, fillPoly and thick polylines draw the same pixels, and most far vertices are dropped
+    rng = np.random.default_rng(7)
+    h, w = 40, 120
+    rings, kept_total, total = [], 0, 0
+    for _ in range(300):
+        n = int(rng.integers(3, 60))
+        start = rng.uniform([-60, -60], [w + 60, h + 60])
+        walk = start + np.cumsum(rng.normal(0, 12, (n, 2)), axis=0)
+        walk = np.vstack([walk, walk[:1]])  # closed, as shapely's rings are
+        rings.append(np.round(walk * 16).astype(np.int32))
+    for k in range(0, len(rings), 6):
+        group = rings[k : k + 6]
+        lengths = np.array([len(r) for r in group])
+        for thickness, margin in ((0, 4), (1, 5), (3, 6), (7, 8)):
+            q, kept = cull_outside(np.concatenate(group), lengths, (h, w), margin)
+            assert kept.sum() == len(q) and (kept >= 2).all()
+            culled = np.split(q, np.cumsum(kept)[:-1])
+            full, ours = np.zeros((h, w), np.uint8), np.zeros((h, w), np.uint8)
+            if thickness == 0:
+                cv2.fillPoly(full, group, 1, lineType=cv2.LINE_8, shift=4)
+                cv2.fillPoly(ours, culled, 1, lineType=cv2.LINE_8, shift=4)
+            else:
+                cv2.polylines(full, group, False, 1, thickness, cv2.LINE_8, 4)
+                cv2.polylines(ours, culled, False, 1, thickness, cv2.LINE_8, 4)
+            assert np.array_equal(ours, full)
+            kept_total, total = kept_total + len(q), total + int(lengths.sum())
+    assert kept_total < 0.75 * total  # it does cull: about half of these vertices are far outside
+    # a ring wholly inside, or too short to drop anything, comes back as it was
+    inside = np.array([[16, 16], [160, 16], [160, 160], [16, 16]], np.int32)
+    q, kept = cull_outside(inside, np.array([4]), (h, w), 4)
+    assert np.array_equal(q, inside) and kept.tolist() == [4]
 
 
 def test_groups_never_share_interior(boston_world):
