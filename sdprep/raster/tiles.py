@@ -86,9 +86,8 @@ def ranges(starts: I64, stops: I64) -> I64:
 class VectorRasterizer:
     """Renders a fixed list of layers on a fixed tile grid for any ego pose, geometry per tile.
 
-    A layer's vertices are one flat (M, 2) array with ring and part offsets (:func:`drawing_rings`),
-    so that a shard of tiles transforms all its candidates' vertices in one pass instead of one per
-    ring.
+    A layer's vertices are one flat (M, 2) array with ring and part offsets, so that a shard of
+    tiles transforms all its candidates' vertices in one pass instead of one per ring.
     """
 
     def __init__(self, tile: TileSpec, layers: list[Layer]) -> None:
@@ -110,10 +109,11 @@ class VectorRasterizer:
         # ring r of a layer is xy[ring[r]:ring[r + 1]]; part p owns rings part[p] .. part[p + 1]
         self._xy, self._ring, self._part = [], [], []
         for layer in layers:
-            xy, ring, part = drawing_rings(layer)
-            self._xy.append(xy)
-            self._ring.append(ring)
-            self._part.append(part)
+            rings = [r for part in layer.parts for r in part]
+            self._xy.append(np.ascontiguousarray(np.concatenate(rings)) if rings else np.zeros((0, 2)))
+            self._ring.append(np.concatenate([[0], np.cumsum([len(r) for r in rings])]).astype(np.int64))
+            parts = np.cumsum([len(p) for p in layer.parts])
+            self._part.append(np.concatenate([[0], parts]).astype(np.int64))
         self._simple = [bool(np.all(np.diff(p) == 1)) for p in self._part]
         # beyond this many pixels outside the tile a vertex run changes nothing (cull_outside)
         self._margin_px = [CULL_MARGIN_PX + (t + 1) // 2 for t in self._thickness]
@@ -166,13 +166,13 @@ class VectorRasterizer:
         elif which.size > 1 and bool(np.any(which[1:] < which[:-1])):  # tiles in order (as shapely gives)
             order = np.argsort(which, kind="stable")
             which, hits = which[order], hits[order]
+        ring = self._ring[c]
         if self._simple[c]:  # every part one ring: ring p is part p
             rings, ring_tile = hits, which
         else:
             r0, r1 = self._part[c][hits], self._part[c][hits + 1]
             rings = ranges(r0, r1)  # the candidates' rings, part by part
             ring_tile = np.repeat(which, r1 - r0)
-        ring = self._ring[c]
         v0, v1 = ring[rings], ring[rings + 1]
         n = canvas.shape[0]
         counts = np.bincount(ring_tile, weights=v1 - v0, minlength=n).astype(np.int64)  # vertices per tile
@@ -194,27 +194,6 @@ class VectorRasterizer:
         runs = np.flatnonzero(np.concatenate([[True], part_key[1:] != part_key[:-1], [True]])).tolist()
         for a, b in zip(runs[:-1], runs[1:], strict=True):
             cv2.fillPoly(canvas[int(ring_tile[a])], pieces[a:b], 1, lineType=cv2.LINE_8, shift=SHIFT)
-
-
-def drawing_rings(layer: Layer) -> tuple[F64, I64, I64]:
-    """A layer's vertices: (M, 2) xy, ring offsets (R + 1,) and part offsets (P + 1,), vectorised.
-
-    Ring r is ``xy[ring[r]:ring[r + 1]]``, part p owns rings ``part[p]`` .. ``part[p + 1]``, in the
-    layer's part order (that of its STRtree). The vertices are drawn as they are: simplifying the
-    rings, even to 1/100 of a pixel, moves ~1 % of the drawn pixels, because ``fillPoly`` outlines
-    every edge between its endpoints rounded to whole pixels.
-    """
-    geoms = layer.tree.geometries
-    if len(geoms) == 0:
-        return np.zeros((0, 2)), np.zeros(1, np.int64), np.zeros(1, np.int64)
-    if layer.kind == "polygon":
-        rings, owner = shapely.get_rings(geoms, return_index=True)
-    else:
-        rings, owner = geoms, np.arange(len(geoms))
-    xy, ring_of = shapely.get_coordinates(rings, return_index=True)
-    ring = np.searchsorted(ring_of, np.arange(len(rings) + 1)).astype(np.int64)
-    part = np.searchsorted(owner, np.arange(len(geoms) + 1)).astype(np.int64)
-    return np.ascontiguousarray(xy), ring, part
 
 
 def cull_outside(
