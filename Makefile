@@ -26,8 +26,11 @@ $(STAMP): pyproject.toml constraints.txt
 demo: install
 	$(BIN)/sdprep demo --out sdprep-demo
 
+# TEST_WORKERS processes (pytest-xdist), a test file per process so that its module fixtures are built once.
+TEST_WORKERS ?= 2
+
 test: install
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 bench: install
 	$(BIN)/python bench/bench_osm_import.py

@@ -13,7 +13,9 @@ Stages: OSM import (whole PBF), align (each city, ``--refine``), sample loading 
 full tables), rasterize with ``--workers 2`` at a quarter, half and all of the scenes (split files
 over the same tables, so that only the sample count changes), verify, and one Dataset epoch
 (StoreDataset + make_loader, 2 workers). GT only on the full-size maps (part ``devkit``): the
-devkit's get_map_mask against sdprep's renderer on 50 samples of each city, ms per sample and IoU.
+devkit's get_map_mask against sdprep's renderer on 50 samples of each city, ms per sample and IoU,
+and the same on 200 poses of a map in the real schema that another project wrote from real streets
+(where ../shared/data holds it; 1.4 x 0.9 km, 28k vertices): a map sdprep did not generate.
 The per-sample cost on one core (part ``serial``) is measured from serial rasterize runs of a
 quarter and of all the samples (best of two each): the difference of their wall times over the
 difference of their sample counts, so that start-up cancels; it is then set against the devkit's
@@ -257,6 +259,79 @@ def stage_devkit(a: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+#: A map in the nuScenes map-expansion schema that another project wrote from real streets
+#: (../shared/data, beside a checkout of this repository; docs/scale.md).
+REAL_SCHEMA_MAP = (
+    Path(__file__).resolve().parents[2] / "shared/data/nuscenes-map-format/boston-thomaspark.json"
+)
+
+
+def stage_devkit_real(a: dict[str, Any]) -> dict[str, Any]:
+    """GT only on :data:`REAL_SCHEMA_MAP`: the devkit and sdprep on ``a["n"]`` poses on its lanes.
+
+    The poses sit on lane vertices (seeded), any heading; sdprep renders them 64 at a time as a
+    worker does. IoU of lane and road_segment against the devkit over all of them.
+    """
+    import math
+
+    import numpy as np
+    import shapely
+    from nuscenes.map_expansion.map_api import NuScenesMap
+
+    from sdprep.datasets import get_adapter
+    from sdprep.frames import TileSpec
+    from sdprep.raster.tiles import TileRasterizer
+
+    root = Path(a["workdir"]) / "real_schema"
+    expansion = root / "maps" / "expansion"
+    expansion.mkdir(parents=True, exist_ok=True)
+    link = expansion / "boston-seaport.json"  # the devkit opens only the four nuScenes map names
+    if not link.exists():
+        link.symlink_to(REAL_SCHEMA_MAP)
+    city = get_adapter("nuscenes").gt_layers(root, "boston-seaport", 2.0)
+    tile = TileSpec()
+    ours = TileRasterizer(tile, city.layers)
+    rng = np.random.default_rng(0)
+    lanes = city.layers[0].tree.geometries
+    poses = []
+    for _ in range(a["n"]):
+        xy = shapely.get_coordinates(lanes[rng.integers(len(lanes))])
+        poses.append((*xy[rng.integers(len(xy))], rng.uniform(-math.pi, math.pi)))
+    p = np.array(poses)
+    best = math.inf
+    for _ in range(3):
+        t = time.perf_counter()
+        tiles = np.concatenate([ours.render_many(p[s0 : s0 + 64]) for s0 in range(0, len(p), 64)])
+        best = min(best, time.perf_counter() - t)
+    nmap = NuScenesMap(dataroot=str(root), map_name="boston-seaport")
+    layers = ["lane", "road_segment", "lane_divider", "road_divider"]
+    dev_s, failures = 0.0, 0
+    inter, union = np.zeros(2), np.zeros(2)
+    for pose, mask in zip(p, tiles, strict=True):
+        patch, angle = tile.devkit_patch(pose)
+        t = time.perf_counter()
+        try:
+            dev = nmap.get_map_mask(patch, angle, layers, canvas_size=tile.shape)
+        except TypeError:
+            failures += 1
+            continue
+        finally:
+            dev_s += time.perf_counter() - t
+        d, o = dev[:2].astype(bool), mask[:2].astype(bool)
+        inter += (o & d).reshape(2, -1).sum(1)
+        union += (o | d).reshape(2, -1).sum(1)
+    iou = inter / union
+    return {
+        "samples": len(p),
+        "devkit_failures": failures,
+        "devkit_ms": dev_s / len(p) * 1e3,
+        "ours_gt_ms": best / len(p) * 1e3,
+        "vertices": int(sum(len(r) for layer in city.layers for part in layer.parts for r in part)),
+        "iou_lane": float(iou[0]),
+        "iou_road": float(iou[1]),
+    }
+
+
 STAGES: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "generate": stage_generate,
     "import": stage_import,
@@ -267,6 +342,7 @@ STAGES: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "verify": stage_verify,
     "epoch": stage_epoch,
     "devkit": stage_devkit,
+    "devkit_real": stage_devkit_real,
 }
 
 
@@ -384,6 +460,16 @@ def bench(work: Path, ns: argparse.Namespace) -> None:
             f"{d['ours_gt_ms']:.2f} ms per sample; IoU lane {d['iou_lane']:.4f}, road "
             f"{d['iou_road']:.4f}, worst tile {d['iou_worst_tile']:.4f}"
         )
+        if REAL_SCHEMA_MAP.is_file():
+            r = run_stage("devkit_real", workdir=work, n=200)
+            print(
+                f"GT only on the real-schema map ({r['samples']} samples, {r['vertices']:,} map vertices): "
+                f"devkit {r['devkit_ms']:.1f} ms, sdprep {r['ours_gt_ms']:.2f} ms per sample "
+                f"({r['devkit_ms'] / r['ours_gt_ms']:.0f}x); IoU lane {r['iou_lane']:.4f}, road "
+                f"{r['iou_road']:.4f}"
+            )
+        else:
+            print(f"GT on the real-schema map: left out ({REAL_SCHEMA_MAP} is not present)")
     if "serial" in parts:
         per_sample_cost(work, nus, split_file, align_dir, devkit_ms)
     print(f"load average at end {os.getloadavg()[0]:.2f}")

@@ -157,8 +157,8 @@ def _layer_notes(repaired: dict[str, int], sd_missing: list[str]) -> list[str]:
     fixed = {c: n for c, n in repaired.items() if n}
     if fixed:
         notes.append(
-            "invalid HD polygons repaired with shapely.make_valid (the devkit drops them): "
-            + ", ".join(f"{c} {n}" for c, n in fixed.items())
+            "invalid HD polygons repaired with shapely.make_valid, zero-width folds left out "
+            "(the devkit drops them): " + ", ".join(f"{c} {n}" for c, n in fixed.items())
         )
     if sd_missing:
         notes.append(f"WARNING: no alignment for {', '.join(sd_missing)}: their SD tiles are empty")

@@ -2,15 +2,15 @@
 
 A ``Layer`` is pure geometry (map frame, metres). The GT layers come from the dataset adapters
 (:mod:`sdprep.datasets`, which own the HD maps); the SD layers are built here from the aligned road
-skeleton. Invalid HD polygons are repaired with :func:`valid_polygons` (``shapely.make_valid``) and
-counted (the devkit drops them silently); multi-part lines are split into parts (the devkit raises
-on them under shapely 2).
+skeleton. Invalid HD polygons are repaired with :func:`valid_polygons` (``shapely.make_valid``, less
+the zero-width folds it leaves) and counted (the devkit drops them silently); multi-part lines are
+split into parts (the devkit raises on them under shapely 2).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Final, Literal
 
 import numpy as np
 import shapely
@@ -18,6 +18,11 @@ from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
 Kind = Literal["polygon", "line"]
+
+#: A part of a repaired polygon whose mean width (2 area / perimeter) is under this is left out: it is
+#: the fold of a ring traced out and back along itself (HD maps converted from other formats hold
+#: such rings), not a surface. ``fillPoly`` would draw it as a one-pixel line along its length.
+MIN_REPAIRED_WIDTH_M: Final[float] = 0.1
 
 
 @dataclass
@@ -73,11 +78,18 @@ class CityLayers:
 
 
 def valid_polygons(geom: shapely.Geometry) -> tuple[list[shapely.Geometry], bool]:
-    """``geom`` as valid polygons (repaired with ``shapely.make_valid`` when needed), and whether it was."""
+    """``geom`` as valid polygons (repaired with ``shapely.make_valid`` when needed), and whether it was.
+
+    A repaired polygon keeps the parts that are surfaces: polygons of a mean width of at least
+    :data:`MIN_REPAIRED_WIDTH_M` (a ring that folds back along itself leaves slivers of millimetres).
+    """
     if geom.is_valid:
         return [geom], False
-    fixed = shapely.make_valid(geom)
-    return [g for g in shapely.get_parts(fixed) if g.geom_type == "Polygon" and g.area > 0], True
+    # a collection's members may be multi-part themselves (a MultiPolygon beside a dangling line)
+    parts = shapely.get_parts(shapely.get_parts(shapely.make_valid(geom)))
+    parts = parts[shapely.get_type_id(parts) == shapely.GeometryType.POLYGON]
+    wide = 2.0 * shapely.area(parts) >= MIN_REPAIRED_WIDTH_M * shapely.length(parts)
+    return list(parts[wide & (shapely.area(parts) > 0)]), True
 
 
 def sd_layers(

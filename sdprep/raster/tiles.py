@@ -135,17 +135,17 @@ class VectorRasterizer:
         out: NDArray[np.uint8] = self.render_many(np.asarray([pose], dtype=np.float64))[0]
         return out
 
-    def render_many(self, poses: ArrayLike) -> NDArray[np.uint8]:
+    def render_many(self, poses: ArrayLike, out: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
         """(n, C, H, W) uint8 0/1 for the ego poses (n, 3) (x_m, y_m, yaw_rad) in the map frame.
 
         Per layer, for all the poses at once: one STRtree query (shapely's vectorised query), one
         gather of the candidates' vertices and one affine per vertex (its tile's, :func:`to_pixels`);
-        then per tile one OpenCV call (per group of polygons).
+        then per tile one OpenCV call (per group of polygons). ``out``: an all-zero array of that
+        shape to draw into (rows of a larger one), returned; else a new one.
         """
         p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         n = len(p)
-        h, w = self.tile.shape
-        out = np.zeros((n, len(self.layers), h, w), np.uint8)
+        out = _canvas(out, (n, len(self.layers), *self.tile.shape))
         if n == 0:
             return out
         boxes = self.footprints(p)
@@ -194,6 +194,15 @@ class VectorRasterizer:
         runs = np.flatnonzero(np.concatenate([[True], part_key[1:] != part_key[:-1], [True]])).tolist()
         for a, b in zip(runs[:-1], runs[1:], strict=True):
             cv2.fillPoly(canvas[int(ring_tile[a])], pieces[a:b], 1, lineType=cv2.LINE_8, shift=SHIFT)
+
+
+def _canvas(out: NDArray[np.uint8] | None, shape: tuple[int, ...]) -> NDArray[np.uint8]:
+    """``out`` when it is a uint8 array of ``shape`` whose rows OpenCV can draw into, else a new zero one."""
+    if out is None:
+        return np.zeros(shape, np.uint8)
+    if out.shape != shape or out.dtype != np.uint8 or not out[0:1].flags.c_contiguous:
+        raise ValueError(f"out must be C-contiguous uint8 of shape {shape}, got {out.dtype} {out.shape}")
+    return out
 
 
 def cull_outside(
@@ -370,10 +379,13 @@ class CityRasterizer:
         out: NDArray[np.uint8] = (cut[None] >> self._shifts) & np.uint8(1)
         return out
 
-    def render_many(self, poses: ArrayLike) -> NDArray[np.uint8]:
-        """(n, C, H, W) uint8 0/1 for the ego poses (n, 3) (x_m, y_m, yaw_rad) in the map frame."""
+    def render_many(self, poses: ArrayLike, out: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+        """(n, C, H, W) uint8 0/1 for the ego poses (n, 3) (x_m, y_m, yaw_rad) in the map frame.
+
+        ``out``: an array of that shape to write into, returned; else a new one.
+        """
         p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-        out = np.zeros((len(p), len(self.layers), *self.tile.shape), np.uint8)
+        out = _canvas(out, (len(p), len(self.layers), *self.tile.shape))
         for i, pose in enumerate(p):
             out[i] = self.render((pose[0], pose[1], pose[2]))
         return out
@@ -401,6 +413,10 @@ class TileRasterizer:
         """(C, H, W) uint8 0/1 for the ego pose (x_m, y_m, yaw_rad) in the map frame."""
         return self._impl.render(pose)
 
-    def render_many(self, poses: ArrayLike) -> NDArray[np.uint8]:
-        """(n, C, H, W) uint8 0/1 for the ego poses (n, 3) (x_m, y_m, yaw_rad) in the map frame."""
-        return self._impl.render_many(poses)
+    def render_many(self, poses: ArrayLike, out: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+        """(n, C, H, W) uint8 0/1 for the ego poses (n, 3) (x_m, y_m, yaw_rad) in the map frame.
+
+        ``out``: an all-zero uint8 array of that shape (for instance rows of a shard's array) to draw
+        into and return; without it a new one.
+        """
+        return self._impl.render_many(poses, out)

@@ -144,15 +144,19 @@ def render_shard(job: RenderJob, s0: int, s1: int, payload: Payload | None = Non
 def render_by_city(
     rasterizers: dict[str, TileRasterizer], poses: NDArray[np.float64], cities: NDArray[np.str_]
 ) -> NDArray[np.uint8]:
-    """(n, C, H, W) tiles of the poses (n, 3), each by its city's rasterizer, a city at a time."""
-    names = np.unique(cities)
-    if len(names) == 1:
-        return rasterizers[str(names[0])].render_many(poses)
-    parts = {str(c): rasterizers[str(c)].render_many(poses[cities == c]) for c in names}
-    first = next(iter(parts.values()))
-    out = np.zeros((len(poses), *first.shape[1:]), np.uint8)
-    for c, tiles in parts.items():
-        out[cities == c] = tiles
+    """(n, C, H, W) tiles of the poses (n, 3), each by its city's rasterizer.
+
+    Each run of consecutive samples of one city (a shard mostly holds one or two: a scene's samples
+    are consecutive) is drawn straight into its rows of the result, not rendered apart and copied.
+    """
+    n = len(poses)
+    if n == 0:
+        raise ValueError("render_by_city: no poses")
+    first = rasterizers[str(cities[0])]
+    out = np.zeros((n, len(first.layers), *first.tile.shape), np.uint8)
+    cuts = [0, *(np.flatnonzero(cities[1:] != cities[:-1]) + 1).tolist(), n]
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        rasterizers[str(cities[a])].render_many(poses[a:b], out[a:b])
     return out
 
 

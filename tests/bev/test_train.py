@@ -28,6 +28,7 @@ def test_train_checkpoints_resumes_and_logs(stores, tmp_path):
         variant="sd_only",
         epochs=2,
         batch_size=4,
+        width=8,  # the paper's 64 trains ~20x slower on CPU and tests nothing more here
         workers=0,
         val_store=stores["mini_val"],
         noise=True,
@@ -81,6 +82,7 @@ def test_evaluate_with_noise_is_reproducible_and_differs_from_clean(stores, tmp_
             batch_size=4,
             workers=0,
             lr=3e-3,
+            width=8,
         ),
         log=lambda s: None,
     )
@@ -101,6 +103,8 @@ def test_cli_train_and_evaluate(stores, tmp_path):
             str(stores["mini_train"]),
             "--model",
             "concat",
+            "--width",
+            "8",
             "--out",
             str(tmp_path / "c"),
             "--epochs",

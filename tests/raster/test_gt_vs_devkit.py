@@ -1,9 +1,10 @@
-"""GT tiles against the nuScenes devkit's get_map_mask (the reference) on generated worlds."""
+"""GT tiles against the nuScenes devkit's get_map_mask (the reference): generated maps, a real-schema map."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 
 from sdprep.datasets import get_adapter
 from sdprep.datasets.nuscenes import load_samples
@@ -71,3 +72,57 @@ def test_pose_off_the_map_gives_an_empty_tile(boston_world):
     assert r.render(
         (boston_world.truth["hd_extent_m"][0] + 300, boston_world.truth["hd_extent_m"][1] + 5, 0.0)
     ).any()
+
+
+def test_gt_agrees_with_get_map_mask_on_a_map_in_the_real_schema(shared_data, tmp_path):
+    """A map another project wrote (22 lane and 22 road polygons fold back along themselves)."""
+    import math
+
+    import shapely
+    from nuscenes.map_expansion.map_api import NuScenesMap
+
+    expansion = tmp_path / "maps" / "expansion"
+    expansion.mkdir(parents=True)
+    real = shared_data / "nuscenes-map-format" / "boston-thomaspark.json"
+    (expansion / "boston-seaport.json").symlink_to(real)
+    city = get_adapter("nuscenes").gt_layers(tmp_path, "boston-seaport", 2.0)
+    assert city.repaired_polygons == 44
+    tile = TileSpec()
+    ours_r = TileRasterizer(tile, city.layers)
+    nmap = NuScenesMap(dataroot=str(tmp_path), map_name="boston-seaport")
+    rng = np.random.default_rng(0)
+    lanes = city.layers[0].tree.geometries
+    inter = np.zeros(2)
+    union = np.zeros(2)
+    for _ in range(60):  # ego poses on lane vertices, any heading
+        xy = shapely.get_coordinates(lanes[rng.integers(len(lanes))])
+        pose = (*xy[rng.integers(len(xy))], rng.uniform(-math.pi, math.pi))
+        patch, angle = tile.devkit_patch(np.array(pose))
+        try:
+            dev = nmap.get_map_mask(patch, angle, LAYERS[:2], canvas_size=tile.shape).astype(bool)
+        except TypeError:  # the devkit under shapely 2 (see test_gt_agrees_with_get_map_mask)
+            continue
+        ours = ours_r.render(pose)[:2].astype(bool)
+        inter += (ours & dev).reshape(2, -1).sum(1)
+        union += (ours | dev).reshape(2, -1).sum(1)
+    iou = inter / union
+    # the folds drawn as one-pixel lines along their length gave lane 0.934, road 0.947
+    assert iou[0] >= 0.98 and iou[1] >= 0.98, iou
+
+
+def test_repaired_polygons_keep_their_surfaces_and_lose_their_folds():
+    import shapely
+
+    from sdprep.raster.layers import valid_polygons
+
+    # a bow-tie with a spike: make_valid gives a collection of a MultiPolygon and a line
+    bow = shapely.Polygon([(0, 0), (10, 10), (10, 0), (0, 10), (0, 0), (-5, 0), (0, 0)])
+    parts, repaired = valid_polygons(bow)
+    assert repaired and len(parts) == 2 and sum(p.area for p in parts) == pytest.approx(50.0)
+    # a 40 m ring traced out and back 2 mm apart (a fold) beside a real 3 m-wide lane
+    fold = [(0, 0), (40, 0.002), (40, 0), (0, 0.002), (0, 0)]
+    lane = [(0, 10), (40, 10), (40, 13), (0, 13), (0, 10)]
+    parts, repaired = valid_polygons(shapely.MultiPolygon([shapely.Polygon(fold), shapely.Polygon(lane)]))
+    assert repaired and [p.area for p in parts] == [pytest.approx(120.0)]
+    valid = shapely.box(0, 0, 1, 1)
+    assert valid_polygons(valid) == ([valid], False)

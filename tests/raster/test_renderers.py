@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 import shapely
 
 from sdprep.datasets import get_adapter
@@ -170,3 +171,28 @@ def test_auto_falls_back_to_vector_beyond_the_budget(boston_world, monkeypatch):
     assert TileRasterizer(TileSpec(), layers, method="auto").method == "city"
     monkeypatch.setattr(tiles, "MAX_CITY_RASTER_PX", 1000)
     assert TileRasterizer(TileSpec(), layers, method="auto").method == "vector"
+
+
+def test_a_shard_of_several_cities_gets_each_tile_from_its_own_city():
+    from sdprep.raster.worker import render_by_city
+
+    tile = TileSpec(x_min_m=-20, x_max_m=20, y_min_m=-10, y_max_m=10, res_m_per_px=0.5)
+
+    def city(side: float) -> TileRasterizer:
+        road = Layer.from_geometries("road", "polygon", [square(-side, -side, 2 * side)])
+        line = Layer.from_geometries("edge", "line", [shapely.LineString([(-30, side), (30, side)])], 1.0)
+        return TileRasterizer(tile, [road, line])
+
+    rasterizers = {"a": city(3.0), "b": city(7.0), "c": city(12.0)}
+    cities = np.array(["a", "a", "b", "a", "c", "c", "b"])  # runs, and a city coming back
+    rng = np.random.default_rng(1)
+    poses = np.column_stack([rng.uniform(-4, 4, (7, 2)), rng.uniform(-3, 3, 7)])
+    got = render_by_city(rasterizers, poses, cities)
+    want = np.stack([rasterizers[c].render(tuple(p)) for c, p in zip(cities, poses, strict=True)])
+    assert got.shape == (7, 2, *tile.shape) and got.any()
+    assert np.array_equal(got, want)
+    # each city's tiles differ from another city's at the same pose: the test can tell them apart
+    first = tuple(poses[0])
+    assert not np.array_equal(rasterizers["a"].render(first), rasterizers["b"].render(first))
+    with pytest.raises(ValueError, match="shape"):
+        rasterizers["a"].render_many(poses[:2], np.zeros((3, 2, *tile.shape), np.uint8))
