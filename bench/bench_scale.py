@@ -198,6 +198,56 @@ def stage_epoch(a: dict[str, Any]) -> dict[str, Any]:
     return {"samples": n}
 
 
+class DevkitComparison:
+    """The devkit's get_map_mask beside sdprep's tiles, pose by pose: its time, and lane / road IoU.
+
+    A pose whose dividers the devkit fails on (its shapely 2 ``TypeError``) is counted and left out;
+    ``worst`` is the lowest per-tile IoU of the tiles with > 500 devkit pixels in a channel.
+    """
+
+    LAYERS = ("lane", "road_segment", "lane_divider", "road_divider")
+
+    def __init__(self) -> None:
+        import numpy as np
+
+        self.seconds, self.n, self.failures, self.worst = 0.0, 0, 0, 1.0
+        self.inter, self.union = np.zeros(2), np.zeros(2)
+
+    def add(self, nmap: Any, tile: Any, pose: Any, mask: Any) -> None:
+        """Time the devkit on ``pose`` and compare its lane / road_segment with sdprep's ``mask``."""
+        import numpy as np
+
+        patch, angle = tile.devkit_patch(np.asarray(pose))
+        t = time.perf_counter()
+        try:
+            dev = nmap.get_map_mask(patch, angle, list(self.LAYERS), canvas_size=tile.shape)
+        except TypeError:
+            self.failures += 1
+            return
+        finally:
+            self.seconds += time.perf_counter() - t
+        self.n += 1
+        d, o = dev[:2].astype(bool), mask[:2].astype(bool)
+        i, u = (o & d).reshape(2, -1).sum(1), (o | d).reshape(2, -1).sum(1)
+        self.inter, self.union = self.inter + i, self.union + u
+        for ii, uu, dd in zip(i, u, d.reshape(2, -1).sum(1), strict=True):
+            if dd > 500:
+                self.worst = min(self.worst, ii / uu)
+
+    def result(self) -> dict[str, Any]:
+        """Samples, failures, the devkit's ms per sample, IoU lane / road_segment, the worst tile."""
+        total = self.n + self.failures
+        iou = self.inter / self.union
+        return {
+            "samples": total,
+            "devkit_failures": self.failures,
+            "devkit_ms": self.seconds / total * 1e3,
+            "iou_lane": float(iou[0]),
+            "iou_road": float(iou[1]),
+            "iou_worst_tile": float(self.worst),
+        }
+
+
 def stage_devkit(a: dict[str, Any]) -> dict[str, Any]:
     """GT only on the full-size maps: the devkit's get_map_mask and sdprep's renderer on the same poses.
 
@@ -216,10 +266,8 @@ def stage_devkit(a: dict[str, Any]) -> dict[str, Any]:
     dataroot = Path(a["dataroot"])
     samples = adapter.load_samples(dataroot, a["split"], "v1.0-trainval", Path(a["split_file"]), 1)
     tile = TileSpec()
-    layers = ["lane", "road_segment", "lane_divider", "road_divider"]
-    dev_s = ours_s = 0.0
-    n = failures = 0
-    inter, union, worst = np.zeros(2), np.zeros(2), 1.0
+    ours_s = 0.0
+    cmp = DevkitComparison()
     for city in sorted({s.city for s in samples}):
         mine = [s for s in samples if s.city == city]
         sub = mine[:: max(1, len(mine) // a["per_city"])][: a["per_city"]]
@@ -229,34 +277,10 @@ def stage_devkit(a: dict[str, Any]) -> dict[str, Any]:
         t = time.perf_counter()
         tiles = ours.render_many(poses)
         ours_s += time.perf_counter() - t
-        for s, mask in zip(sub, tiles, strict=True):
-            patch, angle = tile.devkit_patch(np.array(s.pose))
-            t = time.perf_counter()
-            try:
-                dev = nmap.get_map_mask(patch, angle, layers, canvas_size=tile.shape)
-            except TypeError:
-                failures += 1
-                continue
-            finally:
-                dev_s += time.perf_counter() - t
-            n += 1
-            d, o = dev[:2].astype(bool), mask[:2].astype(bool)
-            i, u = (o & d).reshape(2, -1).sum(1), (o | d).reshape(2, -1).sum(1)
-            inter, union = inter + i, union + u
-            for ii, uu, dd in zip(i, u, d.reshape(2, -1).sum(1), strict=True):
-                if dd > 500:
-                    worst = min(worst, ii / uu)
-    total = n + failures
-    iou = inter / union
-    return {
-        "samples": total,
-        "devkit_failures": failures,
-        "devkit_ms": dev_s / total * 1e3,
-        "ours_gt_ms": ours_s / total * 1e3,
-        "iou_lane": float(iou[0]),
-        "iou_road": float(iou[1]),
-        "iou_worst_tile": float(worst),
-    }
+        for pose, mask in zip(poses, tiles, strict=True):
+            cmp.add(nmap, tile, pose, mask)
+    out = cmp.result()
+    return {**out, "ours_gt_ms": ours_s / out["samples"] * 1e3}
 
 
 #: A map in the nuScenes map-expansion schema that another project wrote from real streets
@@ -304,32 +328,11 @@ def stage_devkit_real(a: dict[str, Any]) -> dict[str, Any]:
         tiles = np.concatenate([ours.render_many(p[s0 : s0 + 64]) for s0 in range(0, len(p), 64)])
         best = min(best, time.perf_counter() - t)
     nmap = NuScenesMap(dataroot=str(root), map_name="boston-seaport")
-    layers = ["lane", "road_segment", "lane_divider", "road_divider"]
-    dev_s, failures = 0.0, 0
-    inter, union = np.zeros(2), np.zeros(2)
+    cmp = DevkitComparison()
     for pose, mask in zip(p, tiles, strict=True):
-        patch, angle = tile.devkit_patch(pose)
-        t = time.perf_counter()
-        try:
-            dev = nmap.get_map_mask(patch, angle, layers, canvas_size=tile.shape)
-        except TypeError:
-            failures += 1
-            continue
-        finally:
-            dev_s += time.perf_counter() - t
-        d, o = dev[:2].astype(bool), mask[:2].astype(bool)
-        inter += (o & d).reshape(2, -1).sum(1)
-        union += (o | d).reshape(2, -1).sum(1)
-    iou = inter / union
-    return {
-        "samples": len(p),
-        "devkit_failures": failures,
-        "devkit_ms": dev_s / len(p) * 1e3,
-        "ours_gt_ms": best / len(p) * 1e3,
-        "vertices": int(sum(len(r) for layer in city.layers for part in layer.parts for r in part)),
-        "iou_lane": float(iou[0]),
-        "iou_road": float(iou[1]),
-    }
+        cmp.add(nmap, tile, pose, mask)
+    vertices = sum(len(r) for layer in city.layers for part in layer.parts for r in part)
+    return {**cmp.result(), "ours_gt_ms": best / len(p) * 1e3, "vertices": int(vertices)}
 
 
 STAGES: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
