@@ -138,10 +138,11 @@ class VectorRasterizer:
     def render_many(self, poses: ArrayLike, out: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
         """(n, C, H, W) uint8 0/1 for the ego poses (n, 3) (x_m, y_m, yaw_rad) in the map frame.
 
-        Per layer, for all the poses at once: one STRtree query (shapely's vectorised query), one
-        gather of the candidates' vertices and one affine per vertex (its tile's, :func:`to_pixels`);
-        then per tile one OpenCV call (per group of polygons). ``out``: an all-zero array of that
-        shape to draw into (rows of a larger one), returned; else a new one.
+        Per layer, for all the poses at once: one STRtree query of the footprints' bounding boxes
+        (shapely's vectorised query), one gather of the candidates' vertices and one affine per
+        vertex (its tile's, :func:`to_pixels`); then per tile one OpenCV call (per group of
+        polygons). ``out``: an all-zero array of that shape to draw into (rows of a larger one),
+        returned; else a new one.
         """
         p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         n = len(p)
@@ -151,7 +152,10 @@ class VectorRasterizer:
         boxes = self.footprints(p)
         affines = self.tile.map_to_pixel_affines(p)
         for c, layer in enumerate(self.layers):
-            which, hits = layer.tree.query(boxes, predicate="intersects")
+            # bounding boxes only: GEOS's exact test of each candidate against the footprint cost
+            # more than drawing the few extra candidates, which light no pixel (the footprint is
+            # grown by the widest line and a pixel) and lose their far vertices to the culling
+            which, hits = layer.tree.query(boxes)
             if hits.size:
                 self._burn_layer(c, out[:, c], which, hits, affines)
         return out
