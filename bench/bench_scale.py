@@ -19,7 +19,9 @@ and the same on 200 poses of a map in the real schema that another project wrote
 The per-sample cost on one core (part ``serial``) is measured from serial rasterize runs of a
 quarter and of all the samples (best of two each): the difference of their wall times over the
 difference of their sample counts, so that start-up cancels; it is then set against the devkit's
-GT-only cost.
+GT-only cost. Part ``real`` measures it the same way on a map sdprep did not generate: the
+real-schema map as boston-seaport, with 850 x 41 keyframes driven along its divider lines (no SD:
+there is no OSM of its frame), against the devkit on that map.
 
     python bench/bench_scale.py [--workdir DIR] [--scenes 850] [--sweeps 70] [--padding-nodes 10000000]
 """
@@ -168,7 +170,8 @@ def stage_rasterize(a: dict[str, Any]) -> dict[str, Any]:
         version="v1.0-trainval",
         split=a["split"],
         split_file=Path(a["split_file"]),
-        align_dir=Path(a["align_dir"]),
+        align_dir=None if a["align_dir"] is None else Path(a["align_dir"]),
+        allow_missing_sd=a["align_dir"] is None,  # the real-schema world: GT only, SD tiles empty
         store=Path(a["store"]),
         workers=a["workers"],
     )
@@ -335,6 +338,53 @@ def stage_devkit_real(a: dict[str, Any]) -> dict[str, Any]:
     return {**cmp.result(), "ours_gt_ms": best / len(p) * 1e3, "vertices": int(vertices)}
 
 
+def stage_real_world(a: dict[str, Any]) -> dict[str, Any]:
+    """A v1.0-trainval dataroot on :data:`REAL_SCHEMA_MAP` (as boston-seaport): ``a["scenes"]`` drives.
+
+    The drives follow its divider lines (the map has no lane centrelines), 41 keyframes each, no
+    sweeps, no cameras; a split file of a quarter and all of the scenes. Returns the sample count.
+    """
+    import numpy as np
+    import shapely
+    from nuscenes.utils.splits import create_splits_scenes
+
+    from sdprep.datasets import get_adapter
+    from sdprep.synthetic.hdmap import LanePath
+    from sdprep.synthetic.scale import SPLIT_FRACTIONS, _nuscenes_tables, _Tok
+    from sdprep.synthetic.trajectories import plan_drives
+
+    root = Path(a["workdir"]) / "real_world" / "nuscenes"
+    expansion = root / "maps" / "expansion"
+    expansion.mkdir(parents=True, exist_ok=True)
+    link = expansion / "boston-seaport.json"
+    if not link.exists():
+        link.symlink_to(REAL_SCHEMA_MAP)
+    layers = get_adapter("nuscenes").gt_layers(root, "boston-seaport", 2.0).layers
+    paths = []
+    for layer in layers[2:]:  # lane_divider, road_divider: both directions
+        for k, line in enumerate(layer.tree.geometries):
+            xy = shapely.get_coordinates(line)
+            paths += [LanePath(f"{layer.name}-{k}", xy), LanePath(f"{layer.name}-{k}-back", xy[::-1])]
+    rng = np.random.default_rng(0)
+    drives = plan_drives(paths, a["scenes"], 41, rng)
+    splits = create_splits_scenes(verbose=False)
+    names = (list(splits["train"]) + list(splits["val"]))[: a["scenes"]]
+    _nuscenes_tables(
+        root / "v1.0-trainval",
+        ["boston-seaport"],
+        [("boston-seaport", d) for d in drives],
+        names,
+        0,
+        [],
+        _Tok(rng),
+    )
+    split_file = root / "splits.json"
+    split_file.write_text(
+        json.dumps({s: names[: max(1, round(f * len(names)))] for s, f in SPLIT_FRACTIONS.items()})
+    )
+    return {"samples": len(drives) * 41, "dataroot": str(root), "split_file": str(split_file)}
+
+
 STAGES: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "generate": stage_generate,
     "import": stage_import,
@@ -346,6 +396,7 @@ STAGES: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "epoch": stage_epoch,
     "devkit": stage_devkit,
     "devkit_real": stage_devkit_real,
+    "real_world": stage_real_world,
 }
 
 
@@ -375,7 +426,7 @@ def main() -> None:
     p.add_argument("--av2-logs", type=int, default=700)
     p.add_argument(
         "--parts",
-        default="import,align,samples,rasterize,devkit,serial",
+        default="import,align,samples,rasterize,devkit,serial,real",
         help="comma-separated parts to run (a rerun in the same --workdir reuses inputs and alignments)",
     )
     p.add_argument("--stage", choices=sorted(STAGES), help=argparse.SUPPRESS)
@@ -475,6 +526,17 @@ def bench(work: Path, ns: argparse.Namespace) -> None:
             print(f"GT on the real-schema map: left out ({REAL_SCHEMA_MAP} is not present)")
     if "serial" in parts:
         per_sample_cost(work, nus, split_file, align_dir, devkit_ms)
+    if "real" in parts and REAL_SCHEMA_MAP.is_file():
+        w = run_stage("real_world", workdir=work, scenes=ns.scenes)
+        d = run_stage("devkit_real", workdir=work, n=200)
+        print(
+            f"the real-schema map as boston-seaport: {w['samples']:,} keyframes on its divider lines, "
+            f"no SD; the devkit's GT there {d['devkit_ms']:.1f} ms per sample"
+        )
+        real = Path(w["dataroot"])
+        per_sample_cost(work, real, Path(w["split_file"]), None, d["devkit_ms"], label=", real-schema map")
+    elif "real" in parts:
+        print(f"part real: left out ({REAL_SCHEMA_MAP} is not present)")
     print(f"load average at end {os.getloadavg()[0]:.2f}")
 
 
@@ -482,9 +544,10 @@ def per_sample_cost(
     work: Path,
     nus: Path,
     split_file: Path,
-    align_dir: Path,
+    align_dir: Path | None,
     devkit_ms: float | None = None,
     repeats: int = 2,
+    label: str = "",
 ) -> None:
     """(t_all - t_quarter) / (n_all - n_quarter) of serial rasterize runs: start-up cancels.
 
@@ -492,7 +555,7 @@ def per_sample_cost(
     tables, the HD maps, the STRtrees; about a minute) varies by seconds between runs, which over
     the 26,000 samples between a quarter and all is ~0.2 ms per sample. With ``devkit_ms`` (the
     ``devkit`` part, run first) the whole-run cost is also given as a ratio to the devkit's GT-only
-    cost on the same maps.
+    cost on the same maps. Without ``align_dir`` the runs have no SD (``allow_missing_sd``).
     """
     serial: dict[str, dict[str, Any]] = {}
     for size in ("quarter", "all"):
@@ -507,14 +570,14 @@ def per_sample_cost(
     whole_ms = (h["wall_s"] - q["wall_s"]) / dn * 1e3
     ratio = f", {devkit_ms / whole_ms:.0f}x the devkit's GT alone" if devkit_ms else ""
     print(
-        f"per-sample cost on one core (difference all - quarter, best of {repeats}, {dn:,} samples): "
+        f"per-sample cost on one core{label} (difference all - quarter, best of {repeats}, {dn:,} samples): "
         f"{whole_ms:.2f} ms whole run{ratio}, "
         f"{(h['render_s'] - q['render_s']) / dn * 1e3:.2f} ms render phase"
     )
 
 
 def rasterize_stage(
-    nus: Path, split: str, split_file: Path, align_dir: Path, store: Path, workers: int
+    nus: Path, split: str, split_file: Path, align_dir: Path | None, store: Path, workers: int
 ) -> dict[str, Any]:
     """The ``rasterize`` stage of ``split`` into a new ``store`` (removed first when present)."""
     _rm(store)
