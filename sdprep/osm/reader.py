@@ -2,10 +2,11 @@
 
 One pass over the file: node locations go into pyosmium's ``sparse_mem_array`` index (C++, no
 Python callback per node), ways reach Python through an entity filter, their geometry is built as
-WKB by ``osmium.geom.WKBFactory`` and parsed once, vectorised, by ``shapely.from_wkb``. Ways that
-reference nodes missing from the extract (a bbox cut) keep the parts that exist and are counted.
-With a bbox, ways entirely outside it are dropped during the pass, so memory stays bounded by what
-overlaps the city even for a regional file.
+WKB by ``osmium.geom.WKBFactory`` and parsed once, vectorised and as bytes (GEOS reads the
+factory's hex ~15x slower), by ``shapely.from_wkb``. Ways that reference nodes missing from the
+extract (a bbox cut) keep the parts that exist and are counted. With a bbox, ways entirely outside
+it are dropped during the pass, so memory stays bounded by what overlaps the city even for a
+regional file.
 """
 
 from __future__ import annotations
@@ -86,10 +87,9 @@ def check_osm_path(path: Path) -> Path:
     return path
 
 
-def _hex_coords(wkb_hex: str) -> NDArray[np.float64]:
-    """Vertices (N, 2) of a little-endian WKB LineString given as hex (osmium's WKBFactory output)."""
-    raw = bytes.fromhex(wkb_hex)
-    return np.frombuffer(raw, dtype=np.float64, offset=9).reshape(-1, 2)
+def _wkb_coords(wkb: bytes) -> NDArray[np.float64]:
+    """Vertices (N, 2) of a little-endian WKB LineString."""
+    return np.frombuffer(wkb, dtype=np.float64, offset=9).reshape(-1, 2)
 
 
 @dataclass
@@ -102,11 +102,13 @@ class _Columns:
     names: list[str] = field(default_factory=list)
     oneways: list[int] = field(default_factory=list)
     lanes: list[int] = field(default_factory=list)
-    wkbs: list[str | None] = field(default_factory=list)
+    # binary, not the factory's hex: GEOS parses hex WKB ~15x slower (5.2 s against 0.33 s for the
+    # 40,000 ways of 400 vertices of the full-size benchmark's PBF)
+    wkbs: list[bytes | None] = field(default_factory=list)
     # index -> geometry of ways cut by the extract's edge (kept in parts, no WKB)
     partial: dict[int, object] = field(default_factory=dict)
 
-    def add(self, way: Any, highway: str, cls: str, wkb: str | None) -> None:
+    def add(self, way: Any, highway: str, cls: str, wkb: bytes | None) -> None:
         tags = way.tags
         tag_dict = {
             "highway": highway,
@@ -156,11 +158,11 @@ _MISSING_NODES = "nodes missing from the extract (fewer than 2 left)"
 
 def _way_geometry(
     way: Any, wkbf: Any, invalid_location: type[Exception]
-) -> tuple[str | None, NDArray[np.float64], list[list[tuple[float, float]]]] | str:
-    """(WKB hex or None when cut, vertices (N, 2) lon/lat, located runs when cut), or a drop reason."""
+) -> tuple[bytes | None, NDArray[np.float64], list[list[tuple[float, float]]]] | str:
+    """(WKB or None when cut, vertices (N, 2) lon/lat, located runs when cut), or a drop reason."""
     try:
-        wkb = wkbf.create_linestring(way)
-        coords = _hex_coords(wkb)
+        wkb = bytes.fromhex(wkbf.create_linestring(way))  # the factory writes hex
+        coords = _wkb_coords(wkb)
         # the factory may skip unlocated nodes and bridge the gap: never draw across one
         if len(coords) < len(way.nodes) and any(not n.location.valid() for n in way.nodes):
             raise invalid_location("bridged gap")
