@@ -293,6 +293,19 @@ REAL_SCHEMA_MAP = (
 )
 
 
+def real_schema_dataroot(root: Path) -> Path:
+    """``root`` as a dataroot whose boston-seaport map is :data:`REAL_SCHEMA_MAP` (a link).
+
+    The devkit opens only the four nuScenes map names, so the map takes one of them.
+    """
+    expansion = root / "maps" / "expansion"
+    expansion.mkdir(parents=True, exist_ok=True)
+    link = expansion / "boston-seaport.json"
+    if not link.exists():
+        link.symlink_to(REAL_SCHEMA_MAP)
+    return root
+
+
 def stage_devkit_real(a: dict[str, Any]) -> dict[str, Any]:
     """GT only on :data:`REAL_SCHEMA_MAP`: the devkit and sdprep on ``a["n"]`` poses on its lanes.
 
@@ -309,12 +322,7 @@ def stage_devkit_real(a: dict[str, Any]) -> dict[str, Any]:
     from sdprep.frames import TileSpec
     from sdprep.raster.tiles import TileRasterizer
 
-    root = Path(a["workdir"]) / "real_schema"
-    expansion = root / "maps" / "expansion"
-    expansion.mkdir(parents=True, exist_ok=True)
-    link = expansion / "boston-seaport.json"  # the devkit opens only the four nuScenes map names
-    if not link.exists():
-        link.symlink_to(REAL_SCHEMA_MAP)
+    root = real_schema_dataroot(Path(a["workdir"]) / "real_schema")
     city = get_adapter("nuscenes").gt_layers(root, "boston-seaport", 2.0)
     tile = TileSpec()
     ours = TileRasterizer(tile, city.layers)
@@ -353,12 +361,7 @@ def stage_real_world(a: dict[str, Any]) -> dict[str, Any]:
     from sdprep.synthetic.scale import SPLIT_FRACTIONS, _nuscenes_tables, _Tok
     from sdprep.synthetic.trajectories import plan_drives
 
-    root = Path(a["workdir"]) / "real_world" / "nuscenes"
-    expansion = root / "maps" / "expansion"
-    expansion.mkdir(parents=True, exist_ok=True)
-    link = expansion / "boston-seaport.json"
-    if not link.exists():
-        link.symlink_to(REAL_SCHEMA_MAP)
+    root = real_schema_dataroot(Path(a["workdir"]) / "real_world" / "nuscenes")
     layers = get_adapter("nuscenes").gt_layers(root, "boston-seaport", 2.0).layers
     paths = []
     for layer in layers[2:]:  # lane_divider, road_divider: both directions
@@ -505,6 +508,7 @@ def bench(work: Path, ns: argparse.Namespace) -> None:
         e = run_stage("epoch", store=store)
         print(_row(f"Dataset epoch (2 workers), {size}", e, e["samples"]))
     devkit_ms = None
+    real_devkit: dict[str, Any] | None = None  # the devkit_real stage, run once for both parts
     if "devkit" in parts:
         d = run_stage("devkit", dataroot=nus, split="all", split_file=split_file, per_city=50)
         devkit_ms = d["devkit_ms"]
@@ -515,7 +519,7 @@ def bench(work: Path, ns: argparse.Namespace) -> None:
             f"{d['iou_road']:.4f}, worst tile {d['iou_worst_tile']:.4f}"
         )
         if REAL_SCHEMA_MAP.is_file():
-            r = run_stage("devkit_real", workdir=work, n=200)
+            r = real_devkit = run_stage("devkit_real", workdir=work, n=200)
             print(
                 f"GT only on the real-schema map ({r['samples']} samples, {r['vertices']:,} map vertices): "
                 f"devkit {r['devkit_ms']:.1f} ms, sdprep {r['ours_gt_ms']:.2f} ms per sample "
@@ -528,7 +532,7 @@ def bench(work: Path, ns: argparse.Namespace) -> None:
         per_sample_cost(work, nus, split_file, align_dir, devkit_ms)
     if "real" in parts and REAL_SCHEMA_MAP.is_file():
         w = run_stage("real_world", workdir=work, scenes=ns.scenes)
-        d = run_stage("devkit_real", workdir=work, n=200)
+        d = real_devkit or run_stage("devkit_real", workdir=work, n=200)
         print(
             f"the real-schema map as boston-seaport: {w['samples']:,} keyframes on its divider lines, "
             f"no SD; the devkit's GT there {d['devkit_ms']:.1f} ms per sample"

@@ -88,8 +88,9 @@ def valid_polygons(geom: shapely.Geometry) -> tuple[list[shapely.Geometry], bool
     # a collection's members may be multi-part themselves (a MultiPolygon beside a dangling line)
     parts = shapely.get_parts(shapely.get_parts(shapely.make_valid(geom)))
     parts = parts[shapely.get_type_id(parts) == shapely.GeometryType.POLYGON]
-    wide = 2.0 * shapely.area(parts) >= MIN_REPAIRED_WIDTH_M * shapely.length(parts)
-    return list(parts[wide & (shapely.area(parts) > 0)]), True
+    area = shapely.area(parts)
+    wide = (area > 0) & (2.0 * area >= MIN_REPAIRED_WIDTH_M * shapely.length(parts))
+    return list(parts[wide]), True
 
 
 def sd_layers(
