@@ -313,7 +313,7 @@ def test_dask_workers_without_a_shared_disk_write_one_s3_store(s3, local_store, 
     from sdprep.raster.worker import cached_runs
 
     url = f"s3://{BUCKET}/runs/dask.zarr"
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         summary = rasterize(config(boston_world, boston_align, url, scheduler=cluster.scheduler_address))
         with Client(cluster) as client:
             opened = client.run(lambda: [key.store for key in cached_runs()])

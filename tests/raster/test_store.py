@@ -135,7 +135,7 @@ def test_one_dask_cluster_serves_two_runs_of_one_config_into_their_own_stores(
 
     reference = data_files(serial_store[0])
     first, second = tmp_path / "first.zarr", tmp_path / "second.zarr"
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         rasterize(
             config(boston_world, boston_align, first, shard_size=4, scheduler=cluster.scheduler_address)
         )
