@@ -11,7 +11,7 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
-from sdprep.errors import InputFileError, MissingDependencyError
+from sdprep.errors import InputFileError, MissingDependencyError, SdprepError
 from sdprep.raster.config import RasterConfig, RenderJob
 from sdprep.raster.worker import Payload, install_context, render_shard
 
@@ -50,8 +50,23 @@ def run_serial(job: RenderJob, todo: list[Shard], report: Report) -> list[ShardR
     return [report(render_shard(job, s0, s1)) for s0, s1 in todo]
 
 
+# A pool helper's failure to build its context (the store unreachable): raised by its first shard,
+# so it reaches the driver as that shard's error (an initializer that raises breaks the pool, and
+# concurrent.futures prints its traceback).
+_INIT_ERROR: list[SdprepError] = []
+
+
 def _init_worker(job: RenderJob, payload: Payload) -> None:
-    install_context(job, payload)
+    try:
+        install_context(job, payload)
+    except SdprepError as exc:
+        _INIT_ERROR.append(exc)
+
+
+def _pool_shard(job: RenderJob, s0: int, s1: int) -> ShardResult:
+    if _INIT_ERROR:
+        raise _INIT_ERROR[0]
+    return render_shard(job, s0, s1)
 
 
 def run_local_pool(
@@ -60,7 +75,9 @@ def run_local_pool(
     """``workers`` processes in all: the driver renders too while ``workers - 1`` spawned helpers start.
 
     Helpers get the layers once (initializer) and are kept two shards busy each; whenever they are,
-    the driver renders the next shard itself, so start-up costs no idle core.
+    the driver renders the next shard itself, so start-up costs no idle core. The first shard that
+    fails stops the run: shards not started are cancelled, those running are waited for (their
+    errors retrieved, none printed), and the first error is raised.
     """
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -75,15 +92,22 @@ def run_local_pool(
         initializer=_init_worker,
         initargs=(job, payload),
     ) as pool:
-        while queue or pending:
-            while queue and len(pending) < 2 * (workers - 1):
-                s0, s1 = queue.pop()
-                pending.add(pool.submit(render_shard, job, s0, s1))
-            if queue:
-                s0, s1 = queue.pop(0)
-                results.append(report(render_shard(job, s0, s1)))
-            finished, pending = wait(pending, timeout=0 if queue else None, return_when=FIRST_COMPLETED)
-            results.extend(report(f.result()) for f in finished)
+        try:
+            while queue or pending:
+                while queue and len(pending) < 2 * (workers - 1):
+                    s0, s1 = queue.pop()
+                    pending.add(pool.submit(_pool_shard, job, s0, s1))
+                if queue:
+                    s0, s1 = queue.pop(0)
+                    results.append(report(render_shard(job, s0, s1)))
+                finished, pending = wait(pending, timeout=0 if queue else None, return_when=FIRST_COMPLETED)
+                results.extend(report(f.result()) for f in finished)
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            for f in pending:  # the helpers' later failures of the same outage: retrieved, not raised
+                if not f.cancelled():
+                    f.exception()
+            raise
     return results
 
 
@@ -105,7 +129,11 @@ def run_dask(
     try:
         shared = client.scatter(payload, broadcast=True)
         futures = [client.submit(render_shard, job, s0, s1, shared, pure=False) for s0, s1 in todo]
-        return [report(f.result()) for f in distributed.as_completed(futures)]
+        try:
+            return [report(f.result()) for f in distributed.as_completed(futures)]
+        except BaseException:
+            client.cancel(futures)  # the first failure stops the run: no shard is started after it
+            raise
     finally:
         client.close()
 

@@ -24,14 +24,14 @@ from numpy.typing import NDArray
 from sdprep.align.io import read_alignments, skeleton_path
 from sdprep.datasets.base import get_adapter
 from sdprep.datasets.samples import Sample
-from sdprep.errors import InputFileError
+from sdprep.errors import InputFileError, StoreAccessError
 from sdprep.raster.config import RasterConfig, RenderJob
 from sdprep.raster.executors import Shard, execute
 from sdprep.raster.worker import Payload, install_context, release_context, render_shard
 from sdprep.records import StoreManifest
 from sdprep.store.location import StoreLocation, store_errors
 from sdprep.store.manifest import build_manifest, missing_camera_image
-from sdprep.store.zarr_store import create_store, open_store, read_done, writer_lock
+from sdprep.store.zarr_store import amended, create_store, open_store, read_done, writer_lock
 
 
 @dataclass
@@ -106,22 +106,48 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
         if note:
             notes.append(note)
         root = _open_or_create(store, manifest, samples)
-        with store_errors(store, "read the done flags of"):
-            todo = pending_shards(read_done(root), manifest.shard_size)
-        cache = manifest.camera_cache
-        job = RenderJob.for_run(cfg, manifest.config_hash, None if cache is None else cache.decode)
-        # The driver builds the layers once through the dataset's API (a bad HD map fails here,
-        # before any worker starts) and hands them to the workers, which never import dataset APIs.
-        payload, repaired = build_payload(job, manifest)
-        notes += _layer_notes(repaired, sd_missing) + _camera_notes(cfg, manifest, samples)
-        install_context(job, payload)
         try:
-            t_render = time.perf_counter()
-            rendered = sum(k for k, _ in execute(cfg, job, payload, todo, progress))
-            seconds = time.perf_counter() - t_render
-        finally:
-            release_context(job)
+            rendered, seconds = _render(cfg, store, manifest, root, sd_missing, samples, notes, progress)
+        except StoreAccessError as exc:  # the store exists with its manifest: --resume completes it
+            raise amended(exc, _incomplete(store)) from exc.__cause__
     return _summary(store, len(samples), rendered, seconds, notes)
+
+
+def _render(
+    cfg: RasterConfig,
+    store: StoreLocation,
+    manifest: StoreManifest,
+    root: Any,
+    sd_missing: list[str],
+    samples: list[Sample],
+    notes: list[str],
+    progress: Callable[[int], None] | None,
+) -> tuple[int, float]:
+    """Render the store's shards not done yet; (samples rendered, seconds). Adds the run's notes."""
+    with store_errors(store, "read the done flags of"):
+        todo = pending_shards(read_done(root), manifest.shard_size)
+    cache = manifest.camera_cache
+    job = RenderJob.for_run(cfg, manifest.config_hash, None if cache is None else cache.decode)
+    # The driver builds the layers once through the dataset's API (a bad HD map fails here,
+    # before any worker starts) and hands them to the workers, which never import dataset APIs.
+    payload, repaired = build_payload(job, manifest)
+    notes += _layer_notes(repaired, sd_missing) + _camera_notes(cfg, manifest, samples)
+    install_context(job, payload)
+    try:
+        t_render = time.perf_counter()
+        rendered = sum(k for k, _ in execute(cfg, job, payload, todo, progress))
+        return rendered, time.perf_counter() - t_render
+    finally:
+        release_context(job)
+
+
+def _incomplete(store: StoreLocation) -> str:
+    """What a run stopped by a storage failure leaves, and how to finish it (docs/scale.md)."""
+    back = "the endpoint is back" if store.remote else "the store is writable again"
+    return (
+        f"the store is incomplete (finished shards are kept): once {back}, run the same command "
+        "with --resume to finish it"
+    )
 
 
 def _check_resumable(store: StoreLocation, resume: bool, manifest: StoreManifest) -> None:

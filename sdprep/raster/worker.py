@@ -40,7 +40,7 @@ class RenderContext:
         from sdprep.store.location import StoreLocation, store_errors
 
         # the driver created the store and checked its manifest; a worker only writes into it
-        store = StoreLocation.parse(job.store)
+        store = self.location = StoreLocation.parse(job.store)
         with store_errors(store, "open"):
             self.root: Any = zarr.open_group(store.zarr_store(read_only=False), mode="r+", zarr_format=3)
         sd_tile = job.tile.with_margin(job.sd_margin_px)
@@ -77,7 +77,7 @@ class RenderContext:
     @cached_property
     def writer(self) -> ShardWriter:
         """The run's shard writer (its arrays opened once)."""
-        return ShardWriter(self.root)
+        return ShardWriter(self.root, self.location)
 
 
 _CONTEXTS: OrderedDict[RunKey, RenderContext] = OrderedDict()
@@ -136,7 +136,7 @@ def render_shard(job: RenderJob, s0: int, s1: int, payload: Payload | None = Non
     gt = render_by_city(ctx.gt, poses, cities)
     empty = np.asarray(~gt.reshape(len(gt), -1).any(axis=1), dtype=bool)
     cams = None if job.camera_decode is None else camera_cache(ctx.root, job, s0, s1)
-    with store_errors(store, "write"):
+    with store_errors(store, "write"):  # a failing array names itself, its shard and its object
         ctx.writer.write(s0, sd, gt, empty, cams)
     return s1 - s0, int(empty.sum())
 
@@ -168,8 +168,10 @@ def camera_cache(root: Any, job: RenderJob, s0: int, s1: int) -> tuple[NDArray[n
     """
     from sdprep.errors import InputFileError
     from sdprep.raster.cameras import CAMERA_INPUT_HW, read_camera
+    from sdprep.store.location import StoreLocation, store_errors
 
-    paths = np.asarray(root["cam_path"][s0:s1])
+    with store_errors(StoreLocation.parse(job.store), "read", f"array cam_path, samples {s0}..{s1 - 1}"):
+        paths = np.asarray(root["cam_path"][s0:s1])
     n, k = paths.shape
     images = np.zeros((n, k, *CAMERA_INPUT_HW, 3), np.uint8)
     src_hw = np.zeros((n, k, 2), np.int32)

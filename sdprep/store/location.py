@@ -89,7 +89,10 @@ class StoreLocation:
             return str(self.local)
         from zarr.storage import FsspecStore
 
+        from sdprep.store.loops import install_storage_handlers
+
         self._check_protocol()
+        install_storage_handlers()  # a failed request's leftovers go to the debug log (loops.py)
         return FsspecStore.from_url(
             self.url, storage_options=_STORAGE_OPTIONS.get(self.scheme), read_only=read_only
         )
@@ -99,7 +102,10 @@ class StoreLocation:
         """A synchronous fsspec filesystem of a URL store (the lock, sizes, existence checks)."""
         import fsspec.core
 
+        from sdprep.store.loops import install_storage_handlers
+
         self._check_protocol()
+        install_storage_handlers()
         fs, _ = fsspec.core.url_to_fs(self.url, **_STORAGE_OPTIONS.get(self.scheme, {}))
         return fs
 
@@ -115,9 +121,7 @@ class StoreLocation:
         if self.local is not None:
             return self.local.exists()
         with store_errors(self, "reach"):
-            return bool(
-                self.fs.exists(self.key("zarr.json")) or self.fs.exists(self.key(LOCK_NAME))
-            )
+            return bool(self.fs.exists(self.key("zarr.json")) or self.fs.exists(self.key(LOCK_NAME)))
 
     def has_group(self) -> bool:
         """Whether a zarr group (``zarr.json``) is at this location."""
@@ -177,33 +181,38 @@ def storage_errors() -> tuple[type[BaseException], ...]:
     return tuple(found)
 
 
-def describe(location: StoreLocation, action: str, exc: BaseException) -> str:
-    """One line: what failed on which store, why, and what to do."""
+def describe(location: StoreLocation, action: str, exc: BaseException, what: str | None = None) -> str:
+    """One line: what failed on which store (``what``: the object, when known), why, and what to do."""
     reason = " ".join(str(exc).split()) or type(exc).__name__
+    target = f"store {location.url}" + (f" ({what})" if what else "")
     name = type(exc).__name__
     if location.remote:
-        if name in (
+        if isinstance(exc, (ConnectionError, TimeoutError)) or name in (
             "EndpointConnectionError",
             "ConnectTimeoutError",
+            "ConnectionClosedError",
+            "ReadTimeoutError",
             "ClientConnectorError",
+            "ServerDisconnectedError",
             "ConnectionError",
         ):
-            fix = "check AWS_ENDPOINT_URL (or the store's endpoint) and the network, then rerun"
+            fix = "check AWS_ENDPOINT_URL (or the store's endpoint) and the network"
         elif isinstance(exc, PermissionError) or "AccessDenied" in reason or "InvalidAccessKeyId" in reason:
             fix = "check the credentials (AWS_ACCESS_KEY_ID / AWS_SECRET_ACCESS_KEY, AWS_PROFILE or ~/.aws)"
         elif isinstance(exc, FileNotFoundError) or "NoSuchBucket" in reason:
             fix = "the bucket does not exist: create it or fix the URL"
         else:
             fix = "check the store URL, the endpoint and the credentials"
-        return f"cannot {action} store {location.url}: {reason} ({fix})"
-    return f"cannot {action} store {location.url}: {reason}"
+        return f"cannot {action} {target}: {reason} ({fix})"
+    return f"cannot {action} {target}: {reason}"
 
 
 @contextmanager
-def store_errors(location: StoreLocation, action: str) -> Iterator[None]:
+def store_errors(location: StoreLocation, action: str, what: str | None = None) -> Iterator[None]:
     """Turn a storage failure inside the block into a one-line :class:`StoreAccessError`.
 
-    ``action`` is the verb of the message ("write", "read", "open"). Errors of sdprep itself pass.
+    ``action`` is the verb of the message ("write", "read", "open"); ``what`` names the part of the
+    store (an array's shard and its object). Errors of sdprep itself pass.
     """
     from sdprep.errors import SdprepError
 
@@ -212,7 +221,7 @@ def store_errors(location: StoreLocation, action: str) -> Iterator[None]:
     except SdprepError:
         raise
     except storage_errors() as exc:
-        raise StoreAccessError(describe(location, action, exc)) from exc
+        raise StoreAccessError(describe(location, action, exc, what)) from exc
 
 
 __all__ = ["LOCK_NAME", "StoreLocation", "describe", "storage_errors", "store_errors"]

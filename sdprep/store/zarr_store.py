@@ -31,11 +31,13 @@ scales the intrinsics. Workers write both with the shard's tiles, before its ``d
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import socket
+import threading
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from pathlib import Path
 from typing import Any, Final, Literal, NamedTuple
 
@@ -45,9 +47,11 @@ from numpy.typing import NDArray
 from zarr.codecs import BloscCodec, BloscShuffle, ZstdCodec
 
 from sdprep.datasets.samples import Sample
-from sdprep.errors import InputFileError
+from sdprep.errors import InputFileError, SdprepError
 from sdprep.records import CameraCache, StoreManifest
 from sdprep.store.location import LOCK_NAME, StoreLocation, storage_errors, store_errors
+
+log = logging.getLogger("sdprep.store")
 
 #: The root group attribute that holds the manifest (docs/contract.md section 6).
 MANIFEST_ATTR: Final[str] = "sdprep"
@@ -246,14 +250,29 @@ class ShardWriter:
     zarr with ``write_empty_chunks`` on, because the check it skips, each chunk compared with its
     fill value, cost more CPU than compressing the chunk (docs/scale.md). All-zero chunks are
     stored as a few bytes of zstd, not left out.
+
+    With ``location`` (the store's), a write that fails is a one-line
+    :class:`sdprep.errors.StoreAccessError` naming the array, the shard and the object it was writing.
     """
 
-    def __init__(self, root: Any) -> None:
+    def __init__(self, root: Any, location: StoreLocation | None = None) -> None:
         from sdprep.store.shard_write import shard_encoder
 
         names = [name for name in SHARD_ARRAYS if name in root]
         self.arrays = {name: root[name].with_config({"write_empty_chunks": True}) for name in names}
         self.encoders = {name: shard_encoder(self.arrays[name]) for name in ("sd", "gt")}
+        self.location = location
+
+    def _errors(self, name: str, s0: int, s1: int) -> AbstractContextManager[None]:
+        """A failure writing samples s0 .. s1 of array ``name`` as one line naming its object."""
+        if self.location is None:
+            return nullcontext()
+        arr = self.arrays[name]
+        along = int((arr.shards or arr.chunks)[0])  # samples per object
+        key = arr.metadata.encode_chunk_key((s0 // along,) + (0,) * (arr.ndim - 1))
+        shard = f"shard {s0 // along} (samples {s0}..{s1 - 1})"
+        what = f"array {name}, {shard}, object {self.location.url}/{arr.path}/{key}"
+        return store_errors(self.location, "write", what)
 
     def _tiles(self, name: str, s0: int, block: NDArray[np.uint8]) -> None:
         encoder = self.encoders[name]
@@ -277,13 +296,24 @@ class ShardWriter:
         """
         s1 = s0 + len(sd)
         a = self.arrays
-        self._tiles("sd", s0, sd)
-        self._tiles("gt", s0, gt)
-        a["empty_gt"][s0:s1] = empty
+        with self._errors("sd", s0, s1):
+            self._tiles("sd", s0, sd)
+        with self._errors("gt", s0, s1):
+            self._tiles("gt", s0, gt)
+        with self._errors("empty_gt", s0, s1):
+            a["empty_gt"][s0:s1] = empty
         if cameras is not None:
-            a["cam_image"][s0:s1] = cameras[0]
-            a["cam_image_src_hw"][s0:s1] = cameras[1]
-        a["done"][s0:s1] = True
+            with self._errors("cam_image", s0, s1):
+                a["cam_image"][s0:s1] = cameras[0]
+            with self._errors("cam_image_src_hw", s0, s1):
+                a["cam_image_src_hw"][s0:s1] = cameras[1]
+        with self._errors("done", s0, s1):
+            a["done"][s0:s1] = True
+
+
+# The stores whose writer lock this process holds (a lock of this pid elsewhere was left behind).
+_HELD: set[str] = set()
+_HELD_LOCK = threading.Lock()
 
 
 def _pid_alive(pid: int) -> bool:
@@ -302,33 +332,63 @@ def writer_lock(location: str | Path | StoreLocation) -> Iterator[str | None]:
 
     The lock is a file (an object, on object storage) created only if absent: ``O_EXCL`` locally, a
     conditional put (``If-None-Match``) on S3. A second writer on the same store is refused with the
-    holder's host and pid; a lock left by a dead process of this host is taken over.
+    holder's host and pid; a lock left by a dead process of this host is taken over, and so is one
+    this process left behind itself (a failed run whose unlock failed too) while it holds none there.
     """
     loc = StoreLocation.parse(location)
     me = f"{socket.gethostname()} {os.getpid()}"
+    where = loc.resolved()
     if loc.local is not None:
         acquire, holder, release = _local_lock(loc.local / LOCK_NAME)
     else:
         acquire, holder, release = _object_lock(loc)
-    note = None
-    if not acquire(me):
-        held = holder()
-        host, _, pid = held.partition(" ")
-        if host == socket.gethostname() and pid.isdigit() and not _pid_alive(int(pid)):
-            note = f"took over a stale writer lock of pid {pid} (that process is gone)"
-            release()
-            acquired = acquire(me)
-        else:
-            acquired = False
-        if not acquired:
-            raise InputFileError(
-                f"store {loc} is being written by {held or 'another process'} (lock {loc.url}/{LOCK_NAME}): "
-                "wait for it to finish, or remove the lock if that process is gone"
-            ) from None
+    with _HELD_LOCK:  # a thread of this process never takes over a lock another thread holds
+        note = None
+        if not acquire(me):
+            held = holder()
+            host, _, pid = held.partition(" ")
+            mine = held == me and where not in _HELD
+            if mine or (host == socket.gethostname() and pid.isdigit() and not _pid_alive(int(pid))):
+                gone = "a failed run of this process left it" if mine else "that process is gone"
+                note = f"took over a stale writer lock of pid {pid} ({gone})"
+                release()
+                acquired = acquire(me)
+            else:
+                acquired = False
+            if not acquired:
+                raise InputFileError(
+                    f"store {loc} is being written by {held or 'another process'} "
+                    f"(lock {loc.url}/{LOCK_NAME}): wait for it to finish, or remove the lock if that "
+                    "process is gone"
+                ) from None
+        _HELD.add(where)
     try:
         yield note
-    finally:
+    except BaseException as exc:
+        _HELD.discard(where)
+        # the run failed: its error is the headline; a lock that cannot be removed (the endpoint
+        # that failed the run is down still) is said after it, and the unlock's own error is logged
+        try:
+            release()
+        except SdprepError as unlock:
+            log.debug("after the failure above, the writer lock stays: %s", unlock)
+            if isinstance(exc, SdprepError):
+                raise amended(
+                    exc,
+                    f"the writer lock {loc.url}/{LOCK_NAME} is left behind (it could not be removed); "
+                    "--resume from this host takes it over",
+                ) from exc.__cause__
+        raise
+    else:
+        _HELD.discard(where)
         release()
+
+
+def amended(exc: SdprepError, text: str) -> SdprepError:
+    """An error of ``exc``'s class whose message is ``exc``'s followed by ``text`` (still one line)."""
+    new = type(exc)(f"{exc}; {text}")
+    new.__traceback__ = exc.__traceback__
+    return new
 
 
 LockOps = tuple[Any, Any, Any]  # acquire(text) -> bool, holder() -> str, release() -> None
