@@ -9,9 +9,12 @@ local pool (``--workers 2``) or a dask cluster (``--scheduler``, a scheduler and
 processes started here, their stderr kept and checked too). The outage is total: the listening
 socket closes and every open connection is cut, as when an endpoint goes down. Each run must
 exit with status 2 and print exactly one line on stderr (no traceback, no asyncio log), naming the
-write that failed; then the server is started again on the same port and ``--resume`` must exit 0
-with arrays equal to the local store. Prints a line per run and a summary; exits 1 when any run
-breaks these. Usage: python bench/bench_s3_outage.py [--runs 20] [--no-dask]
+write that failed; then the server is started again on the same port and the run is resumed
+(``rasterize(..., resume=True)`` in this process, which must take over the lock the dead run left)
+and must end with arrays equal to the local store. ``AWS_MAX_ATTEMPTS=2`` (botocore's default is 5,
+with backoff between them) keeps a run's wait for the dead endpoint short; ``--attempts`` sets it.
+Prints a line per run and a summary; exits 1 when any run breaks these.
+Usage: python bench/bench_s3_outage.py [--runs 20] [--no-dask] [--attempts 2]
 """
 
 from __future__ import annotations
@@ -162,10 +165,12 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--runs", type=int, default=20)
     parser.add_argument("--no-dask", action="store_true", help="leave out the dask runs")
+    parser.add_argument("--attempts", default="2", help="AWS_MAX_ATTEMPTS of the runs")
     args = parser.parse_args()
     logging.getLogger("werkzeug").setLevel(logging.CRITICAL)  # its log of each cut request
     port = free_port()
-    env = {**os.environ, **KEYS, "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}"}
+    endpoint = {"AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}", "AWS_MAX_ATTEMPTS": args.attempts}
+    env = {**os.environ, **KEYS, **endpoint}
     for k in ("AWS_PROFILE", "AWS_SESSION_TOKEN", "AWS_ENDPOINT_URL_S3"):
         env.pop(k, None)
     os.environ.clear()
@@ -199,7 +204,11 @@ def main() -> None:
         align = prepare_world(world, out / "align", ()).align_dir
         local = out / "local.zarr"
         common = dict(dataset="nuscenes", dataroot=world.dataroot, align_dir=align, version="v1.0-mini")
-        rasterize(RasterConfig(**common, store=local, split="mini_train", shard_size=4))  # type: ignore[arg-type]
+
+        def run_config(store: str | Path, resume: bool = False) -> RasterConfig:
+            return RasterConfig(**common, store=store, split="mini_train", shard_size=4, resume=resume)  # type: ignore[arg-type]
+
+        rasterize(run_config(local))
         reference = arrays(local)
         n_shards = -(-len(reference["done"]) // 4)
         if not args.no_dask:
@@ -229,10 +238,13 @@ def main() -> None:
                 if executor == "dask":
                     time.sleep(1)
                     worker_log = dask_log.read_bytes()[logged:].decode(errors="replace")
-                resume = [*cmd, "--resume"]
-                resumed = subprocess.run(resume, capture_output=True, text=True, env=env, timeout=600)
+                try:
+                    notes = rasterize(run_config(url, resume=True)).notes
+                    resumed, took_over = "ok", any("stale writer lock" in n for n in notes)
+                except Exception as exc:  # noqa: BLE001 - reported as this run's failure
+                    resumed, took_over = f"{type(exc).__name__}: {exc}", False
                 lines = [line for line in failed.stderr.splitlines() if line.strip()]
-                equal = resumed.returncode == 0 and _equal(arrays(url), reference)
+                equal = resumed == "ok" and _equal(arrays(url), reference)
                 noisy_workers = any(w in worker_log for w in ("Traceback (most recent", "never retrieved"))
                 ok = (
                     went_down
@@ -240,19 +252,18 @@ def main() -> None:
                     and len(lines) == 1
                     and lines[0].startswith("sdprep: error: ")
                     and equal
+                    and took_over
                     and not noisy_workers
                 )
                 results.append(ok)
                 print(
                     f"run {i:2d} {executor:<6} down after {array} PUT {k}: exit {failed.returncode}, "
-                    f"{len(lines)} stderr line(s), {seconds:.1f} s; resume exit {resumed.returncode}, "
-                    f"equal {equal}{', worker log has errors' if noisy_workers else ''} "
+                    f"{len(lines)} stderr line(s), {seconds:.1f} s; resume {resumed}, lock taken over "
+                    f"{took_over}, equal {equal}{', worker log has errors' if noisy_workers else ''} "
                     f"{'ok' if ok else 'FAILED'}",
                     flush=True,
                 )
                 print(f"        {lines[0] if len(lines) == 1 else failed.stderr!r}", flush=True)
-                if not ok and resumed.returncode != 0:
-                    print(f"        resume stderr: {resumed.stderr!r}", flush=True)
                 if noisy_workers:
                     print(f"        worker log: {worker_log!r}", flush=True)
         finally:

@@ -8,8 +8,10 @@ a given number of shard writes (the fault a real outage causes), so nothing of s
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import socket
 import subprocess
 import sys
 import threading
@@ -40,7 +42,8 @@ class S3Server(ThreadedMotoServer):
     """moto's S3 server on a fixed localhost port, counting requests; it can stop itself after N PUTs.
 
     ``stop_after_puts(prefix, n)``: once ``n`` PUTs whose path starts with ``prefix`` have been served,
-    the server shuts down (its socket closes, every later request fails to connect).
+    the server goes down as an endpoint does: every later request, on a new connection or an open
+    one, has its connection cut without an answer, and the listening socket closes.
     """
 
     def __init__(self, port: int) -> None:
@@ -48,6 +51,8 @@ class S3Server(ThreadedMotoServer):
         self.requests: list[tuple[str, str]] = []
         self._stop_rule: tuple[str, int] | None = None
         self._puts = 0
+        self._down = threading.Event()
+        self._sockets: set[socket.socket] = set()
 
     def _server_entry(self) -> None:
         from moto.moto_server.werkzeug_app import (
@@ -60,11 +65,19 @@ class S3Server(ThreadedMotoServer):
 
         def counting(environ: dict[str, Any], start_response: Any) -> Any:
             method, path = environ["REQUEST_METHOD"], environ.get("PATH_INFO", "")
+            sock = environ.get("werkzeug.socket")
+            self._sockets.add(sock)
+            if self._down.is_set():  # gone: no answer, the connection is cut
+                _cut(sock)
+                start_response("503 Service Unavailable", [("Content-Length", "0")])
+                return [b""]
             self.requests.append((method, path))
             response = app(environ, start_response)
             if self._stop_rule and method == "PUT" and path.startswith(self._stop_rule[0]):
                 self._puts += 1
                 if self._puts == self._stop_rule[1]:
+                    self._stop_rule = None
+                    self._down.set()
                     threading.Thread(target=self.stop, daemon=True).start()
             return response
 
@@ -77,13 +90,27 @@ class S3Server(ThreadedMotoServer):
     def stop_after_puts(self, prefix: str, n: int) -> None:
         self._stop_rule, self._puts = (prefix, n), 0
 
+    def stop(self) -> None:
+        self._down.set()
+        super().stop()
+        for sock in list(self._sockets):
+            _cut(sock)
+
+    @property
+    def down(self) -> bool:
+        return self._down.is_set()
+
     def gets(self, prefix: str) -> int:
         return sum(1 for m, p in self.requests if m == "GET" and p.startswith(prefix))
 
 
-def _free_port() -> int:
-    import socket
+def _cut(sock: socket.socket | None) -> None:
+    if sock is not None:
+        with contextlib.suppress(OSError):
+            sock.shutdown(socket.SHUT_RDWR)
 
+
+def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
@@ -252,23 +279,93 @@ def test_lock_and_config_refusals_hold_on_s3(s3_store, boston_world, boston_alig
         assert note is None
 
 
-def test_server_stopped_mid_rasterize_then_resume_equals_local(s3, local_store, boston_world, boston_align):
-    url = f"s3://{BUCKET}/runs/outage.zarr"
+# Where the server goes down: after the k-th shard object of an array was stored, with --workers.
+OUTAGES = [("done", 1, 1), ("gt", 2, 2), ("sd", 3, 1)]
+# botocore retries a refused connection up to 4 times with backoff (seconds each); once is enough here
+FAST_RETRIES = {"AWS_MAX_ATTEMPTS": "2"}
+
+
+@pytest.mark.parametrize(("array", "k", "workers"), OUTAGES, ids=[f"{a}{k}-w{w}" for a, k, w in OUTAGES])
+def test_server_stopped_mid_rasterize_then_resume_equals_local(
+    s3, local_store, boston_world, boston_align, array, k, workers
+):
+    name = f"outage-{array}{k}-w{workers}.zarr"
+    url = f"s3://{BUCKET}/runs/{name}"
     args = [
         "rasterize", "--dataroot", str(boston_world.dataroot), "--split", "mini_train",
-        "--align", str(boston_align), "--shard-size", "4", "--store", url,
+        "--align", str(boston_align), "--shard-size", "4", "--store", url, "--workers", str(workers),
     ]  # fmt: skip
-    s3["server"].stop_after_puts("/sdprep-test/runs/outage.zarr/done/c/", 2)  # two shards done, then down
-    proc = _cli(*args)
-    line = _one_line_error(proc, "cannot", url, "AWS_ENDPOINT_URL")
-    assert "Could not connect" in line
+    s3["server"].stop_after_puts(f"/{BUCKET}/runs/{name}/{array}/c/", k)
+    proc = _cli(*args, env=FAST_RETRIES)
+    assert s3["server"].down
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, proc.stderr  # no asyncio log, no traceback, no second error
+    line = lines[0]
+    # the failed store call first (an array of a shard, its object), then the state and the fix
+    assert line.startswith(f"sdprep: error: cannot write store {url} (array ") or line.startswith(
+        f"sdprep: error: cannot read store {url} (array "
+    ), line
+    assert "Could not connect to the endpoint URL" in line and "AWS_ENDPOINT_URL" in line
+    assert "the store is incomplete" in line and "--resume" in line
+    assert f"the writer lock {url}/.sdprep-writer.lock is left behind" in line
+    assert "unlock" not in line
     restart(s3)
-    assert_partial = read_done(open_store(url).root)
-    assert 2 <= assert_partial.sum() < len(assert_partial)
-    proc = _cli(*args, "--resume")
+    done = read_done(open_store(url).root)
+    assert (k if array == "done" else 0) <= done.sum() < len(done)
+    proc = _cli(*args, "--resume", env=FAST_RETRIES)
     assert proc.returncode == 0, proc.stderr
     assert "already done" in proc.stdout and "stale writer lock" in proc.stdout
     assert_same_arrays(url, local_store)
+
+
+def test_a_run_that_failed_in_this_process_is_resumed_by_it(s3, local_store, boston_world, boston_align):
+    """The library: the error names the failure and the lock left behind; this process takes it over."""
+    url = f"s3://{BUCKET}/runs/outage-api.zarr"
+    s3["server"].stop_after_puts(f"/{BUCKET}/runs/outage-api.zarr/done/c/", 2)
+    with pytest.raises(StoreAccessError) as failed:
+        rasterize(config(boston_world, boston_align, url))
+    message = str(failed.value)
+    assert message.startswith("cannot ") and "(array " in message and "the store is incomplete" in message
+    assert "left behind" in message
+    restart(s3)
+    summary = rasterize(config(boston_world, boston_align, url, resume=True))
+    assert any("a failed run of this process left it" in note for note in summary.notes), summary.notes
+    assert 0 < summary.rendered < summary.n_samples
+    assert_same_arrays(url, local_store)
+
+
+def test_a_failed_requests_leftover_task_goes_to_the_debug_log(caplog):
+    """aiohttp's body task of a request cut by an outage fails unawaited: debug log, not an asyncio ERROR."""
+    import asyncio
+    import gc
+
+    from aiohttp.client_exceptions import ClientConnectionResetError
+    from zarr.core.sync import sync
+
+    from sdprep.store.loops import install_storage_handlers
+
+    install_storage_handlers()
+
+    async def body(exc: Exception) -> None:
+        raise exc
+
+    async def unawaited(exc: Exception) -> None:
+        task = asyncio.get_running_loop().create_task(body(exc))
+        await asyncio.sleep(0.01)
+        assert task.done()
+        del task  # collected: asyncio reports "Task exception was never retrieved"
+        gc.collect()
+
+    with caplog.at_level(logging.DEBUG):
+        sync(unawaited(ClientConnectionResetError("Cannot write to closing transport")))
+        leftover = [r for r in caplog.records if r.name == "sdprep.store"]
+        assert not [r for r in caplog.records if r.name == "asyncio"]
+        assert leftover and "Cannot write to closing transport" in leftover[0].getMessage()
+        caplog.clear()
+        sync(unawaited(ValueError("a bug")))  # anything else still reaches asyncio's handler
+        errors = [r for r in caplog.records if r.name == "asyncio" and r.levelno == logging.ERROR]
+        assert errors and "never retrieved" in errors[0].getMessage()
 
 
 def set_auth(s3: dict[str, Any], free_requests: str) -> None:
