@@ -166,6 +166,10 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=20)
     parser.add_argument("--no-dask", action="store_true", help="leave out the dask runs")
     parser.add_argument("--attempts", default="2", help="AWS_MAX_ATTEMPTS of the runs")
+    parser.add_argument("--first", type=int, default=0, help="the index of the first run (its outage point)")
+    parser.add_argument(
+        "--reuse", type=Path, default=None, help="the folder of an earlier run's world, align and local store"
+    )
     args = parser.parse_args()
     logging.getLogger("werkzeug").setLevel(logging.CRITICAL)  # its log of each cut request
     port = free_port()
@@ -190,25 +194,31 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         dask_log = out / "dask.log"
-        world = build_world(
-            WorldConfig(
-                city="boston",
-                seed=3,
-                n_scenes=4,
-                keyframes_per_scene=6,
-                misalignment=Misalignment(6.0, -4.0, 0.4, 1.0),
-                image_width_px=200,
-            ),
-            out / "world",
+        world = (
+            _reused_world(args.reuse)
+            if args.reuse
+            else build_world(
+                WorldConfig(
+                    city="boston",
+                    seed=3,
+                    n_scenes=4,
+                    keyframes_per_scene=6,
+                    misalignment=Misalignment(6.0, -4.0, 0.4, 1.0),
+                    image_width_px=200,
+                ),
+                out / "world",
+            )
         )
-        align = prepare_world(world, out / "align", ()).align_dir
-        local = out / "local.zarr"
+        base = args.reuse or out
+        align = base / "align" / "align" if args.reuse else prepare_world(world, out / "align", ()).align_dir
+        local = base / "local.zarr"
         common = dict(dataset="nuscenes", dataroot=world.dataroot, align_dir=align, version="v1.0-mini")
 
         def run_config(store: str | Path, resume: bool = False) -> RasterConfig:
             return RasterConfig(**common, store=store, split="mini_train", shard_size=4, resume=resume)  # type: ignore[arg-type]
 
-        rasterize(run_config(local))
+        if not args.reuse:
+            rasterize(run_config(local))
         reference = arrays(local)
         n_shards = -(-len(reference["done"]) // 4)
         if not args.no_dask:
@@ -217,7 +227,7 @@ def main() -> None:
         points = [(name, k) for k in range(1, n_shards) for name in ("gt", "done", "sd")]
         results = []
         try:
-            for i in range(args.runs):
+            for i in range(args.first, args.first + args.runs):
                 array, k = points[i % len(points)]
                 executor, options = executors[i % len(executors)]
                 url = f"s3://{BUCKET}/run-{i}.zarr"
@@ -274,6 +284,13 @@ def main() -> None:
     print(f"{sum(results)} of {len(results)} outage runs: exit 2, one stderr line, resume equal to local")
     if not all(results):
         raise SystemExit(1)
+
+
+def _reused_world(folder: Path) -> Any:
+    """The world an earlier run of this benchmark built in ``folder`` (its dataroot)."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(dataroot=folder / "world" / "nuscenes")
 
 
 def _equal(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> bool:

@@ -130,7 +130,7 @@ def render_shard(job: RenderJob, s0: int, s1: int, payload: Payload | None = Non
 
     ctx = _context(job, payload)
     store = StoreLocation.parse(job.store)
-    with store_errors(store, "read"):
+    with store_errors(store, "read", f"arrays pose and city, samples {s0}..{s1 - 1}"):
         poses, cities = ctx.poses_and_cities(s0, s1)
     sd = render_by_city(ctx.sd, poses, cities)
     gt = render_by_city(ctx.gt, poses, cities)
