@@ -136,8 +136,10 @@ def render_shard(job: RenderJob, s0: int, s1: int, payload: Payload | None = Non
     gt = render_by_city(ctx.gt, poses, cities)
     empty = np.asarray(~gt.reshape(len(gt), -1).any(axis=1), dtype=bool)
     cams = None if job.camera_decode is None else camera_cache(ctx.root, job, s0, s1)
+    with store_errors(store, "open", f"the metadata of the arrays for samples {s0}..{s1 - 1}"):
+        writer = ctx.writer  # opened on a process's first shard
     with store_errors(store, "write"):  # a failing array names itself, its shard and its object
-        ctx.writer.write(s0, sd, gt, empty, cams)
+        writer.write(s0, sd, gt, empty, cams)
     return s1 - s0, int(empty.sum())
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -303,9 +304,9 @@ def test_server_stopped_mid_rasterize_then_resume_equals_local(
     assert len(lines) == 1, proc.stderr  # no asyncio log, no traceback, no second error
     line = lines[0]
     # the failed store call first (an array of a shard, its object), then the state and the fix
-    assert line.startswith(f"sdprep: error: cannot write store {url} (array ") or line.startswith(
-        f"sdprep: error: cannot read store {url} (array "
-    ), line
+    assert re.match(
+        rf"sdprep: error: cannot (write|read|open) store {re.escape(url)} \(.*samples \d+\.\.\d+", line
+    )
     assert "Could not connect to the endpoint URL" in line and "AWS_ENDPOINT_URL" in line
     assert "the store is incomplete" in line and "--resume" in line
     assert f"the writer lock {url}/.sdprep-writer.lock is left behind" in line
