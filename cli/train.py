@@ -23,6 +23,7 @@ from sdprep.bev.config import (
     Variant,
 )
 from sdprep.bev.noise import SdNoise
+from sdprep.errors import ConfigError
 from sdprep.frames.tile import DISTANCE_BANDS_M
 
 _NOISE = SdNoise()
@@ -157,13 +158,25 @@ def train(
         click.echo(f"wrote {out_dir / CHECKPOINT_NAME} and {out_dir / LOG_NAME}")
 
 
-@click.command(help=f"IoU per class and distance band ({_BANDS}) and the mean.")
-@click.option("--store", metavar="PATH|URL", required=True, help="Store to evaluate on (path or URL).")
+@click.command(
+    help=f"IoU per class and distance band ({_BANDS}) and the mean, with the pixel counts behind them."
+)
+@click.argument(
+    "merge_files", metavar="[EVAL.json ...]", nargs=-1, type=click.Path(dir_okay=False, path_type=Path)
+)
+@click.option("--store", metavar="PATH|URL", default=None, help="Store to evaluate on (path or URL).")
 @click.option(
     "--checkpoint",
     type=click.Path(dir_okay=False, path_type=Path),
-    required=True,
+    default=None,
     help="checkpoint.pt of `sdprep train` (read as data only: a file holding code is refused).",
+)
+@click.option(
+    "--samples",
+    metavar="START:STOP",
+    default=None,
+    help="Evaluate samples START..STOP-1 of the store only (START: or :STOP for open ends), e.g. to "
+    "split a store over machines and --merge the parts. Default: every sample.",
 )
 @click.option(
     "--noise",
@@ -172,18 +185,91 @@ def train(
 )
 @click.option("--seed", type=int, default=_NOISE.seed, show_default=True, help="Seed of the SD noise.")
 @click.option(
+    "--device",
+    type=click.Choice(DEVICES),
+    default="cpu",
+    show_default=True,
+    help="Under torchrun each rank evaluates its shards on its GPU; the counts are summed over ranks.",
+)
+@click.option(
+    "--batch-size", type=int, default=4, show_default=True, help="Samples per forward pass (per rank)."
+)
+@click.option("--workers", type=int, default=0, show_default=True, help="DataLoader workers (per rank).")
+@click.option(
+    "--merge",
+    is_flag=True,
+    help="Merge the evaluation JSONs given as arguments (of disjoint parts, one checkpoint): their pixel "
+    "counts are added and the IoU recomputed; no --store or --checkpoint.",
+)
+@click.option(
     "--out",
     "out_file",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="Also write the table as JSON.",
+    help="Also write the table and counts as JSON (schema evaluate.schema.json).",
 )
 @handle_errors
-def evaluate(store: str, checkpoint: Path, noise: bool, seed: int, out_file: Path | None) -> None:
-    """IoU per class and distance band and the mean (the help text, with the bands, is set above)."""
-    from sdprep.bev.metrics import format_table
-    from sdprep.bev.train import evaluate as run
+def evaluate(
+    merge_files: tuple[Path, ...],
+    store: str | None,
+    checkpoint: Path | None,
+    samples: str | None,
+    noise: bool,
+    seed: int,
+    device: str,
+    batch_size: int,
+    workers: int,
+    merge: bool,
+    out_file: Path | None,
+) -> None:
+    """IoU per class and distance band and the mean (the help text, with the bands, is set above).
 
-    result = run(store, checkpoint, out_file, noise=noise, seed=seed)
-    click.echo(f"{result['variant']} on {store}" + (f" with SD noise (seed {seed})" if noise else ""))
+    \b
+    Examples:
+      sdprep evaluate --store val.zarr --checkpoint runs/concat/checkpoint.pt --out eval.json
+      sdprep evaluate --store val.zarr --checkpoint C.pt --samples :3000 --out a.json   # machine 1
+      sdprep evaluate --store val.zarr --checkpoint C.pt --samples 3000: --out b.json   # machine 2
+      sdprep evaluate --merge a.json b.json --out eval.json
+    """
+    from sdprep.bev.evaluate import SampleRange
+    from sdprep.bev.evaluate import evaluate as run
+    from sdprep.bev.evaluate import merge_files as merge_json
+    from sdprep.bev.metrics import format_table
+
+    if merge:
+        if store is not None or checkpoint is not None or samples is not None:
+            raise ConfigError(
+                "evaluate --merge takes evaluation JSONs only, no --store / --checkpoint / --samples"
+            )
+        result = merge_json(list(merge_files), out_file)
+        click.echo(
+            f"{result['variant']}: {len(merge_files)} evaluations merged, {result['n_samples']} samples"
+        )
+        click.echo(format_table(result["iou"]))
+        return
+    if merge_files:
+        raise ConfigError(
+            f"evaluate: unexpected arguments {' '.join(map(str, merge_files))} (they need --merge)"
+        )
+    if store is None or checkpoint is None:
+        raise ConfigError("evaluate needs --store and --checkpoint (or --merge EVAL.json ...)")
+    part = SampleRange.parse(samples) if samples is not None else None
+    result = run(
+        store,
+        checkpoint,
+        out_file,
+        noise=noise,
+        seed=seed,
+        batch_size=batch_size,
+        workers=workers,
+        device=device,
+        samples=part,
+    )
+    if int(os.environ.get("RANK", "0")) != 0:  # under torchrun rank 0 alone prints
+        return
+    lo, hi = result["parts"][0]["samples"]
+    where = f"{store} samples {lo}:{hi}" + (
+        f" on {result['world_size']} ranks" if result["world_size"] > 1 else ""
+    )
+    click.echo(f"{result['variant']} on {where}" + (f" with SD noise (seed {seed})" if noise else ""))
     click.echo(format_table(result["iou"]))

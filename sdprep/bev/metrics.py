@@ -3,24 +3,32 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Final
 
 import numpy as np
 import torch
 
 from sdprep.frames.tile import DISTANCE_BANDS_M
 
+BAND_NAMES: Final[tuple[str, ...]] = tuple(f"{int(lo)}-{int(hi)}m" for lo, hi in DISTANCE_BANDS_M)
+ALL_BAND: Final = "all"  # every band together: the sums of the bands' intersections and unions
+
+# {class: {band: {"intersection": pixels, "union": pixels}}}, bands BAND_NAMES and "all"
+Counts = dict[str, dict[str, dict[str, int]]]
+Table = dict[str, dict[str, float | None]]
+
 
 @dataclass
 class IouMeter:
-    """Intersections and unions per (class, band) of thresholded logits against GT."""
+    """Intersection and union pixel counts per (class, band) of thresholded logits against GT."""
 
     classes: list[str]
     column_x_m: np.ndarray  # (W,) ego x of each column centre
-    inter: np.ndarray = field(init=False)
+    inter: np.ndarray = field(init=False)  # (classes, bands) int64 pixels
     union: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
-        self.inter = np.zeros((len(self.classes), len(DISTANCE_BANDS_M)))
+        self.inter = np.zeros((len(self.classes), len(DISTANCE_BANDS_M)), dtype=np.int64)
         self.union = np.zeros_like(self.inter)
         x = np.abs(self.column_x_m)
         self._bands = [torch.from_numpy((x >= lo) & (x < hi)) for lo, hi in DISTANCE_BANDS_M]
@@ -30,31 +38,60 @@ class IouMeter:
         pred = logits.detach() > 0
         truth = gt.bool()
         for b, cols in enumerate(self._bands):
+            cols = cols.to(pred.device)
             p, t = pred[..., cols], truth[..., cols]
             self.inter[:, b] += (p & t).sum(dim=(0, 2, 3)).cpu().numpy()
             self.union[:, b] += (p | t).sum(dim=(0, 2, 3)).cpu().numpy()
 
-    def table(self) -> dict[str, dict[str, float | None]]:
+    def counts(self) -> Counts:
+        """The raw pixel counts, as evaluate's JSON holds them (:func:`counts_doc`)."""
+        return counts_doc(self.classes, self.inter, self.union)
+
+    def table(self) -> Table:
         """{class: {band: IoU, 'all': IoU}} plus 'mean' (None where a band has no pixel)."""
-        out: dict[str, dict[str, float | None]] = {}
-        names = [f"{int(lo)}-{int(hi)}m" for lo, hi in DISTANCE_BANDS_M]
-        for c, cls in enumerate(self.classes):
-            row: dict[str, float | None] = {
-                n: (float(self.inter[c, b] / self.union[c, b]) if self.union[c, b] else None)
-                for b, n in enumerate(names)
-            }
-            u = self.union[c].sum()
-            row["all"] = float(self.inter[c].sum() / u) if u else None
-            out[cls] = row
-        mean: dict[str, float | None] = {}
-        for key in [*names, "all"]:
-            vals = [v for c in self.classes if (v := out[c][key]) is not None]
-            mean[key] = float(np.mean(vals)) if vals else None
-        out["mean"] = mean
-        return out
+        return iou_table(self.counts())
 
 
-def format_table(table: dict[str, dict[str, float | None]]) -> str:
+def counts_doc(classes: list[str], inter: np.ndarray, union: np.ndarray) -> Counts:
+    """{class: {band: {"intersection", "union"}}} from (classes, bands) count arrays, with "all" added."""
+    out: Counts = {}
+    for c, cls in enumerate(classes):
+        row = {
+            name: {"intersection": int(inter[c, b]), "union": int(union[c, b])}
+            for b, name in enumerate(BAND_NAMES)
+        }
+        row[ALL_BAND] = {"intersection": int(inter[c].sum()), "union": int(union[c].sum())}
+        out[cls] = row
+    return out
+
+
+def iou_table(counts: Counts) -> Table:
+    """The IoU table of pixel counts (the paper's tables).
+
+    Intersection / union per class and band (None where the union is empty), and the "mean" row over
+    the classes that have pixels in that band.
+    """
+    out: Table = {
+        cls: {band: (c["intersection"] / c["union"] if c["union"] else None) for band, c in row.items()}
+        for cls, row in counts.items()
+    }
+    mean: dict[str, float | None] = {}
+    for band in [*BAND_NAMES, ALL_BAND]:
+        vals = [v for cls in counts if (v := out[cls][band]) is not None]
+        mean[band] = float(np.mean(vals)) if vals else None
+    out["mean"] = mean
+    return out
+
+
+def add_counts(a: Counts, b: Counts) -> Counts:
+    """The sum of two count tables of the same classes and bands (integers: exact)."""
+    return {
+        cls: {band: {k: a[cls][band][k] + b[cls][band][k] for k in ("intersection", "union")} for band in row}
+        for cls, row in a.items()
+    }
+
+
+def format_table(table: Table) -> str:
     """The paper's layout: rows = classes (+ mean), columns = distance bands and all."""
     cols = list(next(iter(table.values())).keys())
     lines = [f"{'IoU':<16}" + "".join(f"{c:>10}" for c in cols)]

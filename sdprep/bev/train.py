@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
@@ -23,11 +22,11 @@ import torch
 from torch.distributed.algorithms.join import Join
 from torch.nn.parallel import DistributedDataParallel
 
-from sdprep.atomic import write_json_atomic
 from sdprep.bev.checkpoint import CHECKPOINT_NAME, init_from, load_checkpoint, resume_into, save_checkpoint
 from sdprep.bev.config import FINAL_LR_FRACTION, ModelConfig, TrainConfig, Variant
 from sdprep.bev.dataset import StoreDataset, StoreLoader, make_loader
-from sdprep.bev.metrics import IouMeter
+from sdprep.bev.distributed import Ranks, rank_share, shares_of
+from sdprep.bev.evaluate import evaluate, evaluate_model
 from sdprep.bev.model import BlosBev
 from sdprep.bev.noise import SdNoise
 
@@ -54,19 +53,6 @@ def _to(batch: dict[str, torch.Tensor], device: str) -> dict[str, torch.Tensor]:
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
 
-def evaluate_model(
-    model: BlosBev, ds: StoreDataset, batch_size: int = 4, workers: int = 0, device: str = "cpu"
-) -> dict[str, dict[str, float | None]]:
-    """IoU table of ``model`` on every sample of ``ds``."""
-    meter = IouMeter(list(ds.manifest.gt_channels), ds.tile.column_centres_x_m())
-    model.eval()
-    with torch.no_grad():
-        for batch in make_loader(ds, batch_size, workers, shuffle=False):
-            batch = _to(batch, device)
-            meter.update(model(batch), batch["gt"])
-    return meter.table()
-
-
 def learning_rate(cfg: TrainConfig, progress: float, elapsed_s: float) -> float:
     """The step's learning rate: ``cfg.lr``, or cosine decay to ``FINAL_LR_FRACTION`` of it over the run.
 
@@ -81,36 +67,20 @@ def learning_rate(cfg: TrainConfig, progress: float, elapsed_s: float) -> float:
     return cfg.lr * (FINAL_LR_FRACTION + (1.0 - FINAL_LR_FRACTION) * 0.5 * cosine)
 
 
+def run_summary(cfg: TrainConfig, ranks: Ranks, shares: list[int], shard: int) -> str:
+    """The line ``train`` prints at start: world size, per-rank and global batch, lr, workers, samples."""
+    ws = ranks.world_size
+    launch = f"torchrun, {ranks.backend}" if ranks.distributed else "one process"
+    deal = f" (rank r takes shards r, r+{ws}, ... of {shard} samples)" if ranks.distributed else ""
+    return (
+        f"world size {ws} ({launch}, {cfg.device}): --batch-size {cfg.batch_size} per rank = global batch "
+        f"{cfg.batch_size * ws} per step; --lr {cfg.lr:g} as given (not scaled with the world size); "
+        f"--workers {cfg.workers} per rank; samples per rank {shares} of {sum(shares)}{deal}"
+    )
+
+
 def _needs_cameras(variant: Variant) -> bool:
     return variant != "sd_only"
-
-
-@dataclass(frozen=True)
-class Ranks:
-    """The place of this process in a run: torchrun's rank and world size (0 and 1 without), its device."""
-
-    rank: int
-    world_size: int
-    device: str
-
-    @classmethod
-    def start(cls, cfg: TrainConfig) -> Ranks:
-        """Read torchrun's environment; join the process group when there are several ranks."""
-        world_size = int(os.environ.get("WORLD_SIZE", "1"))
-        if world_size > 1:
-            torch.distributed.init_process_group("nccl" if cfg.device == "cuda" else "gloo")
-        device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}" if cfg.device == "cuda" else "cpu"
-        return cls(int(os.environ.get("RANK", "0")), world_size, device)
-
-    @property
-    def distributed(self) -> bool:
-        """Whether torchrun started several ranks."""
-        return self.world_size > 1
-
-    @property
-    def writes(self) -> bool:
-        """Whether this rank writes the checkpoint and the log (rank 0 alone does)."""
-        return self.rank == 0
 
 
 @dataclass
@@ -128,6 +98,7 @@ class _Run:
     start_epoch: int
     steps_per_epoch: int
     t0: float
+    epoch_samples: int = 0  # samples this rank trained on in the epoch just ended
 
     @property
     def net(self) -> torch.nn.Module:
@@ -162,11 +133,16 @@ def _prepare(cfg: TrainConfig, ranks: Ranks, log: Log) -> _Run:
     """Datasets (each rank takes every WORLD_SIZE-th shard), model, optimizer and loader of a run."""
     cams = _needs_cameras(cfg.variant)
     ds = StoreDataset(cfg.store, cameras=cams, noise=SdNoise(seed=cfg.seed) if cfg.noise else None)
-    if ranks.distributed:
-        ds.indices = [i for i in ds.indices if (i // ds.shard) % ranks.world_size == ranks.rank]
+    if ranks.writes:
+        log(run_summary(cfg, ranks, shares_of(ds.indices, ds.shard, ranks.world_size), ds.shard))
+    ds.indices = rank_share(ds.indices, ds.shard, ranks.rank, ranks.world_size)
     val = StoreDataset(cfg.val_store, cameras=cams) if cfg.val_store else None
     model, opt, start = _model_and_optimizer(cfg, ds, ranks.device, log)
-    ddp = DistributedDataParallel(model) if ranks.distributed else None
+    ddp = None
+    if ranks.distributed:
+        ddp = DistributedDataParallel(
+            model, device_ids=[torch.device(ranks.device)] if cfg.device == "cuda" else None
+        )
     scaler = torch.amp.GradScaler("cuda", enabled=cfg.device == "cuda")
     loader = make_loader(
         ds, cfg.batch_size, cfg.workers, shuffle=True, seed=cfg.seed, pin_memory=cfg.device == "cuda"
@@ -207,16 +183,26 @@ def _train_epoch(run: _Run, epoch: int, step: int) -> tuple[float, int]:
             n += size
             if run.past_time_budget():
                 break
+    run.epoch_samples = n
     return total / max(n, 1), step
 
 
 def _end_epoch(run: _Run, epoch: int, loss: float, log: Log) -> dict[str, Any]:
-    """The epoch's log entry; rank 0 adds the validation table and writes checkpoint and log line."""
+    """The epoch's log entry; rank 0 adds the validation table and writes checkpoint and log line.
+
+    Every rank reports its sample count and loss sum (all_reduce), so the entry's loss is the mean over
+    all ranks' samples and ``samples_per_rank`` shows what each rank trained on.
+    """
+    samples = run.ranks.per_rank(run.epoch_samples)
+    loss_sums = run.ranks.per_rank(loss * run.epoch_samples)
     entry: dict[str, Any] = {
         "epoch": epoch,
-        "loss": loss,
+        "loss": sum(loss_sums) / max(sum(samples), 1),
         "lr": run.opt.param_groups[0]["lr"],
         "seconds": run.elapsed_s(),
+        "world_size": run.ranks.world_size,
+        "global_batch": run.cfg.batch_size * run.ranks.world_size,
+        "samples_per_rank": [int(n) for n in samples],
     }
     if not run.ranks.writes:
         return entry
@@ -242,7 +228,7 @@ def _out_of_time(run: _Run) -> bool:
 
 def train(cfg: TrainConfig, log: Log = print) -> dict[str, Any]:
     """Train; returns the last epoch's log entry (loss, learning rate, seconds, validation table)."""
-    ranks = Ranks.start(cfg)
+    ranks = Ranks.start(cfg.device)
     torch.manual_seed(cfg.seed)
     run = _prepare(cfg, ranks, log)
     last: dict[str, Any] = {}
@@ -252,39 +238,14 @@ def train(cfg: TrainConfig, log: Log = print) -> dict[str, Any]:
         last = _end_epoch(run, epoch, loss, log)
         if _out_of_time(run):
             break
-    if ranks.distributed:
-        torch.distributed.destroy_process_group()
+    ranks.close()
     return last
-
-
-def evaluate(
-    store: str | Path,
-    checkpoint: Path,
-    out: Path | None = None,
-    noise: bool = False,
-    seed: int = SdNoise.seed,
-    batch_size: int = 4,
-) -> dict[str, Any]:
-    """IoU table of a checkpoint on a store (with the fixed per-sample SD noise when ``noise``)."""
-    model = load_checkpoint(checkpoint, "evaluate --checkpoint")
-    ds = StoreDataset(store, cameras=model.cfg.uses_cameras, noise=SdNoise(seed=seed) if noise else None)
-    table = evaluate_model(model, ds, batch_size)
-    result = {
-        "store": str(store),
-        "checkpoint": str(checkpoint),
-        "variant": model.cfg.variant,
-        "noise": noise,
-        "seed": seed,
-        "iou": table,
-    }
-    if out is not None:
-        write_json_atomic(Path(out), result)
-    return result
 
 
 __all__ = [
     "Ranks",
     "TrainConfig",
+    "run_summary",
     "evaluate",
     "evaluate_model",
     "init_from",

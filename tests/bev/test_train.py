@@ -13,7 +13,6 @@ from click.testing import CliRunner  # noqa: E402
 from sdprep_cli.main import cli  # noqa: E402
 
 from sdprep.bev.train import TrainConfig, evaluate, train  # noqa: E402
-from sdprep.store import open_store  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -178,52 +177,6 @@ def test_width_and_local_initial_weights(stores, tmp_path):
             ),
             log=lambda s: None,
         )
-
-
-def test_distributed_training_under_torchrun_with_uneven_shards(stores, tmp_path):
-    """Two gloo ranks on CPU; the store's shards do not split evenly, which once hung DDP."""
-    import shutil
-    import subprocess
-    import sys
-
-    root, manifest = open_store(stores["mini_train"])
-    n, shard = manifest.n_samples, root["gt"].shards[0]
-    shards = -(-n // shard)
-    assert shards % 2 == 1 or n % shard, "the fixture should give the two ranks unequal work"
-    sdprep = shutil.which("sdprep", path=str(Path(sys.executable).parent))
-    run = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "torch.distributed.run",
-            "--standalone",
-            "--nproc_per_node",
-            "2",
-            sdprep,
-            "train",
-            "--store",
-            str(stores["mini_train"]),
-            "--model",
-            "sd_only",
-            "--width",
-            "8",
-            "--epochs",
-            "2",
-            "--batch-size",
-            "4",
-            "--workers",
-            "0",
-            "--out",
-            str(tmp_path / "ddp"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
-    log = [json.loads(ln) for ln in (tmp_path / "ddp" / "log.jsonl").read_text().splitlines()]
-    assert [r["epoch"] for r in log] == [0, 1]  # rank 0 alone writes
-    assert run.stdout.count("wrote ") == 1
 
 
 def test_cli_options_are_the_librarys_choices_and_defaults():

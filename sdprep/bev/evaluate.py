@@ -1,0 +1,259 @@
+"""``sdprep evaluate``: IoU per class and distance band with the raw pixel counts, and merging evaluations.
+
+An evaluation covers one sample range of one store (``samples``, default the whole store); under
+torchrun every rank evaluates its shards of that range and the counts are summed over the ranks
+(all_reduce), so the result is the same as one process's. The JSON (``schemas/evaluate.schema.json``)
+holds the IoU table and the integer intersection / union counts behind it; :func:`merge_evaluations`
+adds the counts of evaluations of disjoint parts (ranges of a store, or other stores) and recomputes
+the IoU from them, so the merge of the parts equals one evaluation of the whole. docs/model.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+import torch
+
+from sdprep import __version__
+from sdprep.atomic import write_json_atomic
+from sdprep.bev.checkpoint import load_checkpoint
+from sdprep.bev.config import DEVICES
+from sdprep.bev.dataset import StoreDataset, make_loader
+from sdprep.bev.distributed import Ranks, rank_share
+from sdprep.bev.metrics import Counts, IouMeter, add_counts, iou_table
+from sdprep.bev.model import BlosBev
+from sdprep.bev.noise import SdNoise
+from sdprep.errors import ConfigError, InputFileError
+from sdprep.schema import validate
+
+SCHEMA: Final = "evaluate"
+SCHEMA_VERSION: Final = 1
+# Fields that must agree for evaluations to be merged: the same model under the same test conditions.
+MERGE_KEYS: Final = ("variant", "checkpoint_sha256", "noise", "seed")
+
+
+@dataclass(frozen=True)
+class SampleRange:
+    """Samples ``start`` .. ``stop`` - 1 of a store (``--samples START:STOP``; None: an open end)."""
+
+    start: int | None = None
+    stop: int | None = None
+
+    @classmethod
+    def parse(cls, text: str) -> SampleRange:
+        """``START:STOP``, ``START:`` or ``:STOP`` (non-negative sample indices; STOP excluded)."""
+        parts = text.split(":")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            start, stop = (int(p) if p.strip() else None for p in parts)
+        except ValueError:
+            raise ConfigError(
+                f"--samples {text!r}: use START:STOP (e.g. 0:100, 100: or :100), sample indices of the store"
+            ) from None
+        return cls(start, stop)
+
+    def resolve(self, n_samples: int, store: str) -> tuple[int, int]:
+        """(start, stop) within a store of ``n_samples``; an empty or out-of-range part is an error."""
+        start = 0 if self.start is None else self.start
+        stop = n_samples if self.stop is None else self.stop
+        if not 0 <= start < stop <= n_samples:
+            given = f"{'' if self.start is None else self.start}:{'' if self.stop is None else self.stop}"
+            raise ConfigError(
+                f"--samples {given} of {store}: the store has samples 0:{n_samples}; "
+                "give a non-empty START:STOP within it"
+            )
+        return start, stop
+
+
+def file_sha256(path: Path) -> str:
+    """The hex sha256 of a file (evaluations of the same checkpoint merge; of others, never)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _to(batch: dict[str, torch.Tensor], device: str) -> dict[str, torch.Tensor]:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def evaluate_model(
+    model: BlosBev, ds: StoreDataset, batch_size: int = 4, workers: int = 0, device: str = "cpu"
+) -> dict[str, dict[str, float | None]]:
+    """IoU table of ``model`` on every sample of ``ds`` (one process)."""
+    return iou_table(count_model(model, ds, batch_size, workers, device))
+
+
+def count_model(
+    model: BlosBev, ds: StoreDataset, batch_size: int = 4, workers: int = 0, device: str = "cpu"
+) -> Counts:
+    """Intersection and union pixel counts of ``model`` on every sample of ``ds`` (fp32, no autocast)."""
+    meter = IouMeter(list(ds.manifest.gt_channels), ds.tile.column_centres_x_m())
+    model.eval()
+    with torch.no_grad():
+        for batch in make_loader(ds, batch_size, workers, shuffle=False, pin_memory=device != "cpu"):
+            batch = _to(batch, device)
+            meter.update(model(batch), batch["gt"])
+    return meter.counts()
+
+
+def _sum_over_ranks(counts: Counts, ranks: Ranks) -> Counts:
+    """Every rank's counts added up (one int64 all_reduce); the same table on every rank."""
+    keys = [(cls, band, k) for cls, row in counts.items() for band in row for k in ("intersection", "union")]
+    flat = ranks.sum(torch.tensor([counts[c][b][k] for c, b, k in keys], dtype=torch.int64))
+    out: Counts = {cls: {band: {} for band in row} for cls, row in counts.items()}
+    for (c, b, k), v in zip(keys, flat.tolist(), strict=True):
+        out[c][b][k] = int(v)
+    return out
+
+
+def evaluate(
+    store: str | Path,
+    checkpoint: Path,
+    out: Path | None = None,
+    noise: bool = False,
+    seed: int = SdNoise.seed,
+    batch_size: int = 4,
+    workers: int = 0,
+    device: str = "cpu",
+    samples: SampleRange | None = None,
+) -> dict[str, Any]:
+    """The evaluation document of a checkpoint on (part of) a store; rank 0 writes it to ``out``.
+
+    ``samples`` picks a part of the store (default: all of it); ``noise`` applies the fixed per-sample
+    SD shifts of ``seed``. Under torchrun (WORLD_SIZE > 1) each rank evaluates every WORLD_SIZE-th
+    shard of the part on its device and the counts are summed over the ranks before the IoU is taken.
+    """
+    if batch_size < 1 or workers < 0:
+        raise ConfigError(
+            f"evaluate: --batch-size must be >= 1 and --workers >= 0, got {batch_size}, {workers}"
+        )
+    if device not in DEVICES or (device == "cuda" and not torch.cuda.is_available()):
+        raise ConfigError(
+            f"evaluate --device {device}: use one of {', '.join(DEVICES)} with a device torch sees"
+        )
+    ranks = Ranks.start(device)
+    try:
+        model = load_checkpoint(checkpoint, "evaluate --checkpoint").to(ranks.device)
+        ds = StoreDataset(store, cameras=model.cfg.uses_cameras, noise=SdNoise(seed=seed) if noise else None)
+        start, stop = (samples or SampleRange()).resolve(ds.manifest.n_samples, str(store))
+        ds.indices = rank_share(list(range(start, stop)), ds.shard, ranks.rank, ranks.world_size)
+        counts = _sum_over_ranks(count_model(model, ds, batch_size, workers, ranks.device), ranks)
+    finally:
+        ranks.close()
+    result = {
+        "schema_version": SCHEMA_VERSION,
+        "sdprep_version": __version__,
+        "store": str(store),
+        "checkpoint": str(checkpoint),
+        "checkpoint_sha256": file_sha256(Path(checkpoint)),
+        "variant": model.cfg.variant,
+        "noise": noise,
+        "seed": seed,
+        "parts": [{"store": str(store), "samples": [start, stop]}],
+        "n_samples": stop - start,
+        "world_size": ranks.world_size,
+        "iou": iou_table(counts),
+        "counts": counts,
+    }
+    validate(SCHEMA, result, "the evaluation")
+    if out is not None and ranks.writes:
+        write_json_atomic(Path(out), result)
+    return result
+
+
+def read_evaluation(path: Path) -> dict[str, Any]:
+    """An evaluation JSON written by ``sdprep evaluate``, validated against its schema."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise InputFileError(
+            f"evaluation {path} not found: give the --out file of `sdprep evaluate`"
+        ) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputFileError(f"evaluation {path} is not readable JSON ({exc})") from None
+    validate(SCHEMA, doc, f"evaluation {path}")
+    return dict(doc)
+
+
+def _check_mergeable(docs: list[tuple[str, dict[str, Any]]]) -> None:
+    """Same model and test conditions, same classes, no sample of a store in two parts."""
+    (first_name, first), *rest = docs
+    for name, doc in rest:
+        for key in MERGE_KEYS:
+            if doc[key] != first[key]:
+                raise ConfigError(
+                    f"cannot merge {name} with {first_name}: {key} differs ({doc[key]!r} vs {first[key]!r}); "
+                    "merge evaluations of one checkpoint under the same --noise / --seed"
+                )
+        if set(doc["counts"]) != set(first["counts"]):
+            raise ConfigError(f"cannot merge {name} with {first_name}: the classes differ")
+    seen: dict[str, list[tuple[int, int, str]]] = {}
+    for name, doc in docs:
+        for part in doc["parts"]:
+            lo, hi = part["samples"]
+            for a, b, other in seen.get(part["store"], []):
+                if lo < b and a < hi:
+                    raise ConfigError(
+                        f"cannot merge {name} with {other}: both hold samples {max(lo, a)}:{min(hi, b)} of "
+                        f"{part['store']}; merge evaluations of disjoint --samples ranges"
+                    )
+            seen.setdefault(part["store"], []).append((lo, hi, name))
+
+
+def merge_evaluations(docs: list[dict[str, Any]], names: list[str] | None = None) -> dict[str, Any]:
+    """One evaluation from evaluations of disjoint parts: counts added exactly, IoU recomputed.
+
+    ``docs`` are evaluation documents (:func:`evaluate`, :func:`read_evaluation`) of one checkpoint
+    (same sha256), the same noise and seed, and parts that share no sample of a store; ``names`` (e.g.
+    their files) name them in errors. The result has the schema of one evaluation: ``parts`` lists
+    every part, ``store`` is their store (None when they span several), ``n_samples`` the total.
+    """
+    if not docs:
+        raise ConfigError("evaluate --merge: give at least one evaluation JSON")
+    named = list(zip(names or [f"evaluation {i}" for i in range(len(docs))], docs, strict=True))
+    _check_mergeable(named)
+    counts: Counts = docs[0]["counts"]
+    for doc in docs[1:]:
+        counts = add_counts(counts, doc["counts"])
+    parts = sorted((p for d in docs for p in d["parts"]), key=lambda p: (p["store"], p["samples"][0]))
+    stores = {p["store"] for p in parts}
+    merged = {
+        **{k: docs[0][k] for k in ("checkpoint", *MERGE_KEYS)},
+        "schema_version": SCHEMA_VERSION,
+        "sdprep_version": __version__,
+        "store": stores.pop() if len(stores) == 1 else None,
+        "parts": parts,
+        "n_samples": sum(d["n_samples"] for d in docs),
+        "world_size": None,
+        "iou": iou_table(counts),
+        "counts": counts,
+    }
+    validate(SCHEMA, merged, "the merged evaluation")
+    return merged
+
+
+def merge_files(paths: list[Path], out: Path | None = None) -> dict[str, Any]:
+    """:func:`merge_evaluations` of evaluation files; written to ``out`` (atomically) when given."""
+    merged = merge_evaluations([read_evaluation(p) for p in paths], [str(p) for p in paths])
+    if out is not None:
+        write_json_atomic(Path(out), merged)
+    return merged
+
+
+__all__ = [
+    "SampleRange",
+    "count_model",
+    "evaluate",
+    "evaluate_model",
+    "file_sha256",
+    "merge_evaluations",
+    "merge_files",
+    "read_evaluation",
+]
