@@ -1,4 +1,4 @@
-"""The multi-GPU commands of docs/model.md, run as written on two gloo ranks (CPU), and evaluate under torchrun.
+"""The multi-GPU commands of docs/model.md, run as written on two gloo ranks (CPU), evaluate included.
 
 The commands are read from the docs page, so a change to them that stops them working fails here. Only
 what a CPU run must change is changed: 2 processes instead of 8, `--device cpu`, the suite's stores, a
