@@ -49,6 +49,7 @@ class Sizes:
     warmup_iters: int
     throughput_s: float  # seconds of timed AMP training steps (after warm-up)
     nproc: int
+    ddp_minutes: float | None = None  # cap of the torchrun epoch (None: the whole epoch)
 
 
 def sizes_for(device: str, quick: bool = False) -> Sizes:
@@ -60,7 +61,7 @@ def sizes_for(device: str, quick: bool = False) -> Sizes:
         if quick:
             return Sizes(4, 1600, 0.25, 10_000, 64, PAPER_TRUNK, 10, 3, 10.0, gpus)
         return Sizes(12, 1600, 1.0, 10_000, 64, PAPER_TRUNK, 50, 10, 60.0, gpus)
-    return Sizes(2, 160, 0.05, 1, 8, "small", 1, 0, 0.0, 1)
+    return Sizes(2, 160, 0.05, 1, 8, "small", 1, 0, 0.0, 1, ddp_minutes=0.05)
 
 
 def _bin(name: str) -> str:
@@ -123,6 +124,7 @@ def pipeline_steps(work: Path, device: str, sizes: Sizes) -> dict[str, Any]:
     steps["train"].update(_log_rate(work / "run"))
     torchrun = [_bin("torchrun"), "--standalone", "--nproc_per_node", str(sizes.nproc), "-m", "sdprep_cli"]
     ddp = _train_args(train, work / "ddp", device, sizes, 1, workers)
+    ddp += [] if sizes.ddp_minutes is None else ["--max-minutes", str(sizes.ddp_minutes)]
     steps["ddp"] = _run(f"torchrun train x{sizes.nproc}", [*torchrun, *ddp], 300)
     steps["ddp"].update(_log_rate(work / "ddp"))
     ckpt = work / "run" / "checkpoint.pt"

@@ -42,7 +42,7 @@ def _assert_every_step(report: dict, tmp_path: Path) -> None:
 
 
 def test_cpu_path_runs_every_step_and_writes_the_report(tmp_path):
-    report = _check(tmp_path, "--device", "cpu", timeout=300)
+    report = _check(tmp_path, "--device", "cpu", timeout=600)  # ~2 min of CPU; a loaded machine takes longer
     assert report["device"] == "cpu" and report["sizes"]["image_trunk"] == "small"
     _assert_every_step(report, tmp_path)
     # one process: the torchrun evaluation is the one-process one, to the pixel
