@@ -43,8 +43,10 @@ bench: install
 bench-scale: install
 	$(BIN)/python bench/bench_scale.py
 
-# Train (AMP), torchrun over every GPU (NCCL), evaluate and per-variant FPS on CUDA, in under 5 minutes;
-# one JSON report (gpu_check.json), exit 1 on a failure; without CUDA one line and exit 0 (docs/model.md).
+# The paper's model on CUDA: train (AMP), torchrun over every GPU (NCCL) for train and evaluate, AMP
+# training samples/s, per-variant FPS at batch 1 and peak memory beside the paper's V100 figures (an
+# estimated 5-7 minutes); one JSON report (gpu_check.json), exit 1 on a failure; without CUDA one line
+# and exit 0 (docs/model.md).
 gpu-check: install
 	$(BIN)/python bench/gpu_check.py --out gpu_check.json
 
