@@ -18,6 +18,7 @@ from sdprep.bev.config import (
     FINAL_LR_FRACTION,
     SCHEDULES,
     VARIANTS,
+    EvalOptions,
     ModelConfig,
     TrainConfig,
     Variant,
@@ -61,8 +62,20 @@ _D = TrainConfig.default
     help="Writes checkpoint.pt (each epoch) and log.jsonl.",
 )
 @click.option("--epochs", type=int, default=_D("epochs"), show_default=True)
-@click.option("--batch-size", type=int, default=_D("batch_size"), show_default=True)
-@click.option("--lr", type=float, default=_D("lr"), show_default=True, help="Peak learning rate (AdamW).")
+@click.option(
+    "--batch-size",
+    type=int,
+    default=_D("batch_size"),
+    show_default=True,
+    help="Samples per step per rank: under torchrun the global batch is WORLD_SIZE x this.",
+)
+@click.option(
+    "--lr",
+    type=float,
+    default=_D("lr"),
+    show_default=True,
+    help="Peak learning rate (AdamW); not scaled with the world size under torchrun.",
+)
 @click.option(
     "--schedule",
     type=click.Choice(SCHEDULES),
@@ -78,7 +91,9 @@ _D = TrainConfig.default
     show_default=True,
     help="cuda trains with mixed precision; under torchrun each rank takes its share of the shards.",
 )
-@click.option("--workers", type=int, default=_D("workers"), show_default=True, help="DataLoader workers.")
+@click.option(
+    "--workers", type=int, default=_D("workers"), show_default=True, help="DataLoader workers (per rank)."
+)
 @click.option(
     "--noise/--no-noise",
     default=_D("noise"),
@@ -187,14 +202,24 @@ def train(
 @click.option(
     "--device",
     type=click.Choice(DEVICES),
-    default="cpu",
+    default=EvalOptions.device,
     show_default=True,
     help="Under torchrun each rank evaluates its shards on its GPU; the counts are summed over ranks.",
 )
 @click.option(
-    "--batch-size", type=int, default=4, show_default=True, help="Samples per forward pass (per rank)."
+    "--batch-size",
+    type=int,
+    default=EvalOptions.batch_size,
+    show_default=True,
+    help="Samples per forward pass (per rank).",
 )
-@click.option("--workers", type=int, default=0, show_default=True, help="DataLoader workers (per rank).")
+@click.option(
+    "--workers",
+    type=int,
+    default=EvalOptions.workers,
+    show_default=True,
+    help="DataLoader workers (per rank).",
+)
 @click.option(
     "--merge",
     is_flag=True,

@@ -138,8 +138,32 @@ class TrainConfig:
         return {f.name: plain(getattr(self, f.name)) for f in fields(self)}
 
 
+@dataclass(frozen=True)
+class EvalOptions:
+    """How ``sdprep evaluate`` runs: per-rank batch, workers, device (the CLI's defaults come from here)."""
+
+    batch_size: int = 4
+    workers: int = 0
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        if self.batch_size < 1 or self.workers < 0:
+            raise ConfigError(
+                f"evaluate: --batch-size must be >= 1 and --workers >= 0, "
+                f"got {self.batch_size} and {self.workers}"
+            )
+        if self.device not in DEVICES:
+            raise ConfigError(f"evaluate --device must be one of {', '.join(DEVICES)}, got {self.device!r}")
+        if self.device == "cuda":
+            import torch
+
+            if not torch.cuda.is_available():
+                raise ConfigError("evaluate --device cuda: no CUDA device is available to torch here")
+
+
 __all__ = [
     "DEVICES",
+    "EvalOptions",
     "FINAL_LR_FRACTION",
     "SCHEDULES",
     "VARIANTS",

@@ -21,7 +21,7 @@ import torch
 from sdprep import __version__
 from sdprep.atomic import write_json_atomic
 from sdprep.bev.checkpoint import load_checkpoint
-from sdprep.bev.config import DEVICES
+from sdprep.bev.config import EvalOptions
 from sdprep.bev.dataset import StoreDataset, make_loader
 from sdprep.bev.distributed import Ranks, rank_share
 from sdprep.bev.metrics import Counts, IouMeter, add_counts, iou_table
@@ -119,9 +119,9 @@ def evaluate(
     out: Path | None = None,
     noise: bool = False,
     seed: int = SdNoise.seed,
-    batch_size: int = 4,
-    workers: int = 0,
-    device: str = "cpu",
+    batch_size: int = EvalOptions.batch_size,
+    workers: int = EvalOptions.workers,
+    device: str = EvalOptions.device,
     samples: SampleRange | None = None,
 ) -> dict[str, Any]:
     """The evaluation document of a checkpoint on (part of) a store; rank 0 writes it to ``out``.
@@ -130,14 +130,7 @@ def evaluate(
     SD shifts of ``seed``. Under torchrun (WORLD_SIZE > 1) each rank evaluates every WORLD_SIZE-th
     shard of the part on its device and the counts are summed over the ranks before the IoU is taken.
     """
-    if batch_size < 1 or workers < 0:
-        raise ConfigError(
-            f"evaluate: --batch-size must be >= 1 and --workers >= 0, got {batch_size}, {workers}"
-        )
-    if device not in DEVICES or (device == "cuda" and not torch.cuda.is_available()):
-        raise ConfigError(
-            f"evaluate --device {device}: use one of {', '.join(DEVICES)} with a device torch sees"
-        )
+    EvalOptions(batch_size, workers, device)  # validated: one line naming the option
     ranks = Ranks.start(device)
     try:
         model = load_checkpoint(checkpoint, "evaluate --checkpoint").to(ranks.device)

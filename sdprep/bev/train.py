@@ -1,10 +1,10 @@
-"""Training and evaluation of BLOS-BEV from sdprep stores (``sdprep train`` / ``sdprep evaluate``).
+"""Training of BLOS-BEV from sdprep stores (``sdprep train``); evaluation is :mod:`sdprep.bev.evaluate`.
 
-Training: AdamW (cosine learning-rate decay by default), BCE, one checkpoint per epoch (written
-atomically, with optimizer state, so ``resume`` continues; plain data only, see
-:mod:`sdprep.bev.checkpoint`), a JSON-lines log of loss and validation IoU. Mixed precision on CUDA;
-DistributedDataParallel when started by torchrun (WORLD_SIZE > 1). Evaluation: IoU per class and
-distance band, as the paper's tables, optionally with the seeded SD-position noise (reproducible).
+AdamW (cosine learning-rate decay by default), BCE, one checkpoint per epoch (written atomically, with
+optimizer state, so ``resume`` continues; plain data only, see :mod:`sdprep.bev.checkpoint`), a
+JSON-lines log of loss and validation IoU. Mixed precision on CUDA; under torchrun (WORLD_SIZE > 1)
+DistributedDataParallel, each rank on its share of the shards (:mod:`sdprep.bev.distributed`),
+``--batch-size`` and ``--workers`` per rank, ``--lr`` as given; rank 0 validates and writes.
 """
 
 from __future__ import annotations

@@ -157,5 +157,14 @@ def test_samples_and_evaluate_options(bev_stores, checkpoint, tmp_path):
     assert run.exit_code == 2 and "JSONs only" in run.output
 
 
-def test_the_schema_knows_every_variant():
+def test_the_schema_knows_every_variant_and_the_cli_takes_the_librarys_defaults():
+    from sdprep_cli.train import evaluate as command
+
+    from sdprep.bev.config import EvalOptions
+
     assert load_schema("evaluate")["properties"]["variant"]["enum"] == list(VARIANTS)
+    params = {p.name: p for p in command.params}
+    for name in ("batch_size", "workers", "device"):
+        assert params[name].default == getattr(EvalOptions, name)
+    with pytest.raises(ConfigError, match="--batch-size must be >= 1"):
+        EvalOptions(batch_size=0)
