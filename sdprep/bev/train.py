@@ -133,11 +133,12 @@ def _prepare(cfg: TrainConfig, ranks: Ranks, log: Log) -> _Run:
     """Datasets (each rank takes every WORLD_SIZE-th shard), model, optimizer and loader of a run."""
     cams = _needs_cameras(cfg.variant)
     ds = StoreDataset(cfg.store, cameras=cams, noise=SdNoise(seed=cfg.seed) if cfg.noise else None)
-    if ranks.writes:
-        log(run_summary(cfg, ranks, shares_of(ds.indices, ds.shard, ranks.world_size), ds.shard))
+    shares = shares_of(ds.indices, ds.shard, ranks.world_size)
     ds.indices = rank_share(ds.indices, ds.shard, ranks.rank, ranks.world_size)
     val = StoreDataset(cfg.val_store, cameras=cams) if cfg.val_store else None
     model, opt, start = _model_and_optimizer(cfg, ds, ranks.device, log)
+    if ranks.writes:  # once the inputs have been read: a bad one is the only line printed
+        log(run_summary(cfg, ranks, shares, ds.shard))
     ddp = None
     if ranks.distributed:
         ddp = DistributedDataParallel(
