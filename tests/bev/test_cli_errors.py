@@ -25,10 +25,13 @@ from sdprep.store import open_store  # noqa: E402
 
 
 def one_line_error(result, *names: object) -> str:
-    """The single ``sdprep: error:`` line of a failed command (exit 2, no traceback), naming ``names``."""
+    """The one ``sdprep: error:`` line on stderr of a failed command (exit 2, no traceback), naming ``names``.
+
+    stdout may hold what the command printed before the error (train's start line).
+    """
     assert result.exit_code == 2, result.output
     assert "Traceback" not in result.output, result.output
-    lines = result.output.strip().splitlines()
+    lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("sdprep: error: "), result.output
     for name in names:
         assert str(name) in lines[0], (name, lines[0])
