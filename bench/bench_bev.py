@@ -100,8 +100,8 @@ def model_figures(width: int = 64) -> None:
 
 def main() -> None:
     """Build a store, then time the Dataset and the model."""
-    from sdprep.pipeline import build_and_prepare
     from sdprep.synthetic import WorldConfig
+    from sdprep.synthetic.prepare import build_and_prepare
 
     with tempfile.TemporaryDirectory() as tmp:
         world = WorldConfig(seed=2, n_scenes=10, keyframes_per_scene=120, image_width_px=64)

@@ -102,9 +102,9 @@ def _rasterize(world: Any, align: Path, store: Path, **kw: Any) -> float:
 
 def main(keyframes: int, width_px: int) -> None:
     """Build the world, the stores, and print the tables."""
-    from sdprep.pipeline import prepare_world
     from sdprep.store import open_store
     from sdprep.synthetic import WorldConfig, build_world
+    from sdprep.synthetic.prepare import prepare_world
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)

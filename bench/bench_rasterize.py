@@ -36,8 +36,8 @@ SPLIT = "train"
 
 def main() -> None:
     """Build the world, time both GT paths and the store, print the table."""
-    from sdprep.pipeline import build_and_prepare, world_align_config
     from sdprep.synthetic import Misalignment, WorldConfig
+    from sdprep.synthetic.prepare import build_and_prepare, world_align_config
 
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()

@@ -67,10 +67,10 @@ def main() -> None:
     os.environ.update(
         AWS_ACCESS_KEY_ID="bench", AWS_SECRET_ACCESS_KEY="bench", AWS_DEFAULT_REGION="us-east-1"
     )
-    from sdprep.pipeline import prepare_world
     from sdprep.raster.job import RasterConfig, rasterize
     from sdprep.store import open_store
     from sdprep.synthetic import WorldConfig, build_world
+    from sdprep.synthetic.prepare import prepare_world
 
     proc, endpoint = start_server()
     os.environ["AWS_ENDPOINT_URL"] = endpoint

@@ -113,8 +113,8 @@ def run(args: argparse.Namespace, t: Path) -> None:
 
 def build(args: argparse.Namespace, t: Path, seed: int) -> None:
     """The world of ``seed``, aligned (``--refine``) and rasterized into ``t`` (reused when already there)."""
-    from sdprep.pipeline import build_and_prepare
     from sdprep.synthetic import Misalignment, WorldConfig
+    from sdprep.synthetic.prepare import build_and_prepare
 
     if (t / "stores.done").exists():
         return

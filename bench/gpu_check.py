@@ -90,8 +90,8 @@ def _train_args(store: Path, out: Path, device: str, sizes: Sizes, epochs: int, 
 
 def pipeline_steps(work: Path, device: str, sizes: Sizes) -> dict[str, Any]:
     """World -> stores -> train (timed) -> torchrun train (a few steps) -> evaluate."""
-    from sdprep.pipeline import build_and_prepare
     from sdprep.synthetic import WorldConfig
+    from sdprep.synthetic.prepare import build_and_prepare
 
     t = time.perf_counter()
     cfg = WorldConfig(keyframes_per_scene=sizes.keyframes, image_width_px=sizes.image_width_px)

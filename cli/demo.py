@@ -1,8 +1,8 @@
 """``sdprep demo``: build a small synthetic world and run every pipeline stage that exists.
 
-The stages are library calls (:mod:`sdprep.pipeline`: :class:`~sdprep.pipeline.DemoConfig`,
-:func:`~sdprep.pipeline.prepare_world`, :func:`~sdprep.pipeline.train_and_evaluate`); this module
-prints what each made, from the typed results (alignment record, raster summary, verify report).
+The stages are library calls (:class:`~sdprep.synthetic.demo.DemoConfig`,
+:func:`~sdprep.synthetic.prepare.prepare_world`, :func:`~sdprep.synthetic.demo.train_and_evaluate`);
+this module prints what each made, from the typed results (alignment record, raster summary, verify report).
 """
 
 from __future__ import annotations
@@ -14,14 +14,9 @@ from typing import TYPE_CHECKING
 import click
 from sdprep_cli.options import city_option, config_option, handle_errors
 
-from sdprep.pipeline import (
-    DEMO_MISALIGNMENT,
-    DEMO_SPLITS,
-    DemoConfig,
-    PreparedStores,
-    prepare_world,
-    train_and_evaluate,
-)
+from sdprep.pipeline import PreparedStores
+from sdprep.synthetic.demo import DEMO_MISALIGNMENT, DEMO_SPLITS, DemoConfig, train_and_evaluate
+from sdprep.synthetic.prepare import prepare_world
 from sdprep.synthetic.world import WORLD_FILE, Misalignment, World, WorldConfig, build_world
 
 if TYPE_CHECKING:

@@ -51,7 +51,7 @@ def av2_world(tmp_path_factory: pytest.TempPathFactory) -> World:
 @pytest.fixture(scope="session")
 def boston_align(boston_world, tmp_path_factory) -> Path:
     """The align folder of ``sdprep align --refine`` of the Boston world's PBF extract."""
-    from sdprep.pipeline import prepare_world
+    from sdprep.synthetic.prepare import prepare_world
 
     out = tmp_path_factory.mktemp("boston_align")
     pbf = next(p for p in boston_world.osm_paths if p.name.endswith(".osm.pbf"))

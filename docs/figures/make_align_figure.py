@@ -16,9 +16,9 @@ from sdprep.align.pipeline import AlignResult, to_map_frame
 from sdprep.datasets import get_adapter
 from sdprep.frames import projection_for
 from sdprep.osm import read_road_ways
-from sdprep.pipeline import build_and_prepare
 from sdprep.records import AlignmentRecord
 from sdprep.synthetic import Misalignment, World, WorldConfig
+from sdprep.synthetic.prepare import build_and_prepare
 
 OUT = Path(__file__).with_name("align_refine.png")
 # 2 scenes x 2 keyframes (the figure shows the map, not the drives); OSM off by 8 / -5 m, 0.6 deg

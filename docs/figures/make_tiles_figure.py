@@ -11,9 +11,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from sdprep.pipeline import build_and_prepare
 from sdprep.store import open_store
 from sdprep.synthetic import Misalignment, World, WorldConfig
+from sdprep.synthetic.prepare import build_and_prepare
 from sdprep.verify.figures import paint  # the colours of sdprep verify's overlays
 
 OUT = Path(__file__).with_name("tiles.png")

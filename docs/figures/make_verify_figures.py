@@ -1,7 +1,7 @@
 """Makes docs/figures/verify_sample.png, verify_overview.png and verify_contact_sheet.png (`sdprep verify`).
 
 The store: a generated Boston world whose OSM extract carries an injected 8 m / 0.4 deg error, aligned
-with --refine and rasterized (sdprep.pipeline.prepare_world).
+with --refine and rasterized (sdprep.synthetic.prepare.prepare_world).
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from sdprep.pipeline import prepare_world
 from sdprep.synthetic import Misalignment, WorldConfig, build_world
+from sdprep.synthetic.prepare import prepare_world
 from sdprep.verify import verify_store
 
 HERE = Path(__file__).parent

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from sdprep.pipeline import prepare_world
+from sdprep.synthetic.prepare import prepare_world
 
 SD_MARGIN_PX = 10  # SD tiles carry this margin on every side (for the noise augmentation)
 SHARD_SIZE = 4  # small shards: 18 mini_train samples in 5 shards, which two DDP ranks split unevenly

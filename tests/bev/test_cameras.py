@@ -129,7 +129,7 @@ def test_no_camera_cache_leaves_the_store_as_before(stores):
 
 def test_samples_whose_images_are_absent_get_no_cache_and_a_note(av2_world, tmp_path):
     # the generated av2 world has camera calibrations but no images (as an av2 root of maps and poses)
-    from sdprep.pipeline import prepare_world
+    from sdprep.synthetic.prepare import prepare_world
 
     align = prepare_world(av2_world, tmp_path, []).align_dir
     base = dict(dataset="av2", dataroot=av2_world.dataroot, align_dir=align, split="train")

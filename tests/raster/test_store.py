@@ -17,11 +17,11 @@ import zarr
 
 from sdprep.errors import InputFileError
 from sdprep.frames.tile import TileSpec
-from sdprep.pipeline import prepare_world
 from sdprep.raster import RasterConfig, rasterize
 from sdprep.raster.worker import cached_runs
 from sdprep.store import open_store, read_done
 from sdprep.store.zarr_store import writer_lock
+from sdprep.synthetic.prepare import prepare_world
 
 
 def config(world, align, store, **kw):

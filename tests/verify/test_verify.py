@@ -12,11 +12,12 @@ from click.testing import CliRunner
 from sdprep_cli.main import cli
 
 from sdprep.align import AlignConfig
-from sdprep.pipeline import align_and_rasterize, prepare_world
+from sdprep.pipeline import align_and_rasterize
 from sdprep.records import ResidualStats
 from sdprep.schema import validate
 from sdprep.store import open_store
 from sdprep.synthetic import Misalignment, WorldConfig, build_world
+from sdprep.synthetic.prepare import prepare_world
 from sdprep.verify import Thresholds
 from sdprep.verify.checks import city_checks
 
