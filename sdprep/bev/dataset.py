@@ -32,7 +32,7 @@ from sdprep.raster.cameras import (
 )
 from sdprep.records import StoreManifest
 from sdprep.store import open_store
-from sdprep.store.shard_read import ShardReader
+from sdprep.store.shard_codec import ShardReader
 
 IMAGE_SIZE = CAMERA_INPUT_HW  # (H, W) of LSS's camera input; the store's camera cache uses the same
 IMAGE_MEAN = np.array([0.485, 0.456, 0.406], np.float32)

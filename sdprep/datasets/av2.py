@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Final
 
@@ -92,36 +93,49 @@ def split_logs(dataroot: Path, split: str) -> list[Path]:
     return logs
 
 
-def load_samples(dataroot: Path, split: str, stride: int = 1) -> list[Sample]:
-    """Every ``stride``-th pose of every log of the split (av2 poses are ~10 Hz lidar sweeps)."""
-    from av2.utils.io import read_city_SE3_ego, read_feather
+class Av2Samples:
+    """Every ``stride``-th pose of every log of the split (av2 poses are ~10 Hz lidar sweeps).
 
-    if stride < 1:
-        raise InputFileError(f"frame stride must be >= 1, got {stride}")
-    out: list[Sample] = []
-    for log_dir in split_logs(dataroot, split):
-        city = log_city(log_dir)
-        poses = read_city_SE3_ego(log_dir)
-        cams = _cameras(log_dir, read_feather)
-        for k, ts in enumerate(sorted(poses)):
-            if k % stride:
-                continue
-            se3 = poses[ts]
-            yaw = float(np.arctan2(se3.rotation[1, 0], se3.rotation[0, 0]))
-            rel = log_dir.relative_to(dataroot)
-            cam_rows = tuple(
-                CameraCalib(name, f"{rel}/sensors/cameras/{name}/{ts}.jpg", k3, ext) for name, k3, ext in cams
-            )
-            out.append(
-                Sample(
+    A :class:`sdprep.datasets.samples.SampleSource`: each iteration reads the logs' poses and
+    calibration again, log by log, and makes the samples one at a time.
+    """
+
+    def __init__(self, dataroot: Path, split: str, stride: int = 1) -> None:
+        if stride < 1:
+            raise InputFileError(f"frame stride must be >= 1, got {stride}")
+        self.dataroot, self.stride = Path(dataroot), stride
+        self.logs = split_logs(dataroot, split)
+
+    def __iter__(self) -> Iterator[Sample]:
+        """The samples, log by log (sorted by log id), each log's in timestamp order."""
+        from av2.utils.io import read_city_SE3_ego, read_feather
+
+        for log_dir in self.logs:
+            city = log_city(log_dir)
+            poses = read_city_SE3_ego(log_dir)
+            cams = _cameras(log_dir, read_feather)
+            rel = log_dir.relative_to(self.dataroot)
+            for k, ts in enumerate(sorted(poses)):
+                if k % self.stride:
+                    continue
+                se3 = poses[ts]
+                yaw = float(np.arctan2(se3.rotation[1, 0], se3.rotation[0, 0]))
+                cam_rows = tuple(
+                    CameraCalib(name, f"{rel}/sensors/cameras/{name}/{ts}.jpg", k3, ext)
+                    for name, k3, ext in cams
+                )
+                yield Sample(
                     f"{log_dir.name}_{ts}",
                     city,
                     int(ts) // 1000,
                     (float(se3.translation[0]), float(se3.translation[1]), yaw),
                     cam_rows,
                 )
-            )
-    return out
+
+
+def load_samples(dataroot: Path, split: str, stride: int = 1) -> list[Sample]:
+    """The samples of :class:`Av2Samples` as a list."""
+    return list(Av2Samples(dataroot, split, stride))
 
 
 def _cameras(log_dir: Path, read_feather):  # type: ignore[no-untyped-def]
@@ -245,9 +259,15 @@ class Av2Adapter:
         self, dataroot: Path, split: str, version: str | None, split_file: Path | None, frame_stride: int
     ) -> list[Sample]:
         """Every ``frame_stride``-th pose of every log of the split."""
+        return list(self.sample_source(dataroot, split, version, split_file, frame_stride))
+
+    def sample_source(
+        self, dataroot: Path, split: str, version: str | None, split_file: Path | None, frame_stride: int
+    ) -> Av2Samples:
+        """:meth:`load_samples` as a source that reads the logs as it is iterated."""
         if split_file is not None:
             raise ConfigError("--split-file applies to nuScenes only: av2 splits are folders of the dataroot")
-        return load_samples(dataroot, split, frame_stride)
+        return Av2Samples(dataroot, split, frame_stride)
 
     def road_surface(self, dataroot: Path, city: str) -> RoadSurface:
         """The drivable areas of the city's log map archives."""

@@ -22,7 +22,7 @@ from sdprep.errors import ConfigError
 
 if TYPE_CHECKING:
     from sdprep.align.surface import RoadSurface
-    from sdprep.datasets.samples import Sample
+    from sdprep.datasets.samples import Sample, SampleSource
     from sdprep.frames.cities import City
     from sdprep.raster.layers import CityLayers
 
@@ -54,6 +54,12 @@ class DatasetAdapter(Protocol):
         self, dataroot: Path, split: str, version: str | None, split_file: Path | None, frame_stride: int
     ) -> list[Sample]:
         """The samples of ``split`` under ``dataroot`` in a fixed order."""
+        ...
+
+    def sample_source(
+        self, dataroot: Path, split: str, version: str | None, split_file: Path | None, frame_stride: int
+    ) -> SampleSource:
+        """:meth:`load_samples` without holding them: each iteration makes them one at a time."""
         ...
 
     def road_surface(self, dataroot: Path, city: str) -> RoadSurface:

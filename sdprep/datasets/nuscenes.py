@@ -79,52 +79,59 @@ def split_scenes(version: str, split: str, split_file: Path | None = None) -> li
     return list(create_splits_scenes(verbose=False)[split])
 
 
-def load_samples(dataroot: Path, version: str, split: str, split_file: Path | None = None) -> list[Sample]:
+class NuScenesSamples:
     """Keyframes of the split's scenes in ``dataroot``: the LIDAR_TOP ego pose, six cameras each.
 
-    Reads only what a sample needs (:func:`read_keyframes`): the
-    devkit's ``NuScenes`` holds every table row as a dict (2.6 M sample_data and 2.6 M ego_pose rows
-    in v1.0-trainval, several GB), while the keyframe rows are about 7 per sample. The result is the
-    same as :func:`load_samples_devkit` (tests/synthetic/test_scale.py compares them).
+    A :class:`sdprep.datasets.samples.SampleSource`: the keyframe tables are read once, here
+    (:func:`read_keyframes`: the devkit's ``NuScenes`` holds every table row as a dict, 2.6 M
+    sample_data and 2.6 M ego_pose rows in v1.0-trainval, several GB, while the keyframe rows are
+    about 7 per sample), and each iteration makes the samples one at a time, scene by scene (by
+    name). The samples are those of :func:`load_samples_devkit` (tests/synthetic/test_scale.py
+    compares them).
     """
-    table_root = _table_root(dataroot, version)
-    names = set(split_scenes(version, split, split_file))
-    tables = read_keyframes(table_root, ("LIDAR_TOP", *CAMERA_CHANNELS))
-    out: list[Sample] = []
-    # K and sensor-to-ego per calibrated_sensor row, built once and shared by its samples (read-only)
-    calib: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
-    for scene in sorted(tables.scenes, key=lambda s: s["name"]):
-        if scene["name"] not in names:
-            continue
-        city = tables.log_location[scene["log_token"]]
-        token = scene["first_sample_token"]
-        while token:
-            sample = tables.sample[token]
-            data = tables.keyframes.get(token, {})
-            lidar = data["LIDAR_TOP"]
-            pose = tables.ego_pose[lidar.ego_pose_token]
-            yaw = float(yaw_from_quaternion(np.asarray(pose[1])))
-            cams = []
-            for channel in CAMERA_CHANNELS:
-                if channel not in data:
-                    continue
-                sd = data[channel]
-                if sd.calibrated_sensor_token not in calib:
-                    rotation, translation, intrinsic = tables.calibrated_sensor[sd.calibrated_sensor_token]
-                    k = np.asarray(intrinsic, dtype=np.float64)
-                    ext = Se3.from_quaternion(rotation, translation).matrix()
-                    k.flags.writeable = ext.flags.writeable = False
-                    calib[sd.calibrated_sensor_token] = (k, ext)
-                cams.append(CameraCalib(channel, sd.filename, *calib[sd.calibrated_sensor_token]))
-            out.append(
-                Sample(token, city, int(sample[0]), (float(pose[0][0]), float(pose[0][1]), yaw), tuple(cams))
+
+    def __init__(self, dataroot: Path, version: str, split: str, split_file: Path | None = None) -> None:
+        table_root = _table_root(dataroot, version)
+        names = set(split_scenes(version, split, split_file))
+        self.tables = read_keyframes(table_root, ("LIDAR_TOP", *CAMERA_CHANNELS))
+        self.scenes = [s for s in sorted(self.tables.scenes, key=lambda s: s["name"]) if s["name"] in names]
+        if not self.scenes:
+            raise InputFileError(
+                f"no scene of split {split!r} is in {table_root} ({len(self.tables.scenes)} scenes there)"
             )
-            token = sample[1]
-    if not out:
-        raise InputFileError(
-            f"no scene of split {split!r} is in {table_root} ({len(tables.scenes)} scenes there)"
-        )
-    return out
+        # K and sensor-to-ego per calibrated_sensor row, built once and shared by its samples (read-only)
+        self._calib: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+
+    def __iter__(self) -> Iterator[Sample]:
+        """The samples, scene by scene, each scene's from its first sample on."""
+        tables = self.tables
+        for scene in self.scenes:
+            city = tables.log_location[scene["log_token"]]
+            token = scene["first_sample_token"]
+            while token:
+                sample = tables.sample[token]
+                data = tables.keyframes.get(token, {})
+                pose = tables.ego_pose[data["LIDAR_TOP"].ego_pose_token]
+                yaw = float(yaw_from_quaternion(np.asarray(pose[1])))
+                cams = tuple(
+                    self._camera(channel, data[channel]) for channel in CAMERA_CHANNELS if channel in data
+                )
+                yield Sample(token, city, int(sample[0]), (float(pose[0][0]), float(pose[0][1]), yaw), cams)
+                token = sample[1]
+
+    def _camera(self, channel: str, sd: KeyframeRow) -> CameraCalib:
+        if sd.calibrated_sensor_token not in self._calib:
+            rotation, translation, intrinsic = self.tables.calibrated_sensor[sd.calibrated_sensor_token]
+            k = np.asarray(intrinsic, dtype=np.float64)
+            ext = Se3.from_quaternion(rotation, translation).matrix()
+            k.flags.writeable = ext.flags.writeable = False
+            self._calib[sd.calibrated_sensor_token] = (k, ext)
+        return CameraCalib(channel, sd.filename, *self._calib[sd.calibrated_sensor_token])
+
+
+def load_samples(dataroot: Path, version: str, split: str, split_file: Path | None = None) -> list[Sample]:
+    """The samples of :class:`NuScenesSamples` as a list."""
+    return list(NuScenesSamples(dataroot, version, split, split_file))
 
 
 def _table_root(dataroot: Path, version: str) -> Path:
@@ -397,7 +404,13 @@ class NuScenesAdapter:
         self, dataroot: Path, split: str, version: str | None, split_file: Path | None, frame_stride: int
     ) -> list[Sample]:
         """Keyframes of the split (``frame_stride`` does not apply: keyframes are 2 Hz already)."""
-        return load_samples(dataroot, version or "v1.0-mini", split, split_file)
+        return list(self.sample_source(dataroot, split, version, split_file, frame_stride))
+
+    def sample_source(
+        self, dataroot: Path, split: str, version: str | None, split_file: Path | None, frame_stride: int
+    ) -> NuScenesSamples:
+        """:meth:`load_samples` as a source that makes them as it is iterated (tables read once)."""
+        return NuScenesSamples(dataroot, version or "v1.0-mini", split, split_file)
 
     def road_surface(self, dataroot: Path, city: str) -> RoadSurface:
         """road_segment and lane polygons of the map."""

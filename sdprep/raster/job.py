@@ -1,10 +1,14 @@
 """``sdprep rasterize``: samples -> SD tiles + GT masks -> the zarr store, serial, local processes or dask.
 
-The driver :func:`rasterize` loads the samples (through the dataset adapter), reads the alignment
-records (:mod:`sdprep.align.io`), builds the manifest and its config hash
-(:mod:`sdprep.store.manifest`), creates the store (or reopens it for ``--resume`` after checking
-the hash), takes the writer lock and hands out whole shards to an executor
-(:mod:`sdprep.raster.executors`). A worker (:mod:`sdprep.raster.worker`; any process, on any
+The driver :func:`rasterize` streams the samples (the dataset adapter's
+:class:`~sdprep.datasets.samples.SampleSource`) twice and never holds them together: once for the
+manifest's :class:`~sdprep.datasets.samples.SampleDigest` (count, cities, camera channels, the
+tokens' hash), once into the store's per-sample arrays when it creates the store, a run of chunks
+at a time; so its memory does not grow with the split. It reads the alignment records
+(:mod:`sdprep.align.io`), builds the manifest and its config hash (:mod:`sdprep.store.manifest`),
+creates the store (or reopens it for ``--resume`` after checking the hash), takes the writer lock
+and hands out whole shards to an executor (:mod:`sdprep.raster.executors`); the workers read each
+shard's poses and cities from the store. A worker (:mod:`sdprep.raster.worker`; any process, on any
 machine that reaches the store: a local folder, a shared file system or object storage) renders its
 shard, writes it and sets its ``done`` flags.
 Rendering is deterministic, so the bytes do not depend on the worker count or on resumption.
@@ -23,7 +27,7 @@ from numpy.typing import NDArray
 
 from sdprep.align.io import read_alignments, skeleton_path
 from sdprep.datasets.base import get_adapter
-from sdprep.datasets.samples import Sample
+from sdprep.datasets.samples import Sample, SampleDigest, SampleSource
 from sdprep.errors import InputFileError
 from sdprep.raster.config import RasterConfig, RenderJob
 from sdprep.raster.executors import Shard, execute
@@ -93,11 +97,12 @@ def build_payload(job: RenderJob, manifest: StoreManifest) -> tuple[Payload, dic
 
 def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) -> RasterSummary:
     """Build or complete the store of ``cfg``; ``progress`` is called with each shard's sample count."""
-    samples = get_adapter(cfg.dataset).load_samples(
+    source = get_adapter(cfg.dataset).sample_source(
         cfg.dataroot, cfg.split, cfg.version, cfg.split_file, cfg.frame_stride
     )
-    alignments, sd_missing = read_alignments(cfg.align_dir, (s.city for s in samples), cfg.allow_missing_sd)
-    manifest = build_manifest(cfg, samples, alignments, sd_missing)
+    digest = SampleDigest.of(source)
+    alignments, sd_missing = read_alignments(cfg.align_dir, digest.cities, cfg.allow_missing_sd)
+    manifest = build_manifest(cfg, digest, alignments, sd_missing)
     store = StoreLocation.parse(cfg.store)
     if store.exists():
         _check_resumable(store, cfg.resume, manifest)
@@ -105,7 +110,8 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
     with writer_lock(store) as note:
         if note:
             notes.append(note)
-        root = _open_or_create(store, manifest, samples)
+        root = _open_or_create(store, manifest, source)
+        del source  # the dataset's index (its tables) is not needed past here: workers read the store
         with store_errors(store, "read the done flags of"):
             todo = pending_shards(read_done(root), manifest.shard_size)
         cache = manifest.camera_cache
@@ -113,7 +119,7 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
         # The driver builds the layers once through the dataset's API (a bad HD map fails here,
         # before any worker starts) and hands them to the workers, which never import dataset APIs.
         payload, repaired = build_payload(job, manifest)
-        notes += _layer_notes(repaired, sd_missing) + _camera_notes(cfg, manifest, samples)
+        notes += _layer_notes(repaired, sd_missing) + _camera_notes(cfg, manifest, digest.first)
         install_context(job, payload)
         try:
             t_render = time.perf_counter()
@@ -121,7 +127,7 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
             seconds = time.perf_counter() - t_render
         finally:
             release_context(job)
-    return _summary(store, len(samples), rendered, seconds, notes)
+    return _summary(store, digest.n, rendered, seconds, notes)
 
 
 def _check_resumable(store: StoreLocation, resume: bool, manifest: StoreManifest) -> None:
@@ -136,7 +142,7 @@ def _check_resumable(store: StoreLocation, resume: bool, manifest: StoreManifest
         )
 
 
-def _open_or_create(store: StoreLocation, manifest: StoreManifest, samples: list[Sample]) -> Any:
+def _open_or_create(store: StoreLocation, manifest: StoreManifest, samples: SampleSource) -> Any:
     """The store's root group, created (per-sample arrays written, nothing done) when it is new."""
     if store.has_group():
         return open_store(store, mode="r+").root
@@ -165,11 +171,13 @@ def _layer_notes(repaired: dict[str, int], sd_missing: list[str]) -> list[str]:
     return notes
 
 
-def _camera_notes(cfg: RasterConfig, manifest: StoreManifest, samples: list[Sample]) -> list[str]:
+def _camera_notes(cfg: RasterConfig, manifest: StoreManifest, first: Sample | None) -> list[str]:
     """Why a store of samples with cameras has no camera cache by default (its images are absent)."""
     if cfg.camera_cache is not None or not manifest.camera_channels or manifest.camera_cache is not None:
         return []
-    missing = missing_camera_image(cfg.dataroot, samples[0])
+    if first is None:
+        return []
+    missing = missing_camera_image(cfg.dataroot, first)
     return [
         f"no camera cache: camera image {missing} not found, so the Dataset will decode the images "
         "from the dataroot; put them there and rasterize again (--camera-cache) to store them resized"

@@ -14,14 +14,14 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
 from sdprep import __version__
 from sdprep.datasets.base import get_adapter
-from sdprep.datasets.samples import Sample
+from sdprep.datasets.samples import Sample, SampleDigest
 from sdprep.osm.classes import ROAD_CLASSES
 from sdprep.records import AlignmentRecord, CameraCache, SplitFile, StoreManifest, StoreSources
 
@@ -42,21 +42,23 @@ _PLACEHOLDER_HASH: Final[str] = "0" * 64
 
 def build_manifest(
     cfg: RasterConfig,
-    samples: Sequence[Sample],
+    samples: SampleDigest | Iterable[Sample],
     alignments: Mapping[str, AlignmentRecord],
     sd_missing: Sequence[str],
 ) -> StoreManifest:
     """The manifest of a run of ``cfg`` over ``samples`` (store order), with its config hash.
 
-    ``alignments``: the record of each city with one (city order); ``sd_missing``: the cities without.
+    ``samples``: their :class:`SampleDigest` (or the samples, digested here); ``alignments``: the
+    record of each city with one (city order); ``sd_missing``: the cities without.
     """
     adapter = get_adapter(cfg.dataset)
-    channels = tuple(dict.fromkeys(c.channel for s in samples for c in s.cameras))
+    digest = samples if isinstance(samples, SampleDigest) else SampleDigest.of(samples)
+    channels = digest.camera_channels
     draft = StoreManifest(
         dataset=cfg.dataset,
         version=adapter.record_version(cfg.version),
         split=cfg.split,
-        n_samples=len(samples),
+        n_samples=digest.n,
         tile=cfg.tile,
         axis_convention=AXIS_CONVENTION,
         sd_channels=tuple(cfg.sd_channels),
@@ -77,16 +79,19 @@ def build_manifest(
         ),
         created=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         sdprep_version=__version__,
-        camera_cache=_camera_cache(cfg, samples[0]) if channels else None,
+        camera_cache=_camera_cache(cfg, digest.first) if channels and digest.first else None,
     )
-    return replace(draft, config_hash=config_hash(draft, [s.token for s in samples]))
+    return replace(draft, config_hash=config_hash(draft, digest.tokens_sha256))
 
 
-def config_hash(manifest: StoreManifest, sample_tokens: Sequence[str]) -> str:
-    """sha256 over everything that shapes the store's bytes (see the module docstring)."""
+def config_hash(manifest: StoreManifest, tokens_sha256: str) -> str:
+    """sha256 over everything that shapes the store's bytes (see the module docstring).
+
+    ``tokens_sha256``: the sha256 of the sample tokens joined by newlines (:class:`SampleDigest`).
+    """
     hashed: dict[str, Any] = {k: v for k, v in manifest.to_dict().items() if k not in UNHASHED_KEYS}
     hashed["alignments"] = {city: rec.content_key() for city, rec in manifest.alignments.items()}
-    hashed["samples"] = hashlib.sha256("\n".join(sample_tokens).encode()).hexdigest()
+    hashed["samples"] = tokens_sha256
     return hashlib.sha256(json.dumps(hashed, sort_keys=True).encode()).hexdigest()
 
 

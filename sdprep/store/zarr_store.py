@@ -8,7 +8,7 @@ per sample per array would be a million). Chunks are compressed with zstd level 
 5.7x faster than the Blosc(zstd level 5) of earlier stores for 40 % more bytes, and decoded as fast
 (measured in docs/rasterize.md; stores written with Blosc stay readable, their codec is in their
 metadata). A single-sample read costs a shard-index lookup and one chunk decode (8 tiles);
-:class:`sdprep.store.shard_read.ShardReader` decodes whole shards without zarr's per-call cost.
+:class:`sdprep.store.shard_codec.ShardReader` decodes whole shards without zarr's per-call cost.
 Workers always write whole shards (never two writers on one file) through a :class:`ShardWriter`,
 then set that shard's ``done`` flags; ``done`` is chunked by shard too. The store may be a folder
 or an object-store URL (:mod:`sdprep.store.location`, docs/scale.md); the lock is a file or an
@@ -31,10 +31,11 @@ scales the intrinsics. Workers write both with the shard's tiles, before its ``d
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import socket
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Final, Literal, NamedTuple
@@ -87,17 +88,21 @@ def camera_compressors() -> list[Any]:
 def create_store(
     location: str | Path | StoreLocation,
     manifest: StoreManifest,
-    samples: list[Sample],
+    samples: Iterable[Sample],
     sd_shape: tuple[int, int, int],
     gt_shape: tuple[int, int, int],
     shard_size: int,
 ) -> Any:
-    """A new store at ``location`` holding the per-sample arrays, empty tile arrays and ``done`` = False."""
+    """A new store at ``location`` holding the per-sample arrays, empty tile arrays and ``done`` = False.
+
+    ``samples``: the manifest's ``n_samples`` samples in store order, iterated once and written a
+    run of whole chunks at a time (:func:`_fill_per_sample`): the split is never held whole.
+    """
     loc = StoreLocation.parse(location)
     if loc.has_group():
         raise InputFileError(f"store {loc} exists already")
     with store_errors(loc, "create"):
-        n = len(samples)
+        n = manifest.n_samples
         # mode "a": the location may hold the writer lock already
         root: Any = zarr.open_group(loc.zarr_store(read_only=False), mode="a", zarr_format=3)
         for name, shape in (("sd", sd_shape), ("gt", gt_shape)):
@@ -113,62 +118,86 @@ def create_store(
             )
         flat = min(shard_size, n)
         table = min(TABLE_CHUNK, n)
-        per_sample: list[tuple[str, Any, tuple[int, ...], Any]] = [
-            ("pose", "float64", (3,), lambda s: s.pose),
-            ("sample_token", str, (), lambda s: s.token),
-            ("city", str, (), lambda s: s.city),
-            ("timestamp_us", "int64", (), lambda s: s.timestamp_us),
+        arrays = [
+            root.create_array(name, shape=(n, *rest), dtype=dtype, chunks=(table, *rest))
+            for name, dtype, rest in PER_SAMPLE_ARRAYS
         ]
-        for name, dtype, rest, value in per_sample:  # a run of chunks at a time: no whole-split copies
-            arr = root.create_array(name, shape=(n, *rest), dtype=dtype, chunks=(table, *rest))
-            _fill(arr, lambda s0, s1, v=value, d=dtype: np.array([v(x) for x in samples[s0:s1]], dtype=d))
-        if manifest.camera_channels:
-            _write_cameras(root, samples, manifest.camera_channels, flat)  # the Dataset reads them by shard
+        k = len(manifest.camera_channels)
+        if k:  # the Dataset reads them by shard
+            arrays += [
+                root.create_array("cam_path", shape=(n, k), dtype=str, chunks=(flat, k)),
+                root.create_array(
+                    "cam_intrinsics", shape=(n, k, 3, 3), dtype="float64", chunks=(flat, k, 3, 3)
+                ),
+                root.create_array(
+                    "cam_sensor_to_ego", shape=(n, k, 4, 4), dtype="float64", chunks=(flat, k, 4, 4)
+                ),
+            ]
+        _fill_per_sample(arrays, samples, manifest.camera_channels, math.lcm(table, flat))
         if manifest.camera_cache is not None:
-            _create_camera_cache(root, manifest.camera_cache, len(manifest.camera_channels), n, flat)
+            _create_camera_cache(root, manifest.camera_cache, k, n, flat)
         root.create_array("empty_gt", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
         root.create_array("done", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
         root.attrs[MANIFEST_ATTR] = manifest.to_dict()
         return root
 
 
-def _write_cameras(root: Any, samples: list[Sample], channels: tuple[str, ...], flat: int) -> None:
-    """``cam_path`` (N, K), ``cam_intrinsics`` (N, K, 3, 3), ``cam_sensor_to_ego`` (N, K, 4, 4), K channels.
+#: The per-sample arrays the driver writes once: name, dtype, shape after the sample axis.
+PER_SAMPLE_ARRAYS: Final[tuple[tuple[str, Any, tuple[int, ...]], ...]] = (
+    ("pose", "float64", (3,)),
+    ("sample_token", str, ()),
+    ("city", str, ()),
+    ("timestamp_us", "int64", ()),
+)
 
-    A sample without a camera of a channel keeps an empty path and zero matrices there.
+
+def _fill_per_sample(
+    arrays: list[Any], samples: Iterable[Sample], channels: tuple[str, ...], unit: int
+) -> None:
+    """Write the per-sample arrays (:data:`PER_SAMPLE_ARRAYS`, then the camera arrays) from ``samples``.
+
+    In runs of about :data:`FILL_SAMPLES` samples, a multiple of ``unit`` (whole chunks of every
+    array: no chunk written twice), so memory stays bounded while zarr still writes a run's chunks
+    concurrently (one request each on object storage). A sample without a camera of a channel keeps
+    an empty path and zero matrices there.
     """
-    n, k = len(samples), len(channels)
-    arrays = (
-        root.create_array("cam_path", shape=(n, k), dtype=str, chunks=(flat, k)),
-        root.create_array("cam_intrinsics", shape=(n, k, 3, 3), dtype="float64", chunks=(flat, k, 3, 3)),
-        root.create_array("cam_sensor_to_ego", shape=(n, k, 4, 4), dtype="float64", chunks=(flat, k, 4, 4)),
-    )
-    step = max(1, FILL_SAMPLES // flat) * flat  # whole chunks per run: no chunk written twice
-    for s0 in range(0, n, step):  # a run of chunks at a time: no whole-split copies
-        block = samples[s0 : s0 + step]
-        paths = np.full((len(block), k), "", dtype=object)
-        intr = np.zeros((len(block), k, 3, 3))
-        ext = np.zeros((len(block), k, 4, 4))
-        for b, s in enumerate(block):
-            by_channel = {c.channel: c for c in s.cameras}
-            for c, ch in enumerate(channels):
-                if ch in by_channel:
-                    cam = by_channel[ch]
-                    paths[b, c], intr[b, c], ext[b, c] = cam.path, cam.intrinsics, cam.sensor_to_ego
-        for arr, values in zip(arrays, (paths.astype(str), intr, ext), strict=True):
-            arr[s0 : s0 + len(block)] = values
+    n = int(arrays[0].shape[0])
+    step = max(1, FILL_SAMPLES // unit) * unit
+    it = iter(samples)
+    s0 = 0
+    while block := list(itertools.islice(it, step)):
+        if s0 + len(block) > n:
+            raise InputFileError(f"the samples outgrew the store's {n} while it was created: rasterize again")
+        values: list[Any] = [
+            np.array([s.pose for s in block], dtype="float64"),
+            np.array([s.token for s in block], dtype=str),
+            np.array([s.city for s in block], dtype=str),
+            np.array([s.timestamp_us for s in block], dtype="int64"),
+        ]
+        if channels:
+            values += _camera_block(block, channels)
+        for arr, v in zip(arrays, values, strict=True):
+            arr[s0 : s0 + len(block)] = v
+        s0 += len(block)
+    if s0 != n:
+        raise InputFileError(
+            f"the store expected {n} samples but got {s0} while it was created: rasterize again"
+        )
 
 
-def _fill(arr: Any, block: Any) -> None:
-    """Write ``arr`` in runs of :data:`FILL_SAMPLES` samples, ``block(s0, s1)`` giving samples s0 .. s1.
-
-    Memory stays bounded (no whole-split copy) while zarr still writes the chunks of a run
-    concurrently (one request each on object storage).
-    """
-    n = arr.shape[0]
-    for s0 in range(0, n, FILL_SAMPLES):
-        s1 = min(s0 + FILL_SAMPLES, n)
-        arr[s0:s1] = block(s0, s1)
+def _camera_block(block: list[Sample], channels: tuple[str, ...]) -> list[Any]:
+    """``cam_path`` (B, K), ``cam_intrinsics`` (B, K, 3, 3), ``cam_sensor_to_ego`` (B, K, 4, 4) of a block."""
+    k = len(channels)
+    paths = np.full((len(block), k), "", dtype=object)
+    intr = np.zeros((len(block), k, 3, 3))
+    ext = np.zeros((len(block), k, 4, 4))
+    for b, s in enumerate(block):
+        by_channel = {c.channel: c for c in s.cameras}
+        for c, ch in enumerate(channels):
+            if ch in by_channel:
+                cam = by_channel[ch]
+                paths[b, c], intr[b, c], ext[b, c] = cam.path, cam.intrinsics, cam.sensor_to_ego
+    return [paths.astype(str), intr, ext]
 
 
 def _create_camera_cache(root: Any, cache: CameraCache, k: int, n: int, shard: int) -> None:
@@ -242,14 +271,14 @@ class ShardWriter:
 
     It opens the arrays once (a store's metadata is not read again per shard: on S3 that is a GET
     per array per shard). The tile arrays' shards are encoded directly
-    (:class:`sdprep.store.shard_write.ShardEncoder`, one object per shard); the others go through
+    (:class:`sdprep.store.shard_codec.ShardEncoder`, one object per shard); the others go through
     zarr with ``write_empty_chunks`` on, because the check it skips, each chunk compared with its
     fill value, cost more CPU than compressing the chunk (docs/scale.md). All-zero chunks are
     stored as a few bytes of zstd, not left out.
     """
 
     def __init__(self, root: Any) -> None:
-        from sdprep.store.shard_write import shard_encoder
+        from sdprep.store.shard_codec import shard_encoder
 
         names = [name for name in SHARD_ARRAYS if name in root]
         self.arrays = {name: root[name].with_config({"write_empty_chunks": True}) for name in names}

@@ -29,7 +29,7 @@ from werkzeug.serving import make_server  # noqa: E402
 from sdprep.errors import InputFileError, StoreAccessError  # noqa: E402
 from sdprep.raster import RasterConfig, rasterize  # noqa: E402
 from sdprep.store import open_store, read_done  # noqa: E402
-from sdprep.store.shard_read import ShardReader  # noqa: E402
+from sdprep.store.shard_codec import ShardReader  # noqa: E402
 from sdprep.store.zarr_store import writer_lock  # noqa: E402
 
 BUCKET = "sdprep-test"

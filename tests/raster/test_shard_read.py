@@ -8,7 +8,7 @@ import zarr
 from zarr.codecs import BloscCodec, BloscShuffle, GzipCodec
 
 from sdprep.errors import InputFileError
-from sdprep.store.shard_read import ShardReader
+from sdprep.store.shard_codec import ShardReader
 from sdprep.store.zarr_store import tile_compressors
 
 

@@ -7,8 +7,7 @@ import pytest
 import zarr
 from zarr.codecs import BloscCodec, BloscShuffle
 
-from sdprep.store.shard_read import ShardReader
-from sdprep.store.shard_write import shard_encoder
+from sdprep.store.shard_codec import ShardReader, shard_encoder
 from sdprep.store.zarr_store import ShardWriter, tile_compressors
 
 SHAPE = (2, 12, 20)

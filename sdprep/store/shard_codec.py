@@ -1,7 +1,12 @@
-"""Whole-shard reads of the tile arrays, decoded directly (the Dataset's fast path).
+"""Whole-shard reads and writes of the tile arrays, decoded and encoded directly (the fast paths).
 
-A zarr read call costs ~1 ms of event-loop and thread hand-offs whatever it decodes, which capped a
-two-worker Dataset at ~3,000 samples/s, while the decode itself runs at ~50,000 default tiles/s.
+This module is the only place that depends on how zarr lays out a shard and on zarr's internals
+(``zarr.core.sync``, ``zarr.core.buffer``): it supports the zarr versions of :data:`ZARR_SUPPORTED`
+(pyproject bounds zarr to the same range), and tests/raster/test_shard_codec_conformance.py fails
+on any other zarr, and holds both paths to zarr's own reads and writes byte for byte.
+
+Reads (the Dataset). A zarr read call costs event-loop and thread hand-offs whatever it decodes,
+which caps a two-worker Dataset well below the decode rate (bench/RESULTS.md has the figures).
 For the layout :func:`sdprep.store.zarr_store.create_store` writes (shards along the sample axis of
 ``sharding_indexed`` with the index at the end, ``bytes`` + ``zstd`` inside (or ``blosc``, the codec of
 earlier stores), ``bytes`` + ``crc32c`` on the index) :class:`ShardReader` reads the shard once, as
@@ -10,13 +15,31 @@ checks the index checksum and decodes each chunk (a damaged one is an error nami
 other layout (a store written by another tool) is read through zarr; :attr:`ShardReader.direct`
 says which. Tests hold both paths to identical arrays, missing chunks and shards included, on a
 local folder and on S3.
+
+Writes (the workers). zarr's ``arr[s0:s1] = block`` for one whole shard runs each chunk through
+its asyncio codec pipeline (a task, a thread hand-off, a fill-value array and a copy per chunk). A
+worker always writes whole shards of the tile layout, so :class:`ShardEncoder` builds the shard
+object itself: each chunk compressed with the array's own zstd level and checksum flag, the
+(offset, nbytes) index and its crc32c, as zarr's sharding codec lays them out, then one
+``store.set`` of the whole object (zarr's ``LocalStore`` writes it to a temporary file and renames
+it; on object storage it is one PUT), so a crash leaves the old shard or the new one, never a torn
+one. Any other layout (a Blosc store of an earlier version being resumed) goes through zarr:
+:func:`shard_encoder` returns None.
+
+Measured against zarr's own path, zarr with the ``zarrs`` codec pipeline and tensorstore
+(``python bench/bench_libraries.py --parts shards``; 2-core machine under load, ratios within one
+run): see bench/RESULTS.md, "Shard codecs". The direct writer is kept because every library path
+writes a whole shard at a small fraction of its rate; the direct reader is kept because the one
+library faster at reading (tensorstore, with its own thread pool) is much slower at writing, reaches
+object storage through its own credential chain rather than fsspec's, and would be a second store
+stack beside zarr.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import google_crc32c
 import numcodecs.blosc
@@ -28,6 +51,10 @@ from zarr.codecs.sharding import ShardingCodecIndexLocation
 from zarr.storage import LocalStore
 
 from sdprep.errors import InputFileError
+
+#: The zarr versions whose shard layout and internals this module was checked against (pyproject
+#: bounds zarr to this range; the conformance test fails loudly outside it).
+ZARR_SUPPORTED: Final[tuple[str, str]] = (">=3.1", "<3.2")
 
 #: The index entry of a chunk that is not stored (zarr's sharding codec: both fields all ones).
 MISSING = np.uint64(2**64 - 1)
@@ -67,7 +94,7 @@ def tile_layout(array: Any) -> tuple[ShardingCodec, Any] | None:
     ``sharding_indexed`` codec with shards and chunks along the first axis only, ``bytes`` and one
     compressor (zstd, or the Blosc of earlier stores) inside, ``bytes`` + ``crc32c`` on the index,
     the index at the end. Both direct paths (:class:`ShardReader`,
-    :class:`sdprep.store.shard_write.ShardEncoder`) apply to it only.
+    :class:`ShardEncoder`) apply to it only.
     """
     if array.metadata.zarr_format != 3 or array.dtype != np.uint8:
         return None
@@ -174,4 +201,59 @@ def _zstd_chunk(src: bytes, chunk_bytes: int, where: str) -> NDArray[np.uint8]:
     return np.frombuffer(raw, np.uint8)
 
 
-__all__ = ["MISSING", "ShardReader", "tile_layout"]
+class ShardEncoder:
+    """Encodes and stores whole shards of one zstd tile array (see the module docstring)."""
+
+    def __init__(self, array: Any, sharding: ShardingCodec, zstd: ZstdCodec) -> None:
+        self.array = array
+        self.shard = int(array.shards[0])
+        self.per_chunk = int(sharding.chunk_shape[0])
+        self.n_chunks = self.shard // self.per_chunk
+        self.level, self.checksum = int(zstd.level), bool(zstd.checksum)
+        self.fill = np.uint8(array.fill_value)
+        self.rest = tuple(int(v) for v in array.shape[1:])
+
+    def encode(self, s0: int, block: NDArray[np.uint8]) -> bytes:
+        """The shard object of samples s0 .. s0 + len(block); s0 starts a shard, the block fills it."""
+        n = int(self.array.shape[0])
+        if s0 % self.shard or len(block) != min(self.shard, n - s0) or block.shape[1:] != self.rest:
+            raise ValueError(f"samples {s0}..{s0 + len(block)} are not one whole shard of {self.array.path}")
+        data = np.ascontiguousarray(block, dtype=np.uint8)
+        parts: list[bytes] = []
+        index = np.full((self.n_chunks, 2), MISSING, np.uint64)
+        offset = 0
+        for c in range(self.n_chunks):
+            chunk = data[c * self.per_chunk : (c + 1) * self.per_chunk]
+            if len(chunk) == 0:  # past the array's end: no chunk
+                continue
+            if len(chunk) < self.per_chunk:  # the array's last chunk is stored at full size
+                full = np.full((self.per_chunk, *self.rest), self.fill, np.uint8)
+                full[: len(chunk)] = chunk
+                chunk = full
+            encoded = numcodecs.zstd.compress(chunk, self.level, self.checksum)
+            index[c] = offset, len(encoded)
+            offset += len(encoded)
+            parts.append(encoded)
+        index_bytes = index.astype("<u8").tobytes()
+        crc = np.uint32(google_crc32c.value(index_bytes)).astype("<u4").tobytes()
+        return b"".join([*parts, index_bytes, crc])
+
+    def write(self, s0: int, block: NDArray[np.uint8]) -> None:
+        """Store the shard of samples s0 .. s0 + len(block) as one object."""
+        from zarr.core.buffer import default_buffer_prototype
+        from zarr.core.sync import sync
+
+        key = self.array.metadata.encode_chunk_key((s0 // self.shard,) + (0,) * len(self.rest))
+        value = default_buffer_prototype().buffer.from_bytes(self.encode(s0, block))
+        sync(self.array.store.set(f"{self.array.path}/{key}", value))
+
+
+def shard_encoder(array: Any) -> ShardEncoder | None:
+    """A :class:`ShardEncoder` for ``array`` when it has the tile layout with zstd chunks, else None."""
+    layout = tile_layout(array)
+    if layout is None or not isinstance(layout[1], ZstdCodec):
+        return None
+    return ShardEncoder(array, *layout)
+
+
+__all__ = ["MISSING", "ZARR_SUPPORTED", "ShardEncoder", "ShardReader", "shard_encoder", "tile_layout"]
