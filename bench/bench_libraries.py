@@ -219,7 +219,16 @@ def _digest(rows: Rows) -> str:
 
 
 def reader_child(name: str, root: Path) -> None:
-    """One reader in this (fresh) interpreter: prints wall s, peak RSS MB, rows and a digest."""
+    """One reader in this (fresh) interpreter: prints wall s, peak RSS MB, rows and a digest.
+
+    The modules are imported before the clock starts (sdprep's table reader sits in the nuScenes
+    adapter, which imports shapely and the devkit's helpers); the peak RSS includes them for all.
+    """
+    import ijson  # noqa: F401
+    import msgspec  # noqa: F401
+
+    import sdprep.datasets.nuscenes  # noqa: F401
+
     t = time.perf_counter()
     rows = READERS[name](root)
     wall = time.perf_counter() - t
@@ -239,7 +248,10 @@ def reader_child(name: str, root: Path) -> None:
 
 def bench_tables(root: Path, repeats: int) -> None:
     """Each reader in its own interpreter, interleaved, best of ``repeats``; prints the table."""
-    n_sd = sum(1 for _ in open(root / "sample_data.json", "rb")) - 2
+    n_sd = 0
+    with open(root / "sample_data.json", "rb") as fh:  # rows: each has one "sample_token" key
+        while chunk := fh.read(1 << 24):
+            n_sd += chunk.count(b'"sample_token"')
     mb = (root / "sample_data.json").stat().st_size / 1e6
     print(
         f"tables {root}: sample_data ~{n_sd:,} rows ({mb:.0f} MB), "
@@ -467,33 +479,48 @@ def _same_files(a: Path, b: Path) -> bool:
 # ---------------------------------------------------------------- records
 
 
-def bench_records() -> None:
-    """Lines of sdprep.records and of its to_dict / from_dict code."""
+def bench_records(alignment: Path | None, store: Path | None) -> None:
+    """Lines of sdprep.records, and how far its JSON is from what a generic converter writes.
+
+    cattrs and msgspec (un)structure a record field by field, in field order, under the field's
+    name. For each record read from a real file (``--alignment`` an align record, ``--store`` a
+    store), this counts the JSON keys that are not a field of that name (renamed or flattened:
+    each needs a hand-written hook) and whether the document's key order is the field order
+    (otherwise the files change, or the fields, and so the constructor's positional order, must).
+    """
     import ast
+    import dataclasses
 
     import sdprep.records as records
 
     src = Path(records.__file__).read_text()
     tree = ast.parse(src)
-    code_lines = {
-        n.lineno
+    conv = sum(
+        (n.end_lineno or n.lineno) - n.lineno + 1
         for n in ast.walk(tree)
-        if isinstance(n, ast.stmt) and not (isinstance(n, ast.Expr) and isinstance(n.value, ast.Constant))
-    }
-    conv = 0
-    for node in ast.walk(tree):
-        if isinstance(node, ast.FunctionDef) and node.name in (
-            "to_dict",
-            "from_dict",
-            "_from_dict",
-            "_to_dict",
-        ):
-            conv += (node.end_lineno or node.lineno) - node.lineno + 1
+        if isinstance(n, ast.FunctionDef) and n.name in ("to_dict", "from_dict")
+    )
     classes = [n.name for n in tree.body if isinstance(n, ast.ClassDef)]
     print(
-        f"sdprep/records.py: {len(src.splitlines())} lines, {len(code_lines)} statement lines, "
-        f"{len(classes)} classes; to_dict / from_dict bodies: {conv} lines"
+        f"sdprep/records.py: {len(src.splitlines())} lines, {len(classes)} record classes, "
+        f"to_dict / from_dict: {conv} lines"
     )
+    docs: list[tuple[str, Any]] = []
+    if alignment is not None:
+        docs.append(("AlignmentRecord", records.AlignmentRecord.from_dict(json.loads(alignment.read_text()))))
+    if store is not None:
+        from sdprep.store import open_store
+
+        docs.append(("StoreManifest", open_store(store).manifest))
+    print("| record | fields | JSON keys | keys not a field of that name | JSON order = field order |")
+    print("| --- | --- | --- | --- | --- |")
+    for name, rec in docs:
+        fields = [f.name for f in dataclasses.fields(rec)]
+        keys = list(rec.to_dict())
+        odd = [k for k in keys if k not in fields]
+        common = [k for k in keys if k in fields]
+        in_order = common == [f for f in fields if f in common]
+        print(f"| {name} | {len(fields)} | {len(keys)} | {len(odd)} ({', '.join(odd)}) | {in_order} |")
 
 
 def main() -> None:
@@ -504,6 +531,8 @@ def main() -> None:
     p.add_argument("--rows", type=int, default=300_000, help="sample_data rows of a generated table set")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--shards", type=int, default=16)
+    p.add_argument("--alignment", type=Path, help="records: an alignment record (OUT/alignment/<city>.json)")
+    p.add_argument("--store", type=Path, help="records: a store, for its manifest")
     p.add_argument("--reader-child", help=argparse.SUPPRESS)
     ns = p.parse_args()
     if ns.reader_child:
@@ -522,7 +551,7 @@ def main() -> None:
     if "shards" in parts:
         bench_shards(ns.repeats, ns.shards)
     if "records" in parts:
-        bench_records()
+        bench_records(ns.alignment, ns.store)
     print(f"load average at end {os.getloadavg()[0]:.2f}")
 
 

@@ -4,10 +4,10 @@ Layout. Tile arrays (``sd``, ``gt``) have chunks of 8 samples (8, C, H, W), grou
 ``shard_size`` (default 64) samples along N: a shard is one file (one object on S3), so a
 34k-sample nuScenes store has ~530 files per array and a million-frame av2 store ~16k (one file
 per sample per array would be a million). Chunks are compressed with zstd level 3 (zarr's core
-``zstd`` codec, :func:`tile_compressors`): on 0/1 uint8 tiles ~1.2 kB per default sample, compressed
-5.7x faster than the Blosc(zstd level 5) of earlier stores for 40 % more bytes, and decoded as fast
-(measured in docs/rasterize.md; stores written with Blosc stay readable, their codec is in their
-metadata). A single-sample read costs a shard-index lookup and one chunk decode (8 tiles);
+``zstd`` codec, :func:`tile_compressors`): on 0/1 uint8 tiles ~1.2 kB per default sample, much faster
+to compress than the Blosc(zstd level 5) of earlier stores for somewhat more bytes, and decoded as
+fast (docs/rasterize.md gives the figures; stores written with Blosc stay readable, their codec is
+in their metadata). A single-sample read costs a shard-index lookup and one chunk decode (8 tiles);
 :class:`sdprep.store.shard_codec.ShardReader` decodes whole shards without zarr's per-call cost.
 Workers always write whole shards (never two writers on one file) through a :class:`ShardWriter`,
 then set that shard's ``done`` flags; ``done`` is chunked by shard too. The store may be a folder
@@ -332,6 +332,14 @@ def writer_lock(location: str | Path | StoreLocation) -> Iterator[str | None]:
     The lock is a file (an object, on object storage) created only if absent: ``O_EXCL`` locally, a
     conditional put (``If-None-Match``) on S3. A second writer on the same store is refused with the
     holder's host and pid; a lock left by a dead process of this host is taken over.
+
+    Measured against the ``filelock`` package for the local part (``python bench/bench_libraries.py
+    --parts lock``; bench/RESULTS.md): acquire + release took 1.0 / 3.7 ms here against 1.9 / 6.0 ms
+    for ``filelock.FileLock`` in two runs on a loaded 2-core machine, once per run either way. Kept:
+    filelock is not within 10 %, and its ``flock`` names no holder (a second writer waits or times
+    out without learning who holds the store), is local-only or refused on some shared file systems
+    (Lustre without ``-o flock``, several FUSE mounts) where an ``O_EXCL`` create is atomic (NFSv3 and
+    later too), and the object-store lock needs the same host/pid file anyway.
     """
     loc = StoreLocation.parse(location)
     me = f"{socket.gethostname()} {os.getpid()}"
