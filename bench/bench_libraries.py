@@ -463,11 +463,20 @@ def bench_shards(repeats: int, n_shards: int) -> None:
         f"\n{n_shards} shards of {shard} default gt tiles (4 x {shape[1]} x {shape[2]}), "
         f"{raw_mb:.0f} MB raw; best of {repeats}"
     )
-    print("| path | write shards/s | read shards/s | write / read vs sdprep | cores busy write / read |")
-    print("| --- | --- | --- | --- | --- |")
+    # per CPU second: what a path costs when the cores are shared (a loaded machine gives each
+    # thread a slice; a path with more threads gets more slices, not more speed)
+    print(
+        "| path | write shards/s | read shards/s | write / read vs sdprep | cores busy write / read "
+        "| write / read shards per CPU s | per CPU s vs sdprep |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     w0, r0 = rows[0][1], rows[0][2]
+    wc0, rc0 = rows[0][1] / rows[0][3], rows[0][2] / rows[0][4]
     for name, w, r, wc, rc in rows:
-        print(f"| {name} | {w:.1f} | {r:.1f} | {w / w0:.2f}x / {r / r0:.2f}x | {wc:.2f} / {rc:.2f} |")
+        print(
+            f"| {name} | {w:.1f} | {r:.1f} | {w / w0:.2f}x / {r / r0:.2f}x | {wc:.2f} / {rc:.2f} "
+            f"| {w / wc:.0f} / {r / rc:.0f} | {w / wc / wc0:.2f}x / {r / rc / rc0:.2f}x |"
+        )
 
 
 def _same_files(a: Path, b: Path) -> bool:
