@@ -27,12 +27,13 @@ one. Any other layout (a Blosc store of an earlier version being resumed) goes t
 :func:`shard_encoder` returns None.
 
 Measured against zarr's own path, zarr with the ``zarrs`` codec pipeline and tensorstore
-(``python bench/bench_libraries.py --parts shards``; 2-core machine under load, ratios within one
-run): see bench/RESULTS.md, "Shard codecs". The direct writer is kept because every library path
-writes a whole shard at a small fraction of its rate; the direct reader is kept because the one
-library faster at reading (tensorstore, with its own thread pool) is much slower at writing, reaches
-object storage through its own credential chain rather than fsspec's, and would be a second store
-stack beside zarr.
+(``python bench/bench_libraries.py --parts shards``; three runs on a loaded 2-core machine, the
+tables in bench/RESULTS.md). Whole-shard writes per CPU second, relative to this module: zarr
+0.10x, zarrs 0.49-0.54x, tensorstore 0.53-0.56x: the encoder is kept. Reads per CPU second: zarr
+0.63-1.04x, zarrs 1.26-2.11x, tensorstore 0.69-1.13x: the reader is kept all the same, because it
+serves local folders and S3 (fsspec's s3fs, one GET per shard) with one path, which zarrs (no
+s3fs store) and tensorstore (its own S3 stack) cannot; decoding straight into the output array is
+the open improvement.
 """
 
 from __future__ import annotations

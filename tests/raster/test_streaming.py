@@ -29,14 +29,18 @@ class CountingSource:
     """Wraps an adapter's source: counts passes and how many of its samples are alive at once."""
 
     def __init__(self, inner):
-        self.inner, self.passes, self.alive, self.peak_alive = inner, 0, weakref.WeakSet(), 0
+        self.inner, self.passes, self.alive, self.peak_alive = inner, 0, 0, 0
+
+    def _gone(self):
+        self.alive -= 1
 
     def __iter__(self):
         self.passes += 1
         for s in self.inner:
             proxy = TrackedSample(s.token, s.city, s.timestamp_us, s.pose, s.cameras)
-            self.alive.add(proxy)
-            self.peak_alive = max(self.peak_alive, len(self.alive))
+            weakref.finalize(proxy, self._gone)  # samples are unhashable (arrays): count, not a WeakSet
+            self.alive += 1
+            self.peak_alive = max(self.peak_alive, self.alive)
             yield proxy
 
 
