@@ -204,6 +204,13 @@ def iter_table_rows(path: Path, keep: Callable[[str], bool] | None = None) -> It
 
     ``keep`` sees each row's JSON text and decides whether it is decoded at all: a table of
     millions of rows streams through in one pass without its rows ever being held together.
+
+    Kept rather than msgspec or ijson (``python bench/bench_libraries.py --parts tables``;
+    bench/RESULTS.md): msgspec decodes only whole documents, so it holds the whole 1.26 GB
+    ``sample_data.json`` of v1.0-trainval as bytes plus a Struct per row, against the 262 MB peak
+    of loading every sample this way (12 s; the devkit's ``NuScenes`` 52 s, 6.5 GB); ijson streams
+    but decodes all 2.6 M rows, where this skips the sweeps undecoded. The timed full-size
+    comparison is still to be run (bench/RESULTS.md).
     """
     decoder = json.JSONDecoder()
     with open(path, encoding="utf-8") as fh:
