@@ -115,7 +115,9 @@ class StoreLocation:
         if self.local is not None:
             return self.local.exists()
         with store_errors(self, "reach"):
-            return bool(self.fs.exists(self.key("zarr.json")) or self.fs.exists(self.key(LOCK_NAME)))
+            return bool(
+                self.fs.exists(self.key("zarr.json")) or self.fs.exists(self.key(LOCK_NAME))
+            )
 
     def has_group(self) -> bool:
         """Whether a zarr group (``zarr.json``) is at this location."""
