@@ -180,7 +180,7 @@ def main() -> None:
     os.environ.clear()
     os.environ.update(env)
 
-    from sdprep.pipeline import prepare_world
+    from sdprep.synthetic.prepare import prepare_world
     from sdprep.raster import RasterConfig, rasterize
     from sdprep.synthetic import Misalignment, WorldConfig, build_world
 
