@@ -430,6 +430,48 @@ class CameraCache:
 
 
 @dataclass(frozen=True)
+class SdVectors:
+    """The store's per-sample SD polylines (``sd_polylines``, docs/contract.md section 6).
+
+    ``array``: the array holding one record per shard; ``encoding``: how a record is laid out
+    (``npz``: an uncompressed ``.npz`` of the plain arrays ``fields``); ``classes``: the road classes
+    a polyline's ``road_class`` code indexes; ``clip_range_m``: the ego-frame rectangle every
+    polyline is clipped to (the SD tile: the tile range plus ``sd_margin_px``); ``frame``: the ego
+    frame of docs/contract.md section 3, metres, float32.
+    """
+
+    classes: tuple[str, ...]
+    clip_range_m: dict[str, float]
+    fields: tuple[str, ...]
+    array: str = "sd_polylines"
+    encoding: str = "npz"
+    frame: str = "ego (x forward, y left), metres, float32"
+
+    @classmethod
+    def from_dict(cls, doc: JSON) -> SdVectors:
+        """Parse the manifest's ``sd_vectors`` object (validated with the manifest)."""
+        return cls(
+            tuple(doc["classes"]),
+            dict(doc["clip_range_m"]),
+            tuple(doc["fields"]),
+            doc["array"],
+            doc["encoding"],
+            doc["frame"],
+        )
+
+    def to_dict(self) -> JSON:
+        """The manifest's ``sd_vectors`` object."""
+        return {
+            "array": self.array,
+            "encoding": self.encoding,
+            "fields": list(self.fields),
+            "classes": list(self.classes),
+            "clip_range_m": dict(self.clip_range_m),
+            "frame": self.frame,
+        }
+
+
+@dataclass(frozen=True)
 class StoreManifest:
     """The root attribute ``sdprep`` of a store (``store`` schema): what every reader of a store needs.
 
@@ -461,8 +503,9 @@ class StoreManifest:
     sources: StoreSources | None = None
     created: str = ""
     sdprep_version: str = ""
-    schema_version: int = 1
+    schema_version: int = 2
     camera_cache: CameraCache | None = None
+    sd_vectors: SdVectors | None = None
 
     @property
     def sd_tile(self) -> TileSpec:
@@ -492,6 +535,7 @@ class StoreManifest:
         split_file = doc.get("split_file")
         sources = doc.get("sources")
         cache = doc.get("camera_cache")
+        vectors = doc.get("sd_vectors")
         return cls(
             dataset=doc["dataset"],
             version=doc["version"],
@@ -521,6 +565,7 @@ class StoreManifest:
             sdprep_version=doc["sdprep_version"],
             schema_version=doc["schema_version"],
             camera_cache=None if cache is None else CameraCache.from_dict(cache),
+            sd_vectors=None if vectors is None else SdVectors.from_dict(vectors),
         )
 
     def to_dict(self) -> JSON:
@@ -554,6 +599,8 @@ class StoreManifest:
         }
         if self.camera_cache is not None:  # only when set: stores without one keep their exact manifest
             doc["camera_cache"] = self.camera_cache.to_dict()
+        if self.sd_vectors is not None:  # only when written: a store without them keeps its manifest
+            doc["sd_vectors"] = self.sd_vectors.to_dict()
         if self.sources is not None:
             doc["sources"] = {"dataroot": self.sources.dataroot, "align_dir": self.sources.align_dir}
         validate("store", doc, source="store manifest")
@@ -579,6 +626,7 @@ __all__ = [
     "LocalGrid",
     "RefineState",
     "ResidualStats",
+    "SdVectors",
     "SplitFile",
     "StoreManifest",
     "StoreSources",

@@ -33,6 +33,8 @@ class RasterConfig:
     ``dataset`` is a name of :data:`sdprep.datasets.base.DATASET_NAMES`; ``version`` the table version
     where the dataset has one (ignored otherwise). ``sd_margin_px`` grows the SD tiles on every side;
     ``workers`` local processes, or ``scheduler`` a dask.distributed address (then workers is unused).
+    ``sd_vectors``: write each sample's SD polylines (``sd_polylines``, docs/rasterize.md) beside the
+    tiles (``--no-sd-vectors`` to leave them out).
     ``camera_cache``: write each camera resized for the model into the store (docs/rasterize.md),
     decoded per ``camera_decode``; None (the default): when the samples have cameras whose images
     exist (the first sample's are probed), False: never (``--no-camera-cache``), True: always.
@@ -58,6 +60,7 @@ class RasterConfig:
     resume: bool = False
     camera_cache: bool | None = None
     camera_decode: str = "full"
+    sd_vectors: bool = True
 
     def __post_init__(self) -> None:
         if self.camera_decode not in CAMERA_DECODES:
@@ -128,12 +131,16 @@ class RenderJob:
     config_hash: str
     run_id: str = ""
     camera_decode: str | None = None
+    sd_vectors: bool = False
 
     @classmethod
-    def for_run(cls, cfg: RasterConfig, config_hash: str, camera_decode: str | None = None) -> RenderJob:
+    def for_run(
+        cls, cfg: RasterConfig, config_hash: str, camera_decode: str | None = None, sd_vectors: bool = False
+    ) -> RenderJob:
         """The job of a new run of ``cfg`` whose manifest hashes to ``config_hash``.
 
-        ``camera_decode``: the decode mode of the store's camera cache, None when it has none.
+        ``camera_decode``: the decode mode of the store's camera cache, None when it has none;
+        ``sd_vectors``: whether the store holds polylines (its manifest's ``sd_vectors``).
         """
         return cls(
             dataset=cfg.dataset,
@@ -148,6 +155,7 @@ class RenderJob:
             config_hash=config_hash,
             run_id=uuid.uuid4().hex,
             camera_decode=camera_decode,
+            sd_vectors=sd_vectors,
         )
 
     @property

@@ -47,6 +47,7 @@ class RasterSummary:
     n_files: int
     notes: list[str]
     camera_bytes_per_sample: float = 0.0  # the camera cache (cam_image), not in bytes_per_sample
+    polyline_bytes_per_sample: float = 0.0  # the SD polylines (sd_polylines), not in bytes_per_sample
 
     def lines(self) -> list[str]:
         """The summary ``sdprep rasterize`` prints."""
@@ -58,6 +59,8 @@ class RasterSummary:
             f"{self.n_files} files",
             f"empty GT tiles (pose off the HD map): {self.empty_gt}",
         ]
+        if self.polyline_bytes_per_sample:
+            out.append(f"SD polylines: {self.polyline_bytes_per_sample / 1024:.1f} KB/sample on disk (sd_polylines)")
         if self.camera_bytes_per_sample:
             out.append(
                 f"camera cache: {self.camera_bytes_per_sample / 1024:.0f} KB/sample on disk (cam_image)"
@@ -72,6 +75,7 @@ def build_payload(job: RenderJob, manifest: StoreManifest) -> tuple[Payload, dic
     """
     from sdprep.align.skeleton import read_skeleton
     from sdprep.raster.layers import sd_layers
+    from sdprep.raster.vectors import WayTable
 
     adapter = get_adapter(job.dataset)
     align_dir = None if job.align_dir is None else Path(job.align_dir)
@@ -81,13 +85,17 @@ def build_payload(job: RenderJob, manifest: StoreManifest) -> tuple[Payload, dic
         gt = adapter.gt_layers(Path(job.dataroot), city, job.divider_width_m)
         repaired[city] = gt.repaired_polygons
         record = manifest.alignments.get(city)
+        ways = None
         if record is None:
             geometry, classes = np.array([], dtype=object), []
         else:
             skel = read_skeleton(skeleton_path(align_dir, record))
             geometry, classes = skel.ways.geometry, skel.ways.road_class
+            if job.sd_vectors:
+                w = skel.ways
+                ways = WayTable.from_skeleton(geometry, classes, w.osm_id, w.oneway, w.lanes)
         sd = sd_layers(geometry, classes, job.sd_channels, job.sd_width_m)
-        payload[city] = (gt.layers, sd.layers)
+        payload[city] = (gt.layers, sd.layers, ways)
     return payload, repaired
 
 
@@ -100,7 +108,7 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
     manifest = build_manifest(cfg, samples, alignments, sd_missing)
     store = StoreLocation.parse(cfg.store)
     if store.exists():
-        _check_resumable(store, cfg.resume, manifest)
+        manifest = _check_resumable(store, cfg.resume, manifest, cfg, samples, alignments, sd_missing)
     notes: list[str] = []
     with writer_lock(store) as note:
         if note:
@@ -109,7 +117,9 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
         with store_errors(store, "read the done flags of"):
             todo = pending_shards(read_done(root), manifest.shard_size)
         cache = manifest.camera_cache
-        job = RenderJob.for_run(cfg, manifest.config_hash, None if cache is None else cache.decode)
+        job = RenderJob.for_run(
+            cfg, manifest.config_hash, None if cache is None else cache.decode, manifest.sd_vectors is not None
+        )
         # The driver builds the layers once through the dataset's API (a bad HD map fails here,
         # before any worker starts) and hands them to the workers, which never import dataset APIs.
         payload, repaired = build_payload(job, manifest)
@@ -124,16 +134,32 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
     return _summary(store, len(samples), rendered, seconds, notes)
 
 
-def _check_resumable(store: StoreLocation, resume: bool, manifest: StoreManifest) -> None:
-    """An existing store is completed only with ``--resume`` and only when written by this config."""
+def _check_resumable(
+    store: StoreLocation,
+    resume: bool,
+    manifest: StoreManifest,
+    cfg: RasterConfig,
+    samples: list[Sample],
+    alignments: Any,
+    sd_missing: list[str],
+) -> StoreManifest:
+    """An existing store is completed only with ``--resume`` and only when written by this config.
+
+    Returns the manifest to complete it with: ``manifest``, or for a store of schema version 1 the
+    manifest that version held for the same configuration (no polylines, the first axis wording).
+    """
     if not resume:
         raise InputFileError(f"store {store} exists: pass --resume to complete it, or choose another --store")
-    old = open_store(store).manifest.config_hash
+    found = open_store(store).manifest
+    old = found.config_hash
+    if found.schema_version == 1:
+        manifest = build_manifest(cfg, samples, alignments, sd_missing, legacy=True)
     if old != manifest.config_hash:
         raise InputFileError(
             f"store {store} was written by another configuration (config hash {old[:12]} vs "
             f"{manifest.config_hash[:12]}): a store is never mixed from two configs; choose a new --store"
         )
+    return manifest
 
 
 def _open_or_create(store: StoreLocation, manifest: StoreManifest, samples: list[Sample]) -> Any:
@@ -182,10 +208,13 @@ def _summary(store: StoreLocation, n: int, rendered: int, seconds: float, notes:
         empty = int(np.asarray(root["empty_gt"][:]).sum())
     files = store.sizes()
     cam_size = sum(size for name, size in files.items() if name.startswith("cam_image/"))
-    size = sum(files.values()) - cam_size
+    vec_size = sum(size for name, size in files.items() if name.startswith("sd_polylines/"))
+    size = sum(files.values()) - cam_size - vec_size
     if empty:
         notes.append(f"{empty} samples have an empty GT tile (their pose lies off the HD map)")
-    return RasterSummary(store.url, n, rendered, seconds, size / n, empty, len(files), notes, cam_size / n)
+    return RasterSummary(
+        store.url, n, rendered, seconds, size / n, empty, len(files), notes, cam_size / n, vec_size / n
+    )
 
 
 # RenderJob and render_shard were importable from here before the split; kept for their callers.

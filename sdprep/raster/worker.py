@@ -22,10 +22,12 @@ from numpy.typing import NDArray
 from sdprep.raster.config import RenderJob, RunKey
 from sdprep.raster.layers import Layer
 from sdprep.raster.tiles import TileRasterizer
+from sdprep.raster.vectors import PolylineShard, SdVectorizer, WayTable, encode_shard
 from sdprep.store.zarr_store import ShardWriter
 
-#: city -> (GT layers, SD layers): what the driver hands to every worker (picklable).
-Payload = dict[str, tuple[list[Layer], list[Layer]]]
+#: city -> (GT layers, SD layers, the skeleton's ways for the polylines or None): what the driver
+#: hands to every worker (picklable).
+Payload = dict[str, tuple[list[Layer], list[Layer], WayTable | None]]
 #: Runs whose contexts a process keeps: two, so that two drivers sharing one cluster do not evict
 #: each other's context on every shard.
 MAX_CONTEXTS: Final[int] = 2
@@ -44,8 +46,9 @@ class RenderContext:
         with store_errors(store, "open"):
             self.root: Any = zarr.open_group(store.zarr_store(read_only=False), mode="r+", zarr_format=3)
         sd_tile = job.tile.with_margin(job.sd_margin_px)
-        self.gt = {city: TileRasterizer(job.tile, gt) for city, (gt, _) in payload.items()}
-        self.sd = {city: TileRasterizer(sd_tile, sd) for city, (_, sd) in payload.items()}
+        self.gt = {city: TileRasterizer(job.tile, gt) for city, (gt, _, _) in payload.items()}
+        self.sd = {city: TileRasterizer(sd_tile, sd) for city, (_, sd, _) in payload.items()}
+        self.vectors = {city: SdVectorizer(sd_tile, ways) for city, (_, _, ways) in payload.items()}
         self._table: tuple[int, int, NDArray[np.float64], NDArray[np.str_]] | None = None
 
     @cached_property
@@ -136,8 +139,9 @@ def render_shard(job: RenderJob, s0: int, s1: int, payload: Payload | None = Non
     gt = render_by_city(ctx.gt, poses, cities)
     empty = np.asarray(~gt.reshape(len(gt), -1).any(axis=1), dtype=bool)
     cams = None if job.camera_decode is None else camera_cache(ctx.root, job, s0, s1)
+    lines = encode_shard(vectors_by_city(ctx.vectors, poses, cities)) if job.sd_vectors else None
     with store_errors(store, "write"):
-        ctx.writer.write(s0, sd, gt, empty, cams)
+        ctx.writer.write(s0, sd, gt, empty, cams, lines)
     return s1 - s0, int(empty.sum())
 
 
@@ -158,6 +162,16 @@ def render_by_city(
     for a, b in zip(cuts[:-1], cuts[1:], strict=True):
         rasterizers[str(cities[a])].render_many(poses[a:b], out[a:b])
     return out
+
+
+def vectors_by_city(
+    vectorizers: dict[str, SdVectorizer], poses: NDArray[np.float64], cities: NDArray[np.str_]
+) -> PolylineShard:
+    """The polylines of the poses (n, 3), each run of one city's samples by its city's vectorizer."""
+    n = len(poses)
+    cuts = [0, *(np.flatnonzero(cities[1:] != cities[:-1]) + 1).tolist(), n]
+    runs = [vectorizers[str(cities[a])].shard(poses[a:b]) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    return runs[0] if len(runs) == 1 else PolylineShard.concat(runs)
 
 
 def camera_cache(root: Any, job: RenderJob, s0: int, s1: int) -> tuple[NDArray[np.uint8], NDArray[np.int32]]:
@@ -193,4 +207,5 @@ __all__ = [
     "release_context",
     "render_by_city",
     "render_shard",
+    "vectors_by_city",
 ]

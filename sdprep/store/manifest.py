@@ -23,18 +23,24 @@ from sdprep import __version__
 from sdprep.datasets.base import get_adapter
 from sdprep.datasets.samples import Sample
 from sdprep.osm.classes import ROAD_CLASSES
-from sdprep.records import AlignmentRecord, CameraCache, SplitFile, StoreManifest, StoreSources
+from sdprep.records import AlignmentRecord, CameraCache, SdVectors, SplitFile, StoreManifest, StoreSources
 
 if TYPE_CHECKING:
     from sdprep.raster.config import RasterConfig
 
-# Written into every manifest verbatim and covered by the config hash: rewording it (even its old
-# pointer to the contract, today docs/contract.md section 3) would stop existing stores resuming.
-AXIS_CONVENTION: Final[str] = (
+#: The store schema version this code writes (2: the axis convention names docs/contract.md, and
+#: the per-sample SD polylines ``sd_vectors``; 1: the stores before, still opened and resumed).
+STORE_SCHEMA_VERSION: Final[int] = 2
+_AXES: Final[str] = (
     "ego frame x forward, y left; column j covers x in [x_min + j res, x_min + (j+1) res) "
     "(columns grow forward), row i covers y in [y_min + i res, y_min + (i+1) res) (rows grow "
-    "to the left); pixel centres at half-integers (SPEC section 3)"
+    "to the left); pixel centres at half-integers"
 )
+# Written into every manifest verbatim and covered by the config hash: a store of schema version 1
+# holds the first wording (a pointer to a contract file outside the repository), version 2 the
+# second; --resume of a version-1 store rebuilds its manifest with the first (build_manifest(legacy)).
+AXIS_CONVENTION: Final[str] = f"{_AXES} (docs/contract.md section 3)"
+AXIS_CONVENTION_V1: Final[str] = f"{_AXES} (SPEC section 3)"
 # Manifest keys that say when, by which version and from where a store was made, not what it holds.
 UNHASHED_KEYS: Final[tuple[str, ...]] = ("created", "sdprep_version", "config_hash", "sources")
 _PLACEHOLDER_HASH: Final[str] = "0" * 64
@@ -45,10 +51,13 @@ def build_manifest(
     samples: Sequence[Sample],
     alignments: Mapping[str, AlignmentRecord],
     sd_missing: Sequence[str],
+    legacy: bool = False,
 ) -> StoreManifest:
     """The manifest of a run of ``cfg`` over ``samples`` (store order), with its config hash.
 
     ``alignments``: the record of each city with one (city order); ``sd_missing``: the cities without.
+    ``legacy``: the manifest a store of schema version 1 holds for the same run (no polylines, the
+    first axis wording), to resume such a store as it was written.
     """
     adapter = get_adapter(cfg.dataset)
     channels = tuple(dict.fromkeys(c.channel for s in samples for c in s.cameras))
@@ -58,7 +67,7 @@ def build_manifest(
         split=cfg.split,
         n_samples=len(samples),
         tile=cfg.tile,
-        axis_convention=AXIS_CONVENTION,
+        axis_convention=AXIS_CONVENTION_V1 if legacy else AXIS_CONVENTION,
         sd_channels=tuple(cfg.sd_channels),
         gt_channels=tuple(adapter.gt_channels),
         sd_margin_px=cfg.sd_margin_px,
@@ -78,6 +87,8 @@ def build_manifest(
         created=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         sdprep_version=__version__,
         camera_cache=_camera_cache(cfg, samples[0]) if channels else None,
+        schema_version=1 if legacy else STORE_SCHEMA_VERSION,
+        sd_vectors=_sd_vectors(cfg) if cfg.sd_vectors and not legacy else None,
     )
     return replace(draft, config_hash=config_hash(draft, [s.token for s in samples]))
 
@@ -106,6 +117,15 @@ def _camera_cache(cfg: RasterConfig, first: Sample) -> CameraCache | None:
     return CameraCache(h, w, CAMERA_INTERPOLATION, cfg.camera_decode)
 
 
+def _sd_vectors(cfg: RasterConfig) -> SdVectors:
+    """The ``sd_vectors`` entry of a store with polylines: clipped to the SD tile (margin included)."""
+    from sdprep.raster.vectors import SHARD_FIELDS, VECTOR_CLASSES
+
+    t = cfg.tile.with_margin(cfg.sd_margin_px)
+    clip = {"x_min": t.x_min_m, "x_max": t.x_max_m, "y_min": t.y_min_m, "y_max": t.y_max_m}
+    return SdVectors(classes=VECTOR_CLASSES, clip_range_m=clip, fields=SHARD_FIELDS)
+
+
 def missing_camera_image(dataroot: Path, sample: Sample) -> Path | None:
     """The first camera image of ``sample`` absent under ``dataroot``, or None."""
     for cam in sample.cameras:
@@ -119,4 +139,12 @@ def _split_file(path: Path) -> SplitFile:
     return SplitFile(file=str(path), sha256=hashlib.sha256(path.read_bytes()).hexdigest())
 
 
-__all__ = ["AXIS_CONVENTION", "UNHASHED_KEYS", "build_manifest", "config_hash", "missing_camera_image"]
+__all__ = [
+    "AXIS_CONVENTION",
+    "AXIS_CONVENTION_V1",
+    "STORE_SCHEMA_VERSION",
+    "UNHASHED_KEYS",
+    "build_manifest",
+    "config_hash",
+    "missing_camera_image",
+]

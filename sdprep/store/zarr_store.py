@@ -71,7 +71,17 @@ FILL_SAMPLES: Final[int] = 4 * TABLE_CHUNK
 #: slow day, where Blosc's zstd level 5 (zstd's level 9) took 0.78 ms for 880 B (docs/rasterize.md).
 TILE_ZSTD_LEVEL: Final[int] = 3
 #: The arrays a worker writes per shard, in this order (``done`` last, docs/contract.md section 6).
-SHARD_ARRAYS: Final[tuple[str, ...]] = ("sd", "gt", "empty_gt", "cam_image", "cam_image_src_hw", "done")
+SHARD_ARRAYS: Final[tuple[str, ...]] = (
+    "sd",
+    "gt",
+    "empty_gt",
+    "cam_image",
+    "cam_image_src_hw",
+    "sd_polylines",
+    "done",
+)
+#: zstd level of the ``sd_polylines`` records (float32 vertices and small integer arrays).
+POLYLINE_ZSTD_LEVEL: Final[int] = 3
 
 
 def tile_compressors() -> list[Any]:
@@ -126,6 +136,8 @@ def create_store(
             _write_cameras(root, samples, manifest.camera_channels, flat)  # the Dataset reads them by shard
         if manifest.camera_cache is not None:
             _create_camera_cache(root, manifest.camera_cache, len(manifest.camera_channels), n, flat)
+        if manifest.sd_vectors is not None:
+            _create_polylines(root, -(-n // flat))
         root.create_array("empty_gt", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
         root.create_array("done", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
         root.attrs[MANIFEST_ATTR] = manifest.to_dict()
@@ -185,6 +197,28 @@ def _create_camera_cache(root: Any, cache: CameraCache, k: int, n: int, shard: i
         dimension_names=("sample", "camera", "row", "col", "bgr"),
     )
     root.create_array("cam_image_src_hw", shape=(n, k, 2), dtype="int32", chunks=(shard, k, 2), fill_value=0)
+
+
+def _create_polylines(root: Any, n_shards: int) -> None:
+    """Empty ``sd_polylines`` (n_shards,) of variable-length bytes: one record per shard (for workers).
+
+    zarr-python's variable-length bytes (codec ``vlen-bytes``) has no zarr v3 specification yet, so
+    zarr warns once per creation; the store's format pins zarr 3 (docs/rasterize.md).
+    """
+    import warnings
+
+    from zarr.core.dtype import VariableLengthBytes
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")
+        root.create_array(
+            "sd_polylines",
+            shape=(n_shards,),
+            dtype=VariableLengthBytes(),
+            chunks=(1,),
+            compressors=[ZstdCodec(level=POLYLINE_ZSTD_LEVEL)],
+            dimension_names=("shard",),
+        )
 
 
 class OpenedStore(NamedTuple):
@@ -269,11 +303,13 @@ class ShardWriter:
         gt: NDArray[np.uint8],
         empty: NDArray[np.bool_],
         cameras: tuple[NDArray[np.uint8], NDArray[np.int32]] | None = None,
+        polylines: bytes | None = None,
     ) -> None:
         """Write samples s0 .. s0 + len(sd) (one whole shard), then mark them done.
 
         ``cameras``: the shard's camera cache, ``cam_image`` (n, K, H, W, 3) and ``cam_image_src_hw``
-        (n, K, 2), for a store that has one.
+        (n, K, 2), for a store that has one; ``polylines``: the shard's ``sd_polylines`` record
+        (:func:`sdprep.raster.vectors.encode_shard`), for a store that has them.
         """
         s1 = s0 + len(sd)
         a = self.arrays
@@ -283,6 +319,9 @@ class ShardWriter:
         if cameras is not None:
             a["cam_image"][s0:s1] = cameras[0]
             a["cam_image_src_hw"][s0:s1] = cameras[1]
+        if polylines is not None:
+            k = s0 // int(a["done"].chunks[0])  # done is chunked by shard
+            a["sd_polylines"][k : k + 1] = np.array([polylines], dtype=object)
         a["done"][s0:s1] = True
 
 
