@@ -174,9 +174,15 @@ def stage_rasterize(a: dict[str, Any]) -> dict[str, Any]:
         allow_missing_sd=a["align_dir"] is None,  # the real-schema world: GT only, SD tiles empty
         store=Path(a["store"]),
         workers=a["workers"],
+        sd_vectors=a.get("sd_vectors", True),
     )
     s = rasterize(cfg)
-    return {"samples": s.n_samples, "render_s": s.seconds, "kb_per_sample": s.bytes_per_sample / 1024}
+    return {
+        "samples": s.n_samples,
+        "render_s": s.seconds,
+        "kb_per_sample": s.bytes_per_sample / 1024,
+        "polyline_kb_per_sample": s.polyline_bytes_per_sample / 1024,
+    }
 
 
 def stage_verify(a: dict[str, Any]) -> dict[str, Any]:
@@ -528,6 +534,8 @@ def bench(work: Path, ns: argparse.Namespace) -> None:
             )
         else:
             print(f"GT on the real-schema map: left out ({REAL_SCHEMA_MAP} is not present)")
+    if "vectors" in parts:
+        vectors_cost(work, nus, split_file, align_dir)
     if "serial" in parts:
         per_sample_cost(work, nus, split_file, align_dir, devkit_ms)
     if "real" in parts and REAL_SCHEMA_MAP.is_file():
@@ -581,7 +589,13 @@ def per_sample_cost(
 
 
 def rasterize_stage(
-    nus: Path, split: str, split_file: Path, align_dir: Path | None, store: Path, workers: int
+    nus: Path,
+    split: str,
+    split_file: Path,
+    align_dir: Path | None,
+    store: Path,
+    workers: int,
+    sd_vectors: bool = True,
 ) -> dict[str, Any]:
     """The ``rasterize`` stage of ``split`` into a new ``store`` (removed first when present)."""
     _rm(store)
@@ -593,6 +607,38 @@ def rasterize_stage(
         align_dir=align_dir,
         store=store,
         workers=workers,
+        sd_vectors=sd_vectors,
+    )
+
+
+def vectors_cost(work: Path, nus: Path, split_file: Path, align_dir: Path, repeats: int = 2) -> None:
+    """Part ``vectors``: rasterize all samples (--workers 2) with and without the SD polylines, alternated.
+
+    Each configuration runs ``repeats`` times (with, without, with, without ...) and keeps its fastest
+    run; the ratio of the wall times, of the render phases and of the store bytes is the polylines' cost.
+    """
+    best: dict[bool, dict[str, Any]] = {}
+    for _ in range(repeats):
+        for vectors in (True, False):
+            store = work / f"vectors_{int(vectors)}.zarr"
+            r = rasterize_stage(nus, "all", split_file, align_dir, store, workers=2, sd_vectors=vectors)
+            label = "with" if vectors else "without"
+            print(
+                _row(f"rasterize --workers 2, all, {label} polylines", r, r["samples"])
+                + f"   render {r['render_s']:.1f} s, tiles {r['kb_per_sample']:.2f} KB/sample, "
+                + f"polylines {r['polyline_kb_per_sample']:.2f} KB/sample"
+            )
+            if vectors not in best or r["wall_s"] < best[vectors]["wall_s"]:
+                best[vectors] = r
+            _rm(store)
+    on, off = best[True], best[False]
+    total_on = on["kb_per_sample"] + on["polyline_kb_per_sample"]
+    print(
+        f"SD polylines (best of {repeats}): whole run {on['wall_s']:.1f} s vs {off['wall_s']:.1f} s "
+        f"(+{100 * (on['wall_s'] / off['wall_s'] - 1):.1f} %), render {on['render_s']:.1f} s vs "
+        f"{off['render_s']:.1f} s (+{100 * (on['render_s'] / off['render_s'] - 1):.1f} %); store "
+        f"{total_on:.2f} vs {off['kb_per_sample']:.2f} KB/sample (+{100 * (total_on / off['kb_per_sample'] - 1):.1f} %, "
+        f"polylines {100 * on['polyline_kb_per_sample'] / total_on:.1f} % of the store)"
     )
 
 

@@ -59,7 +59,8 @@ _SOURCE_OPTIONS: list[Decorator] = [
         "--split-file",
         type=click.Path(dir_okay=False, path_type=Path),
         default=None,
-        help="nuScenes: your own split, JSON {split: [scene names]} or one scene name a line.",
+        help="Your own split: a file `sdprep split` wrote (nuScenes scenes or sample tokens, av2 log ids; "
+        "docs/splits.md), or for nuScenes JSON {split: [scene names]} or one scene name a line.",
     ),
     click.option(
         "--align",
@@ -170,6 +171,13 @@ _RUN_OPTIONS: list[Decorator] = [
         "no JPEG. Default: when the samples have cameras and their images exist.",
     ),
     click.option(
+        "--sd-vectors/--no-sd-vectors",
+        default=default_of(RasterConfig, "sd_vectors"),
+        show_default=True,
+        help="Store each sample's SD polylines (the skeleton's ways clipped to the SD tile, ego frame, "
+        "with road class, osm_id, oneway, lanes) beside the tiles (docs/rasterize.md).",
+    ),
+    click.option(
         "--camera-decode",
         type=click.Choice(CAMERA_DECODES),
         default=default_of(RasterConfig, "camera_decode"),
@@ -207,6 +215,7 @@ def rasterize(
     scheduler: str | None,
     resume: bool,
     camera_cache: bool | None,
+    sd_vectors: bool,
     camera_decode: str,
 ) -> None:
     """Rasterize ego-centred SD tiles (OSM) and GT masks (HD map) of a split into a zarr v3 store.
@@ -248,6 +257,7 @@ def rasterize(
         allow_missing_sd=allow_missing_sd,
         camera_cache=camera_cache,
         camera_decode=camera_decode,
+        sd_vectors=sd_vectors,
     )
     with tqdm(unit="sample", desc="rasterize", disable=not sys.stderr.isatty(), file=sys.stderr) as bar:
         summary = run(cfg, progress=bar.update)

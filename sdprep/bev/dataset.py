@@ -22,6 +22,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler, get_worker_info
 
 from sdprep.bev.noise import SdNoise, perturb_sd
+from sdprep.bev.polylines import ATTRIBUTES, SamplePolylines, pack, sample_polylines
 from sdprep.errors import ConfigError, InputFileError, SdprepError
 from sdprep.raster.cameras import (
     CAMERA_INPUT_HW,
@@ -32,6 +33,7 @@ from sdprep.raster.cameras import (
 )
 from sdprep.records import StoreManifest
 from sdprep.store import open_store
+from sdprep.raster.vectors import read_shard
 from sdprep.store.shard_read import ShardReader
 
 IMAGE_SIZE = CAMERA_INPUT_HW  # (H, W) of LSS's camera input; the store's camera cache uses the same
@@ -44,7 +46,13 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
 
     Keys: ``sd`` uint8 0/1 (C_sd, H, W) (noise applied when ``noise``), ``gt`` uint8 0/1 (C_gt, H, W)
     (4x less to move between worker processes than float32; the model casts),
-    ``pose`` float64 (3,), ``index`` int64; with ``cameras``: ``images`` float32 (K, 3, 128, 352)
+    ``pose`` float64 (3,), ``index`` int64; with ``vectors`` (True, or N points per polyline) the
+    sample's SD polylines (:mod:`sdprep.bev.polylines`): ``sd_polylines``, a list of float32 (n_i, 2)
+    tensors (ego frame, metres; (N, 2) each with ``vectors=N``) clipped to the tile and moved by the
+    same SD noise as ``sd``, and int64 (L,) ``sd_polyline_class`` (index into the manifest's
+    ``sd_vectors.classes``), ``sd_polyline_osm_id``, ``sd_polyline_oneway``, ``sd_polyline_lanes``;
+    batches (:meth:`batch`, :func:`make_loader`, :func:`collate`) pack them (packed vertices plus
+    offsets). With ``cameras``: ``images`` float32 (K, 3, 128, 352)
     normalised, ``intrinsics`` float32 (K, 3, 3) for the resized images, ``sensor_to_ego`` float32
     (K, 4, 4). Images come from the store's camera cache when it has one (``use_camera_cache``), else
     from the JPEGs: ``dataroot`` is where their paths are relative to (default: the store's source),
@@ -63,10 +71,12 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         cache_shards: int = 4,
         use_camera_cache: bool = True,
         decode: str = "full",
+        vectors: bool | int = False,
     ) -> None:
         self.store = str(store)
         root, manifest = open_store(store)
         self.manifest: StoreManifest = manifest
+        self.vectors, self.points = _vector_option(vectors, manifest, self.store)
         n = self.manifest.n_samples
         self.indices = list(range(n)) if indices is None else list(indices)
         self.cameras = cameras
@@ -102,7 +112,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         self._root: Any = None
         self._readers: dict[str, ShardReader] = {}
         self._pose: np.ndarray | None = None
-        self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
+        self._cache: OrderedDict[int, dict[str, Any]] = OrderedDict()
 
     def __len__(self) -> int:
         return len(self.indices)
@@ -123,18 +133,20 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         self._open()
         return all(r.direct for r in self._readers.values())
 
-    def _shard(self, s: int) -> dict[str, np.ndarray]:
+    def _shard(self, s: int) -> dict[str, Any]:
         if s in self._cache:
             self._cache.move_to_end(s)
             return self._cache[s]
         self._open()
         assert self._pose is not None
         lo, hi = s * self.shard, min((s + 1) * self.shard, self.manifest.n_samples)
-        block = {
+        block: dict[str, Any] = {
             "sd": self._readers["sd"].read(s),
             "gt": self._readers["gt"].read(s),
             "pose": self._pose[lo:hi],
         }
+        if self.vectors:  # one read per shard, like the tiles
+            block["sd_vectors"] = read_shard(self._open()["sd_polylines"], s, f"store {self.store}")
         if self.cameras:  # one read per shard, not three per sample
             root = self._open()
             if self.cached:
@@ -156,18 +168,48 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         m = self.margin
         return sd[:, m : m + self.hw[0], m : m + self.hw[1]] if m else sd
 
-    def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
+    def _polylines(self, block: dict[str, Any], j: int, i: int, epoch: int) -> SamplePolylines:
+        """Row ``j``'s polylines, moved by sample ``i``'s SD noise of ``epoch``, clipped to the tile."""
+        shift = None if self.noise is None else self.noise.draw(i, epoch)
+        return sample_polylines(block["sd_vectors"], j, self.tile, self.margin > 0, shift, self.points)
+
+    def __getitem__(self, k: int) -> dict[str, Any]:
         i = self.indices[k]
         block = self._shard(i // self.shard)
         j = i % self.shard
-        out = {
+        out: dict[str, Any] = {
             "sd": torch.from_numpy(np.ascontiguousarray(self._sd(block, j, i, self.epoch))),
             "gt": torch.from_numpy(np.ascontiguousarray(block["gt"][j])),
             "pose": torch.from_numpy(block["pose"][j].copy()),
             "index": torch.tensor(i),
         }
+        if self.vectors:
+            lines = self._polylines(block, j, i, self.epoch)
+            out["sd_polylines"] = [torch.from_numpy(line) for line in lines.lines]
+            out.update({f"sd_polyline_{a}": torch.from_numpy(v) for a, v in lines.attrs.items()})
         if self.cameras:
             out.update(self._cameras(i))
+        return out
+
+    def collate(self, items: list[dict[str, Any]]) -> dict[str, Any]:
+        """``default_collate`` of this Dataset's items, SD polylines packed as :meth:`batch` packs them.
+
+        For a plain DataLoader over the items (``collate_fn=ds.collate``); :func:`make_loader` builds
+        the same batches without it.
+        """
+        from torch.utils.data import default_collate
+
+        keys = [k for k in items[0] if not k.startswith("sd_polyline")]
+        out: dict[str, Any] = default_collate([{k: it[k] for k in keys} for it in items])
+        if self.vectors:
+            samples = [
+                SamplePolylines(
+                    [t.numpy() for t in it["sd_polylines"]],
+                    {a: it[f"sd_polyline_{a}"].numpy() for a in ATTRIBUTES},
+                )
+                for it in items
+            ]
+            out.update({k: torch.from_numpy(v) for k, v in pack(samples, self.points).items()})
         return out
 
     def batch(self, positions: list[int], epoch: int | None = None) -> dict[str, torch.Tensor]:
@@ -184,13 +226,18 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         sd, gt = _empty((len(ids), n_sd, *self.hw), shared), _empty((len(ids), n_gt, *self.hw), shared)
         sd_np, gt_np = sd.numpy(), gt.numpy()
         pose = np.empty((len(ids), 3))
+        lines: list[SamplePolylines] = []
         for k, i in enumerate(ids):
             block = self._shard(i // self.shard)
             j = i % self.shard
             sd_np[k] = self._sd(block, j, i, epoch)
             gt_np[k] = block["gt"][j]
             pose[k] = block["pose"][j]
+            if self.vectors:
+                lines.append(self._polylines(block, j, i, epoch))
         out = {"sd": sd, "gt": gt, "pose": torch.from_numpy(pose), "index": torch.tensor(ids)}
+        if self.vectors:
+            out.update({key: torch.from_numpy(v) for key, v in pack(lines, self.points).items()})
         if self.cameras:
             out.update(self._batch_cameras(ids, shared))
         return out
@@ -260,6 +307,21 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
                 "put the dataset back there (or pass StoreDataset(dataroot=...))"
             )
         return InputFileError(f"{where} cannot be decoded (damaged or not an image): restore the file")
+
+
+def _vector_option(vectors: bool | int, manifest: StoreManifest, store: str) -> tuple[bool, int | None]:
+    """(whether to read polylines, points per polyline or None) of ``StoreDataset(vectors=...)``."""
+    if vectors is False:
+        return False, None
+    points = None if vectors is True else int(vectors)
+    if points is not None and points < 2:
+        raise ConfigError(f"vectors={vectors!r}: give True, or a number of points per polyline >= 2")
+    if manifest.sd_vectors is None:
+        raise InputFileError(
+            f"{store} holds no SD polylines (written without them, or before they existed): "
+            "rasterize it again without --no-sd-vectors, or use vectors=False"
+        )
+    return True, points
 
 
 def _empty(shape: tuple[int, ...], shared: bool, dtype: torch.dtype = torch.uint8) -> torch.Tensor:

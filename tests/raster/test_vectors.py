@@ -1,0 +1,153 @@
+"""Per-sample SD polylines in the store: they match the sd tiles, carry the skeleton's tags, and stay optional."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from sdprep.align.io import read_alignments
+from sdprep.align.skeleton import read_skeleton
+from sdprep.datasets import get_adapter
+from sdprep.raster import RasterConfig, rasterize
+from sdprep.raster.vectors import VECTOR_CLASSES, read_shard, resample
+from sdprep.store import open_store, read_done
+from sdprep.store.manifest import AXIS_CONVENTION_V1, build_manifest
+from sdprep.store.zarr_store import create_store
+
+MARGIN_PX = 6
+
+
+def config(world, align, store, **kw):
+    return RasterConfig(
+        dataset="nuscenes",
+        dataroot=world.dataroot,
+        align_dir=align,
+        store=store,
+        version="v1.0-mini",
+        split="mini_train",
+        shard_size=4,
+        camera_cache=False,
+        **kw,
+    )
+
+
+@pytest.fixture(scope="module")
+def stores(boston_world, boston_align, tmp_path_factory) -> dict[str, Path]:
+    """The Boston world's mini_train with polylines (default) and without, both with an SD margin."""
+    root = tmp_path_factory.mktemp("vector_stores")
+    out = {}
+    for name, vectors in (("with", True), ("without", False)):
+        out[name] = root / f"{name}.zarr"
+        rasterize(config(boston_world, boston_align, out[name], sd_margin_px=MARGIN_PX, sd_vectors=vectors))
+    return out
+
+
+def draw(lines: list[np.ndarray], tile, width_m: float) -> np.ndarray:
+    """The polylines drawn with OpenCV on ``tile``'s grid at ``width_m`` (centres at half-integers)."""
+    img = np.zeros(tile.shape, np.uint8)
+    shift = 4
+    pts = [
+        np.round(((line - [tile.x_min_m, tile.y_min_m]) / tile.res_m_per_px - 0.5) * (1 << shift)).astype(np.int32)
+        for line in lines
+    ]
+    cv2.polylines(img, pts, False, 1, max(1, round(width_m / tile.res_m_per_px)), cv2.LINE_8, shift)
+    return img
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = int((a | b).sum())
+    return int((a & b).sum()) / union if union else 1.0
+
+
+def test_polylines_drawn_match_the_sd_tile_of_every_sample(stores):
+    """Drawn independently (cv2.polylines at the store's SD width on the SD tile grid): IoU >= 0.95 each."""
+    root, m = open_store(stores["with"])
+    assert m.schema_version == 2 and m.sd_vectors is not None
+    assert m.axis_convention.endswith("(docs/contract.md section 3)")
+    tile = m.sd_tile
+    assert m.sd_vectors.clip_range_m == {
+        "x_min": tile.x_min_m,
+        "x_max": tile.x_max_m,
+        "y_min": tile.y_min_m,
+        "y_max": tile.y_max_m,
+    }
+    sd = np.asarray(root["sd"][:])
+    n_shards = root["sd_polylines"].shape[0]
+    assert n_shards == -(-m.n_samples // m.shard_size)
+    scores, n_lines = [], 0
+    for k in range(n_shards):
+        shard = read_shard(root["sd_polylines"], k, "test")
+        assert shard.n_samples == min(m.shard_size, m.n_samples - k * m.shard_size)
+        for j in range(shard.n_samples):
+            lines, classes = shard.sample(j)
+            n_lines += len(lines)
+            for line in lines:  # clipped to the SD tile, ego frame, float32
+                assert line.dtype == np.float32 and line.shape[1] == 2 and len(line) >= 2
+                assert line[:, 0].min() >= tile.x_min_m - 1e-3 and line[:, 0].max() <= tile.x_max_m + 1e-3
+                assert line[:, 1].min() >= tile.y_min_m - 1e-3 and line[:, 1].max() <= tile.y_max_m + 1e-3
+            scores.append(iou(draw(lines, tile, m.line_widths_m["sd"]), sd[k * m.shard_size + j].max(axis=0)))
+    assert len(scores) == m.n_samples and n_lines > m.n_samples
+    assert min(scores) >= 0.95, scores
+
+
+def test_polylines_carry_the_skeleton_tags(stores, boston_align):
+    """Each polyline's osm_id is a way of the skeleton, with that way's class, oneway and lanes."""
+    root, m = open_store(stores["with"])
+    assert m.sd_vectors is not None and m.sd_vectors.classes == VECTOR_CLASSES
+    ways = read_skeleton(boston_align / "skeleton" / "boston-seaport.parquet").ways
+    by_id = {
+        int(i): (VECTOR_CLASSES.index(c), int(o), int(n))
+        for i, c, o, n in zip(ways.osm_id, ways.road_class, ways.oneway, ways.lanes, strict=True)
+    }
+    seen = set()
+    for k in range(root["sd_polylines"].shape[0]):
+        shard = read_shard(root["sd_polylines"], k, "test")
+        for a in range(len(shard.osm_id)):
+            want = by_id[int(shard.osm_id[a])]
+            assert (int(shard.road_class[a]), int(shard.oneway[a]), int(shard.lanes[a])) == want
+            seen.add(int(shard.osm_id[a]))
+    assert len(seen) >= 3
+
+
+def test_without_polylines_the_tiles_are_the_same_bytes(stores):
+    """--no-sd-vectors: no sd_polylines array nor manifest entry; sd, gt, pose identical either way."""
+    with_root, with_m = open_store(stores["with"])
+    root, m = open_store(stores["without"])
+    assert m.sd_vectors is None and "sd_polylines" not in root and "sd_vectors" not in dict(root.attrs["sdprep"])
+    assert m.config_hash != with_m.config_hash
+    for name in ("sd", "gt", "pose", "sample_token", "empty_gt"):
+        assert np.array_equal(np.asarray(root[name][:]), np.asarray(with_root[name][:])), name
+
+
+def test_a_store_of_schema_version_1_opens_and_resumes_as_written(boston_world, boston_align, tmp_path):
+    """A version-1 store (the first axis wording, no polylines) is opened and completed by --resume."""
+    cfg = config(boston_world, boston_align, tmp_path / "v1.zarr")
+    samples = get_adapter("nuscenes").load_samples(cfg.dataroot, cfg.split, cfg.version, None, 1)
+    alignments, missing = read_alignments(cfg.align_dir, (s.city for s in samples), False)
+    legacy = build_manifest(cfg, samples, alignments, missing, legacy=True)
+    assert legacy.schema_version == 1 and legacy.axis_convention == AXIS_CONVENTION_V1
+    assert legacy.sd_vectors is None
+    create_store(cfg.store, legacy, samples, (1, *legacy.sd_tile.shape), (4, *legacy.tile.shape), 4)
+    assert open_store(cfg.store).manifest.schema_version == 1
+    summary = rasterize(RasterConfig(**{**cfg.__dict__, "resume": True}))
+    root, m = open_store(cfg.store)
+    assert summary.rendered == m.n_samples and read_done(root).all()
+    assert m.schema_version == 1 and m.config_hash == legacy.config_hash and "sd_polylines" not in root
+    # the tiles are those of a fresh store of this version
+    fresh = tmp_path / "v2.zarr"
+    rasterize(config(boston_world, boston_align, fresh))
+    assert np.array_equal(np.asarray(root["sd"][:]), np.asarray(open_store(fresh).root["sd"][:]))
+    shutil.rmtree(fresh)
+
+
+def test_resample_spaces_points_evenly_along_the_line():
+    line = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 4.0]], np.float32)
+    out = resample(line, 8)
+    assert out.shape == (8, 2) and out.dtype == np.float32
+    assert np.allclose(out[0], [0, 0]) and np.allclose(out[-1], [3, 4])
+    steps = np.hypot(*np.diff(out, axis=0).T)
+    assert np.allclose(steps, 1.0, atol=1e-5)  # 7 m in 7 equal steps, the corner included
