@@ -8,6 +8,7 @@ from sdprep_cli.demo import demo
 from sdprep_cli.options import configure_logging
 from sdprep_cli.osm_bbox import osm_bbox
 from sdprep_cli.rasterize import rasterize
+from sdprep_cli.split import split
 from sdprep_cli.train import evaluate, train
 from sdprep_cli.verify import verify
 
@@ -27,6 +28,7 @@ def cli(verbose: int, quiet: int) -> None:
       align      OSM extract -> the dataset's map frame, with measured residuals
       rasterize  ego-centred SD tiles + GT masks -> zarr v3 store
       verify     overlay PNGs, alignment metrics, store integrity
+      split      geographic leakage of a train / val pair; a disjoint pair
       train      BLOS-BEV training from the store
       evaluate   IoU per class and distance band
       demo       all of it on a synthetic world, offline
@@ -41,6 +43,7 @@ cli.add_command(demo)
 cli.add_command(osm_bbox)
 cli.add_command(rasterize)
 cli.add_command(verify)
+cli.add_command(split)
 cli.add_command(train)
 cli.add_command(evaluate)
 

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Final
 import numpy as np
 import shapely
 
-from sdprep.datasets.samples import CameraCalib, Sample
+from sdprep.datasets.samples import CameraCalib, KeyframeTable, Sample
 from sdprep.errors import ConfigError, InputFileError
 from sdprep.frames.cities import City, av2_city
 
@@ -92,14 +92,76 @@ def split_logs(dataroot: Path, split: str) -> list[Path]:
     return logs
 
 
-def load_samples(dataroot: Path, split: str, stride: int = 1) -> list[Sample]:
-    """Every ``stride``-th pose of every log of the split (av2 poses are ~10 Hz lidar sweeps)."""
+def all_logs(dataroot: Path) -> list[Path]:
+    """Every log folder of the dataroot: ``<dataroot>/<log_id>/`` or ``<dataroot>/<split>/<log_id>/``, by id."""
+    root = Path(dataroot)
+    if not root.is_dir():
+        raise InputFileError(f"av2 dataroot {root} not found")
+    found = {}
+    for top in [root, *sorted(p for p in root.iterdir() if p.is_dir())]:
+        for p in sorted(top.iterdir()) if top.is_dir() else []:
+            if (p / "city_SE3_egovehicle.feather").is_file():
+                found.setdefault(p.name, p)
+    if not found:
+        raise InputFileError(
+            f"{root} holds no av2 log (<log_id>/city_SE3_egovehicle.feather, directly or in a split folder)"
+        )
+    return [found[k] for k in sorted(found)]
+
+
+def keyframe_table(dataroot: Path, stride: int) -> KeyframeTable:
+    """Every ``stride``-th pose of every log under ``dataroot``, its log, city and split folder ("" if none)."""
+    from av2.utils.io import read_city_SE3_ego
+
+    if stride < 1:
+        raise InputFileError(f"frame stride must be >= 1, got {stride}")
+    tokens, units, cities, xy = [], [], [], []
+    official = {}
+    for log_dir in all_logs(dataroot):
+        city = log_city(log_dir)
+        parent = log_dir.parent
+        official[log_dir.name] = "" if parent.resolve() == Path(dataroot).resolve() else parent.name
+        poses = read_city_SE3_ego(log_dir)
+        for k, ts in enumerate(sorted(poses)):
+            if k % stride:
+                continue
+            tokens.append(f"{log_dir.name}_{ts}")
+            units.append(log_dir.name)
+            cities.append(city)
+            xy.append((float(poses[ts].translation[0]), float(poses[ts].translation[1])))
+    return KeyframeTable(
+        tuple(tokens), tuple(units), tuple(cities), np.asarray(xy, np.float64).reshape(-1, 2), official, "log"
+    )
+
+
+def load_samples(
+    dataroot: Path, split: str, stride: int = 1, split_file: Path | None = None
+) -> list[Sample]:
+    """Every ``stride``-th pose of every log of the split (av2 poses are ~10 Hz lidar sweeps).
+
+    With ``split_file`` (an ``sdprep split`` file), the logs it lists under ``split``, found anywhere
+    in the dataroot (:func:`all_logs`).
+    """
     from av2.utils.io import read_city_SE3_ego, read_feather
 
     if stride < 1:
         raise InputFileError(f"frame stride must be >= 1, got {stride}")
     out: list[Sample] = []
-    for log_dir in split_logs(dataroot, split):
+    if split_file is None:
+        logs = split_logs(dataroot, split)
+    else:
+        from sdprep.splits.files import read_split_file
+
+        wanted = read_split_file(Path(split_file), dataset="av2").members(split)
+        by_id = {p.name: p for p in all_logs(dataroot)}
+        missing = [w for w in wanted if w not in by_id]
+        if missing:
+            raise InputFileError(
+                f"split file {split_file}: {len(missing)} log(s) of split {split!r} are not under {dataroot} "
+                f"(first: {missing[0]}): check --dataroot"
+            )
+        logs = [by_id[w] for w in sorted(wanted)]
+    for log_dir in logs:
         city = log_city(log_dir)
         poses = read_city_SE3_ego(log_dir)
         cams = _cameras(log_dir, read_feather)
@@ -245,9 +307,11 @@ class Av2Adapter:
         self, dataroot: Path, split: str, version: str | None, split_file: Path | None, frame_stride: int
     ) -> list[Sample]:
         """Every ``frame_stride``-th pose of every log of the split."""
-        if split_file is not None:
-            raise ConfigError("--split-file applies to nuScenes only: av2 splits are folders of the dataroot")
-        return load_samples(dataroot, split, frame_stride)
+        return load_samples(dataroot, split, frame_stride, split_file)
+
+    def keyframe_table(self, dataroot: Path, version: str | None, frame_stride: int) -> KeyframeTable:
+        """Every ``frame_stride``-th pose of every log under the dataroot."""
+        return keyframe_table(dataroot, frame_stride)
 
     def road_surface(self, dataroot: Path, city: str) -> RoadSurface:
         """The drivable areas of the city's log map archives."""

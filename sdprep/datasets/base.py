@@ -22,7 +22,7 @@ from sdprep.errors import ConfigError
 
 if TYPE_CHECKING:
     from sdprep.align.surface import RoadSurface
-    from sdprep.datasets.samples import Sample
+    from sdprep.datasets.samples import KeyframeTable, Sample
     from sdprep.frames.cities import City
     from sdprep.raster.layers import CityLayers
 
@@ -54,6 +54,10 @@ class DatasetAdapter(Protocol):
         self, dataroot: Path, split: str, version: str | None, split_file: Path | None, frame_stride: int
     ) -> list[Sample]:
         """The samples of ``split`` under ``dataroot`` in a fixed order."""
+        ...
+
+    def keyframe_table(self, dataroot: Path, version: str | None, frame_stride: int) -> KeyframeTable:
+        """Every keyframe of the dataroot with its split unit (scene / log), city and official split."""
         ...
 
     def road_surface(self, dataroot: Path, city: str) -> RoadSurface:

@@ -18,7 +18,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from sdprep.datasets.samples import CameraCalib, Sample
+from sdprep.datasets.samples import CameraCalib, KeyframeTable, Sample
 from sdprep.errors import ConfigError, InputFileError
 from sdprep.frames.cities import City, NuScenesCity, nuscenes_city
 from sdprep.frames.poses import Se3, yaw_from_quaternion
@@ -52,12 +52,24 @@ SPLITS_OF_VERSION = {
 def split_scenes(version: str, split: str, split_file: Path | None = None) -> list[str]:
     """Scene names of ``split`` (the devkit's ``create_splits_scenes``) or of a user split file.
 
-    A split file is JSON ``{"<split>": ["scene-0001", ...]}`` or a text file with one name a line.
+    A split file is one ``sdprep split`` wrote (schema ``split.schema.json``: scenes, or sample
+    tokens whose scenes are then returned), JSON ``{"<split>": ["scene-0001", ...]}`` or a text file
+    with one name a line.
     """
     if split_file is not None:
         path = Path(split_file)
         if not path.is_file():
             raise InputFileError(f"split file {path} not found")
+        from sdprep.splits.files import is_split_file, read_split_file
+
+        if is_split_file(path):
+            doc = read_split_file(path, dataset="nuscenes")
+            if doc.unit == "sample":
+                raise ConfigError(
+                    f"split file {path} lists sample tokens, not scenes: load its samples with "
+                    "load_samples (sdprep rasterize does)"
+                )
+            return list(doc.members(split))
         text = path.read_text()
         try:
             doc = json.loads(text)
@@ -79,6 +91,18 @@ def split_scenes(version: str, split: str, split_file: Path | None = None) -> li
     return list(create_splits_scenes(verbose=False)[split])
 
 
+def split_sample_tokens(split: str, split_file: Path | None) -> set[str] | None:
+    """The sample tokens of ``split`` when ``split_file`` is an ``sdprep split`` file by samples, else None."""
+    if split_file is None:
+        return None
+    from sdprep.splits.files import is_split_file, read_split_file
+
+    if not is_split_file(Path(split_file)):
+        return None
+    doc = read_split_file(Path(split_file), dataset="nuscenes")
+    return set(doc.members(split)) if doc.unit == "sample" else None
+
+
 def load_samples(dataroot: Path, version: str, split: str, split_file: Path | None = None) -> list[Sample]:
     """Keyframes of the split's scenes in ``dataroot``: the LIDAR_TOP ego pose, six cameras each.
 
@@ -88,18 +112,22 @@ def load_samples(dataroot: Path, version: str, split: str, split_file: Path | No
     same as :func:`load_samples_devkit` (tests/synthetic/test_scale.py compares them).
     """
     table_root = _table_root(dataroot, version)
-    names = set(split_scenes(version, split, split_file))
+    tokens = split_sample_tokens(split, split_file)  # a split file by sample tokens: every scene
+    names = None if tokens is not None else set(split_scenes(version, split, split_file))
     tables = read_keyframes(table_root, ("LIDAR_TOP", *CAMERA_CHANNELS))
     out: list[Sample] = []
     # K and sensor-to-ego per calibrated_sensor row, built once and shared by its samples (read-only)
     calib: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
     for scene in sorted(tables.scenes, key=lambda s: s["name"]):
-        if scene["name"] not in names:
+        if names is not None and scene["name"] not in names:
             continue
         city = tables.log_location[scene["log_token"]]
         token = scene["first_sample_token"]
         while token:
             sample = tables.sample[token]
+            if tokens is not None and token not in tokens:
+                token = sample[1]
+                continue
             data = tables.keyframes.get(token, {})
             lidar = data["LIDAR_TOP"]
             pose = tables.ego_pose[lidar.ego_pose_token]
@@ -125,6 +153,53 @@ def load_samples(dataroot: Path, version: str, split: str, split_file: Path | No
             f"no scene of split {split!r} is in {table_root} ({len(tables.scenes)} scenes there)"
         )
     return out
+
+
+def keyframe_table(dataroot: Path, version: str) -> KeyframeTable:
+    """Every keyframe of the version's tables (LIDAR_TOP ego pose), its scene, map and official split.
+
+    Keyframes come from :func:`read_keyframes` (the reader :func:`load_samples` uses, held equal to
+    the devkit's ``NuScenes``); the official split of each scene from the devkit's
+    ``create_splits_scenes``, among the splits of ``version`` (``train`` / ``val`` of
+    v1.0-trainval, ``mini_train`` / ``mini_val`` of v1.0-mini).
+    """
+    from nuscenes.utils.splits import create_splits_scenes
+
+    table_root = _table_root(dataroot, version)
+    if version not in SPLITS_OF_VERSION:
+        raise ConfigError(f"unknown nuScenes version {version!r}; known: {', '.join(SPLITS_OF_VERSION)}")
+    tables = read_keyframes(table_root, ("LIDAR_TOP",))
+    devkit = create_splits_scenes(verbose=False)
+    official: dict[str, str] = {}
+    for split in SPLITS_OF_VERSION[version]:
+        if split in ("train_detect", "train_track"):  # subsets of train
+            continue
+        for name in devkit[split]:
+            official.setdefault(name, split)
+    tokens, units, cities, xy = [], [], [], []
+    for scene in sorted(tables.scenes, key=lambda s: s["name"]):
+        city = tables.log_location[scene["log_token"]]
+        token = scene["first_sample_token"]
+        while token:
+            lidar = tables.keyframes.get(token, {}).get("LIDAR_TOP")
+            if lidar is not None:
+                t = tables.ego_pose[lidar.ego_pose_token][0]
+                tokens.append(token)
+                units.append(scene["name"])
+                cities.append(city)
+                xy.append((float(t[0]), float(t[1])))
+            token = tables.sample[token][1]
+    if not tokens:
+        raise InputFileError(f"{table_root} holds no keyframe with a LIDAR_TOP pose")
+    names = {s["name"] for s in tables.scenes}
+    return KeyframeTable(
+        tuple(tokens),
+        tuple(units),
+        tuple(cities),
+        np.asarray(xy, np.float64).reshape(-1, 2),
+        {u: official.get(u, "") for u in sorted(names)},
+        "scene",
+    )
 
 
 def _table_root(dataroot: Path, version: str) -> Path:
@@ -392,6 +467,10 @@ class NuScenesAdapter:
     def record_version(self, version: str | None) -> str | None:
         """The table version, as given."""
         return version
+
+    def keyframe_table(self, dataroot: Path, version: str | None, frame_stride: int) -> KeyframeTable:
+        """Every keyframe of the version's tables (``frame_stride`` does not apply: keyframes are 2 Hz)."""
+        return keyframe_table(dataroot, version or "v1.0-mini")
 
     def load_samples(
         self, dataroot: Path, split: str, version: str | None, split_file: Path | None, frame_stride: int

@@ -32,3 +32,19 @@ class Sample:
     timestamp_us: int
     pose: tuple[float, float, float]
     cameras: tuple[CameraCalib, ...]
+
+
+@dataclass(frozen=True)
+class KeyframeTable:
+    """Every keyframe of a dataroot with the unit a split keeps whole (nuScenes scene, av2 log).
+
+    ``xy_m`` (N, 2) map frame; ``official`` the dataset's own split of each unit ("" where it has
+    none: an av2 log outside a split folder, a nuScenes scene of no split of that version).
+    """
+
+    token: tuple[str, ...]
+    unit: tuple[str, ...]
+    city: tuple[str, ...]
+    xy_m: F64
+    official: dict[str, str]  # unit -> split name
+    unit_kind: str  # "scene" or "log"
