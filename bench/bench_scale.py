@@ -637,7 +637,8 @@ def vectors_cost(work: Path, nus: Path, split_file: Path, align_dir: Path, repea
         f"SD polylines (best of {repeats}): whole run {on['wall_s']:.1f} s vs {off['wall_s']:.1f} s "
         f"(+{100 * (on['wall_s'] / off['wall_s'] - 1):.1f} %), render {on['render_s']:.1f} s vs "
         f"{off['render_s']:.1f} s (+{100 * (on['render_s'] / off['render_s'] - 1):.1f} %); store "
-        f"{total_on:.2f} vs {off['kb_per_sample']:.2f} KB/sample (+{100 * (total_on / off['kb_per_sample'] - 1):.1f} %, "
+        f"{total_on:.2f} vs {off['kb_per_sample']:.2f} KB/sample "
+        f"(+{100 * (total_on / off['kb_per_sample'] - 1):.1f} %, "
         f"polylines {100 * on['polyline_kb_per_sample'] / total_on:.1f} % of the store)"
     )
 

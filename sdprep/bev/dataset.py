@@ -31,9 +31,9 @@ from sdprep.raster.cameras import (
     read_camera,
     resized_intrinsics,
 )
+from sdprep.raster.vectors import read_shard
 from sdprep.records import StoreManifest
 from sdprep.store import open_store
-from sdprep.raster.vectors import read_shard
 from sdprep.store.shard_read import ShardReader
 
 IMAGE_SIZE = CAMERA_INPUT_HW  # (H, W) of LSS's camera input; the store's camera cache uses the same

@@ -96,10 +96,14 @@ def pack(samples: list[SamplePolylines], points: int | None) -> dict[str, NDArra
     }
     if points is None:
         counts = np.array([len(line) for line in lines], np.int64)
-        out["sd_polylines"] = np.concatenate(lines).astype(np.float32) if lines else np.zeros((0, 2), np.float32)
+        out["sd_polylines"] = (
+            np.concatenate(lines).astype(np.float32) if lines else np.zeros((0, 2), np.float32)
+        )
     else:
         counts = np.full(len(lines), points, np.int64)
-        out["sd_polylines"] = np.stack(lines).astype(np.float32) if lines else np.zeros((0, points, 2), np.float32)
+        out["sd_polylines"] = (
+            np.stack(lines).astype(np.float32) if lines else np.zeros((0, points, 2), np.float32)
+        )
     out["sd_polyline_offsets"] = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     for k in ATTRIBUTES:
         parts = [s.attrs[k] for s in samples]

@@ -93,11 +93,11 @@ def split_logs(dataroot: Path, split: str) -> list[Path]:
 
 
 def all_logs(dataroot: Path) -> list[Path]:
-    """Every log folder of the dataroot: ``<dataroot>/<log_id>/`` or ``<dataroot>/<split>/<log_id>/``, by id."""
+    """Every log folder: ``<dataroot>/<log_id>/`` or ``<dataroot>/<split>/<log_id>/``, sorted by log id."""
     root = Path(dataroot)
     if not root.is_dir():
         raise InputFileError(f"av2 dataroot {root} not found")
-    found = {}
+    found: dict[str, Path] = {}
     for top in [root, *sorted(p for p in root.iterdir() if p.is_dir())]:
         for p in sorted(top.iterdir()) if top.is_dir() else []:
             if (p / "city_SE3_egovehicle.feather").is_file():
@@ -110,7 +110,7 @@ def all_logs(dataroot: Path) -> list[Path]:
 
 
 def keyframe_table(dataroot: Path, stride: int) -> KeyframeTable:
-    """Every ``stride``-th pose of every log under ``dataroot``, its log, city and split folder ("" if none)."""
+    """Every ``stride``-th pose of every log of ``dataroot``: its log, city and split folder ("" if none)."""
     from av2.utils.io import read_city_SE3_ego
 
     if stride < 1:

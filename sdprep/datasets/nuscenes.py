@@ -92,7 +92,7 @@ def split_scenes(version: str, split: str, split_file: Path | None = None) -> li
 
 
 def split_sample_tokens(split: str, split_file: Path | None) -> set[str] | None:
-    """The sample tokens of ``split`` when ``split_file`` is an ``sdprep split`` file by samples, else None."""
+    """The sample tokens of ``split`` when ``split_file`` is a split file of samples, else None."""
     if split_file is None:
         return None
     from sdprep.splits.files import is_split_file, read_split_file

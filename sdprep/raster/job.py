@@ -60,7 +60,8 @@ class RasterSummary:
             f"empty GT tiles (pose off the HD map): {self.empty_gt}",
         ]
         if self.polyline_bytes_per_sample:
-            out.append(f"SD polylines: {self.polyline_bytes_per_sample / 1024:.1f} KB/sample on disk (sd_polylines)")
+            kb = self.polyline_bytes_per_sample / 1024
+            out.append(f"SD polylines: {kb:.1f} KB/sample on disk (sd_polylines)")
         if self.camera_bytes_per_sample:
             out.append(
                 f"camera cache: {self.camera_bytes_per_sample / 1024:.0f} KB/sample on disk (cam_image)"
@@ -118,7 +119,10 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
             todo = pending_shards(read_done(root), manifest.shard_size)
         cache = manifest.camera_cache
         job = RenderJob.for_run(
-            cfg, manifest.config_hash, None if cache is None else cache.decode, manifest.sd_vectors is not None
+            cfg,
+            manifest.config_hash,
+            None if cache is None else cache.decode,
+            manifest.sd_vectors is not None,
         )
         # The driver builds the layers once through the dataset's API (a bad HD map fails here,
         # before any worker starts) and hands them to the workers, which never import dataset APIs.

@@ -75,7 +75,9 @@ class WayTable:
     ) -> WayTable:
         """The skeleton's ways (LineString / MultiLineString, map frame) exploded into line parts."""
         geoms = np.asarray(geometry, dtype=object)
-        parts, way = shapely.get_parts(geoms, return_index=True) if len(geoms) else (np.array([]), np.array([]))
+        parts, way = (
+            shapely.get_parts(geoms, return_index=True) if len(geoms) else (np.array([]), np.array([]))
+        )
         keep = ~shapely.is_empty(parts) if len(parts) else np.zeros(0, bool)
         parts, way = np.asarray(parts[keep], dtype=object), np.asarray(way[keep], dtype=np.int64)
         code = {c: k for k, c in enumerate(VECTOR_CLASSES)}
@@ -100,9 +102,11 @@ def _lines(xy: NDArray[np.float64], idx: NDArray[np.int64], n: int) -> NDArray[n
 
 @dataclass
 class PolylineShard:
-    """The polylines of one shard's samples, packed: sample i owns polylines
-    ``sample_offsets[i] .. sample_offsets[i + 1]``, polyline k the vertices
-    ``xy_m[vertex_offsets[k] : vertex_offsets[k + 1]]`` (ego frame, metres, float32)."""
+    """The polylines of one shard's samples, ragged arrays packed with offsets.
+
+    Sample i owns polylines ``sample_offsets[i] .. sample_offsets[i + 1]``, polyline k the vertices
+    ``xy_m[vertex_offsets[k] : vertex_offsets[k + 1]]`` (ego frame, metres, float32).
+    """
 
     sample_offsets: NDArray[np.int64]  # (n + 1,)
     vertex_offsets: NDArray[np.int64]  # (L + 1,)
@@ -139,7 +143,12 @@ class PolylineShard:
             np.concatenate([s.xy_m for s in shards]).reshape(-1, 2).astype(np.float32),
             *(
                 np.concatenate([getattr(s, f) for s in shards]).astype(dt)
-                for f, dt in (("road_class", np.int8), ("osm_id", np.int64), ("oneway", np.int8), ("lanes", np.int16))
+                for f, dt in (
+                    ("road_class", np.int8),
+                    ("osm_id", np.int64),
+                    ("oneway", np.int8),
+                    ("lanes", np.int16),
+                )
             ),
         )
 

@@ -53,7 +53,9 @@ class SplitDoc:
     def members(self, split: str) -> list[str]:
         """The units of ``split``; an error naming the splits the file has when it has not."""
         if split not in self.splits:
-            raise InputFileError(f"split file has no split {split!r} (it has: {', '.join(sorted(self.splits))})")
+            raise InputFileError(
+                f"split file has no split {split!r} (it has: {', '.join(sorted(self.splits))})"
+            )
         return list(self.splits[split])
 
     def to_dict(self) -> dict[str, Any]:
@@ -96,10 +98,14 @@ def read_split_file(path: Path, dataset: str | None = None) -> SplitDoc:
     try:
         doc = json.loads(path.read_text())
     except (ValueError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"split file {path} is not JSON ({exc}): write it again with `sdprep split`") from None
+        raise InputFileError(
+            f"split file {path} is not JSON ({exc}): write it again with `sdprep split`"
+        ) from None
     validate("split", doc, source=f"split file {path}")
     if dataset is not None and doc["dataset"] != dataset:
-        raise InputFileError(f"split file {path} is for {doc['dataset']}, not {dataset}: pass the right --dataset")
+        raise InputFileError(
+            f"split file {path} is for {doc['dataset']}, not {dataset}: pass the right --dataset"
+        )
     return SplitDoc(
         doc["dataset"],
         doc["version"],
@@ -138,7 +144,9 @@ def read_lilja(paths: list[Path]) -> tuple[dict[str, list[str]], str]:
             if not isinstance(obj, dict) or not all(isinstance(k, str) for k in obj):
                 raise InputFileError(f"{path} does not hold a dict of token / log id -> split")
             for key, split in obj.items():
-                name = next(iter(split)) if isinstance(split, (set, frozenset, list, tuple)) and split else split
+                name = (
+                    next(iter(split)) if isinstance(split, (set, frozenset, list, tuple)) and split else split
+                )
                 splits.setdefault(str(name), []).append(key)
         elif path.suffix == ".txt":
             lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip()]

@@ -20,7 +20,7 @@ from typing import Final
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
+from scipy.spatial import cKDTree  # type: ignore[import-untyped]
 
 from sdprep.datasets.samples import KeyframeTable
 
@@ -142,7 +142,11 @@ def _grow(
     val_rows = np.flatnonzero(assign[unit_of] == 1)
     # every keyframe within min_distance_m of a val keyframe: its unit cannot be train
     hits = tree.query_ball_point(xy[val_rows], r=min_distance_m)
-    close = np.unique(np.concatenate([np.asarray(h, np.int64) for h in hits])) if len(hits) else np.zeros(0, np.int64)
+    close = (
+        np.unique(np.concatenate([np.asarray(h, np.int64) for h in hits]))
+        if len(hits)
+        else np.zeros(0, np.int64)
+    )
     blocked = np.unique(unit_of[close])
     assign[blocked[assign[blocked] == 0]] = 2
     return assign

@@ -14,7 +14,11 @@ from sdprep.splits.files import SplitDoc, read_lilja, read_split_file, write_spl
 from sdprep.splits.leakage import RADII_M, CityLeakage, disjoint_split, leakage
 
 #: The official pair reported by default, per nuScenes version (av2: its split folders).
-DEFAULT_PAIR = {"v1.0-mini": ("mini_train", "mini_val"), "v1.0-trainval": ("train", "val"), None: ("train", "val")}
+DEFAULT_PAIR = {
+    "v1.0-mini": ("mini_train", "mini_val"),
+    "v1.0-trainval": ("train", "val"),
+    None: ("train", "val"),
+}
 
 
 @dataclass(frozen=True)
@@ -43,11 +47,15 @@ class SplitConfig:
 
     def __post_init__(self) -> None:
         if not (self.min_distance_m >= 0 and math.isfinite(self.min_distance_m)):
-            raise ConfigError(f"min_distance_m (--min-distance) must be a number >= 0 m, got {self.min_distance_m!r}")
+            raise ConfigError(
+                f"min_distance_m (--min-distance) must be a number >= 0 m, got {self.min_distance_m!r}"
+            )
         if not 0 < self.val_share < 1:
             raise ConfigError(f"val_share (--val-share) must lie in (0, 1), got {self.val_share!r}")
         if self.frame_stride < 1:
-            raise ConfigError(f"frame_stride (--stride) must be a whole number >= 1, got {self.frame_stride!r}")
+            raise ConfigError(
+                f"frame_stride (--stride) must be a whole number >= 1, got {self.frame_stride!r}"
+            )
 
 
 @dataclass
@@ -116,12 +124,22 @@ def run_split(cfg: SplitConfig) -> SplitReport:
             f"Lilja et al.'s files: {', '.join(f'{k} {len(v)}' for k, v in splits.items())} ({unit}s); "
             f"{found} of them are in this dataroot"
         )
-        lilja = SplitDoc(cfg.dataset, version, unit, splits, {"name": "lilja", "source": ", ".join(map(str, cfg.lilja))})
+        lilja = SplitDoc(
+            cfg.dataset, version, unit, splits, {"name": "lilja", "source": ", ".join(map(str, cfg.lilja))}
+        )
     if cfg.out is not None:
         doc = lilja if lilja is not None else _disjoint(cfg, version, table, rep)
         if "train" in doc.splits and "val" in doc.splits:
             cities, total = leakage(table, set(doc.splits["train"]), set(doc.splits["val"]), cfg.radii_m)
-            doc = SplitDoc(doc.dataset, doc.version, doc.unit, doc.splits, doc.method, doc.dropped, _leakage_doc(cities, total))
+            doc = SplitDoc(
+                doc.dataset,
+                doc.version,
+                doc.unit,
+                doc.splits,
+                doc.method,
+                doc.dropped,
+                _leakage_doc(cities, total),
+            )
         write_split_file(cfg.out, doc)
         rep.written = cfg.out
     return rep
@@ -146,7 +164,9 @@ def _official(cfg: SplitConfig, version: str | None, table: KeyframeTable, rep: 
         rep.notes.append(f"no official {train} / {val} pair in {cfg.dataroot} to report")
 
 
-def _report(rep: SplitReport, title: str, table: KeyframeTable, train: list[str], val: list[str], cfg: SplitConfig) -> None:
+def _report(
+    rep: SplitReport, title: str, table: KeyframeTable, train: list[str], val: list[str], cfg: SplitConfig
+) -> None:
     cities, total = leakage(table, set(train), set(val), cfg.radii_m)
     rep.reports.append((title, cities, total))
 

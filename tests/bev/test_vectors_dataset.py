@@ -15,7 +15,9 @@ from sdprep.errors import ConfigError
 def draw(lines, tile, width_px: int = 2) -> np.ndarray:
     img = np.zeros(tile.shape, np.uint8)
     pts = [
-        np.round(((np.asarray(line) - [tile.x_min_m, tile.y_min_m]) / tile.res_m_per_px - 0.5) * 16).astype(np.int32)
+        np.round(((np.asarray(line) - [tile.x_min_m, tile.y_min_m]) / tile.res_m_per_px - 0.5) * 16).astype(
+            np.int32
+        )
         for line in lines
     ]
     cv2.polylines(img, pts, False, 1, width_px, cv2.LINE_8, 4)
@@ -84,7 +86,9 @@ def test_batches_pack_the_polylines_as_the_items_collate(bev_stores):
                 torch.equal(batch["sd_polylines"][off[i] : off[i + 1]], flat[i]) for i in range(n_lines)
             )
         else:
-            assert batch["sd_polylines"].shape == (n_lines, 12, 2) and off.tolist() == list(range(0, 12 * n_lines + 1, 12))
+            assert batch["sd_polylines"].shape == (n_lines, 12, 2) and off.tolist() == list(
+                range(0, 12 * n_lines + 1, 12)
+            )
             assert all(line.shape == (12, 2) for line in flat)
 
 

@@ -1,4 +1,4 @@
-"""Per-sample SD polylines in the store: they match the sd tiles, carry the skeleton's tags, and stay optional."""
+"""Per-sample SD polylines in the store: they match the sd tiles, carry the skeleton's tags, are optional."""
 
 from __future__ import annotations
 
@@ -51,7 +51,9 @@ def draw(lines: list[np.ndarray], tile, width_m: float) -> np.ndarray:
     img = np.zeros(tile.shape, np.uint8)
     shift = 4
     pts = [
-        np.round(((line - [tile.x_min_m, tile.y_min_m]) / tile.res_m_per_px - 0.5) * (1 << shift)).astype(np.int32)
+        np.round(((line - [tile.x_min_m, tile.y_min_m]) / tile.res_m_per_px - 0.5) * (1 << shift)).astype(
+            np.int32
+        )
         for line in lines
     ]
     cv2.polylines(img, pts, False, 1, max(1, round(width_m / tile.res_m_per_px)), cv2.LINE_8, shift)
@@ -117,7 +119,9 @@ def test_without_polylines_the_tiles_are_the_same_bytes(stores):
     """--no-sd-vectors: no sd_polylines array nor manifest entry; sd, gt, pose identical either way."""
     with_root, with_m = open_store(stores["with"])
     root, m = open_store(stores["without"])
-    assert m.sd_vectors is None and "sd_polylines" not in root and "sd_vectors" not in dict(root.attrs["sdprep"])
+    assert (
+        m.sd_vectors is None and "sd_polylines" not in root and "sd_vectors" not in dict(root.attrs["sdprep"])
+    )
     assert m.config_hash != with_m.config_hash
     for name in ("sd", "gt", "pose", "sample_token", "empty_gt"):
         assert np.array_equal(np.asarray(root[name][:]), np.asarray(with_root[name][:])), name

@@ -19,7 +19,9 @@ from sdprep.splits.leakage import disjoint_split, leakage
 from sdprep.splits.run import SplitConfig, run_split
 
 
-def nearest_val_to_train_m(dataset: str, root: Path, split_file: Path, version: str | None, stride: int) -> dict:
+def nearest_val_to_train_m(
+    dataset: str, root: Path, split_file: Path, version: str | None, stride: int
+) -> dict:
     """Per city, the smallest distance of a val keyframe to a train keyframe, from the samples the
     adapter loads for rasterize --split-file (the tables, not the split code)."""
     adapter = get_adapter(dataset)
@@ -38,7 +40,9 @@ def test_nuscenes_real_subset_disjoint_pair_and_official_leakage(shared_data, tm
 
     root = shared_data / "nuscenes-real-subset"
     out = tmp_path / "geo.json"
-    res = CliRunner().invoke(cli, ["split", "--dataroot", str(root), "--out", str(out), "--min-distance", "50"])
+    res = CliRunner().invoke(
+        cli, ["split", "--dataroot", str(root), "--out", str(out), "--min-distance", "50"]
+    )
     assert res.exit_code == 0, res.output
     assert "leakage of the official mini_train / mini_val" in res.output and "boston-seaport" in res.output
     doc = read_split_file(out, dataset="nuscenes")
@@ -87,7 +91,9 @@ def test_disjoint_split_keeps_units_whole_far_apart_and_seeded():
     assert is_val.any() and is_train.any()
     d = cKDTree(table.xy_m[is_train]).query(table.xy_m[is_val])[0]
     assert d.min() > 30.0
-    assert not set(split.val) & set(split.train) and not set(split.dropped) & (set(split.val) | set(split.train))
+    assert not set(split.val) & set(split.train) and not set(split.dropped) & (
+        set(split.val) | set(split.train)
+    )
     assert sorted(split.val + split.train + split.dropped) == sorted(set(table.unit))
     again = disjoint_split(table, min_distance_m=30.0, val_share=0.25, seed=4)
     assert (again.train, again.val) == (split.train, split.val)
@@ -102,7 +108,9 @@ def test_disjoint_split_keeps_units_whole_far_apart_and_seeded():
 def test_lilja_pickle_and_txt_are_read_and_code_is_refused(tmp_path):
     tokens = [f"{i:032x}" for i in range(6)]
     pkl = tmp_path / "nusc_samples_geo.pkl"
-    pkl.write_bytes(pickle.dumps({t: ("val" if i < 2 else "train") for i, t in enumerate(tokens)}, protocol=4))
+    pkl.write_bytes(
+        pickle.dumps({t: ("val" if i < 2 else "train") for i, t in enumerate(tokens)}, protocol=4)
+    )
     splits, unit = read_lilja([pkl])
     assert unit == "sample" and splits == {"train": sorted(tokens[2:]), "val": sorted(tokens[:2])}
     txt = tmp_path / "val.txt"
