@@ -21,7 +21,9 @@ quarter and of all the samples (best of two each): the difference of their wall 
 difference of their sample counts, so that start-up cancels; it is then set against the devkit's
 GT-only cost. Part ``real`` measures it the same way on a map sdprep did not generate: the
 real-schema map as boston-seaport, with 850 x 41 keyframes driven along its divider lines (no SD:
-there is no OSM of its frame), against the devkit on that map.
+there is no OSM of its frame), against the devkit on that map. Part ``vectors``: rasterize of all
+samples (--workers 2) with and without the per-sample SD polylines, alternated, best of two each:
+what the polylines add to the run's wall time, its render phase and the store's bytes.
 
     python bench/bench_scale.py [--workdir DIR] [--scenes 850] [--sweeps 70] [--padding-nodes 10000000]
 """
@@ -435,7 +437,7 @@ def main() -> None:
     p.add_argument("--av2-logs", type=int, default=700)
     p.add_argument(
         "--parts",
-        default="import,align,samples,rasterize,devkit,serial,real",
+        default="import,align,samples,rasterize,vectors,devkit,serial,real",
         help="comma-separated parts to run (a rerun in the same --workdir reuses inputs and alignments)",
     )
     p.add_argument("--stage", choices=sorted(STAGES), help=argparse.SUPPRESS)

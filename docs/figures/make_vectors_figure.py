@@ -44,11 +44,19 @@ def main() -> None:
 
 
 def draw(store: Path, picks: tuple[int, ...]) -> plt.Figure:
+    """Per picked sample the whole SD tile, then a zoom on the ego of the last one (pixels visible)."""
     root, m = open_store(store)
     t = m.sd_tile
     colours = plt.get_cmap("tab10")
-    fig, axes = plt.subplots(len(picks), 1, figsize=(15, 2.3 * len(picks) + 0.6))
-    for ax, i in zip(np.atleast_1d(axes), picks, strict=True):
+    views = [(i, (t.x_min_m, t.x_max_m, t.y_min_m, t.y_max_m)) for i in picks]
+    views.append((picks[-1], (-75.0, 15.0, -15.0, 20.0)))
+    fig, axes = plt.subplots(
+        len(views),
+        1,
+        figsize=(14, 2.6 * len(views) + 1.2),
+        gridspec_kw={"height_ratios": [1] * len(picks) + [2.2]},
+    )
+    for ax, (i, (x0, x1, y0, y1)) in zip(np.atleast_1d(axes), views, strict=True):
         shard = read_shard(root["sd_polylines"], i // m.shard_size, str(store))
         lines, classes = shard.sample(i % m.shard_size)
         sd = np.asarray(root["sd"][i]).max(axis=0)
@@ -57,7 +65,7 @@ def draw(store: Path, picks: tuple[int, ...]) -> plt.Figure:
             sd,
             cmap="Greys",
             vmin=0,
-            vmax=1.6,
+            vmax=1.25,
             origin="lower",
             interpolation="nearest",
             extent=(t.x_min_m, t.x_max_m, t.y_min_m, t.y_max_m),
@@ -66,8 +74,9 @@ def draw(store: Path, picks: tuple[int, ...]) -> plt.Figure:
         for line, c in zip(lines, classes.tolist(), strict=True):
             label = VECTOR_CLASSES[c] if c not in seen else None
             seen.add(c)
-            ax.plot(line[:, 0], line[:, 1], "-", lw=1.0, color=colours(c), label=label)
-            ax.plot(line[:, 0], line[:, 1], ".", ms=2.5, color=colours(c))
+            ax.plot(line[:, 0], line[:, 1], "-", lw=0.9, color=colours(c), label=label)
+            if x1 - x0 < 200:
+                ax.plot(line[:, 0], line[:, 1], ".", ms=4, color=colours(c))
         m0 = m.tile
         ax.add_patch(
             plt.Rectangle(
@@ -81,11 +90,12 @@ def draw(store: Path, picks: tuple[int, ...]) -> plt.Figure:
             )
         )
         ax.plot([0], [0], marker=">", color="red", ms=8)
-        ax.set_xlim(t.x_min_m, t.x_max_m)
-        ax.set_ylim(t.y_min_m, t.y_max_m)
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
         ax.set_aspect("equal")
+        zoom = "zoom on the ego, vertices as dots: " if x1 - x0 < 200 else ""
         ax.set_title(
-            f"sample {i}: {len(lines)} polylines (vertices as dots) over the stored sd tile (grey); "
+            f"sample {i}: {zoom}{len(lines)} polylines over the stored sd tile (grey, 2 m lines); "
             f"dashed: the tile without its {m.sd_margin_px}-px margin",
             fontsize=9,
         )
