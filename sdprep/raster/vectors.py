@@ -53,13 +53,17 @@ class WayTable:
     lanes: NDArray[np.int16]
     tree: shapely.STRtree
 
-    def __getstate__(self) -> tuple[NDArray[np.float64], NDArray[np.int64], tuple[NDArray, ...]]:
+    def __getstate__(self) -> tuple[NDArray[np.float64], NDArray[np.int64], tuple[NDArray[np.integer], ...]]:
         # pickled to worker processes as vertex arrays; the lines and their tree are rebuilt there
         xy, idx = shapely.get_coordinates(self.parts, return_index=True)
         return xy, idx, (self.road_class, self.osm_id, self.oneway, self.lanes)
 
-    def __setstate__(self, state: tuple[NDArray[np.float64], NDArray[np.int64], tuple[NDArray, ...]]) -> None:
-        xy, idx, (self.road_class, self.osm_id, self.oneway, self.lanes) = state
+    def __setstate__(
+        self, state: tuple[NDArray[np.float64], NDArray[np.int64], tuple[NDArray[np.integer], ...]]
+    ) -> None:
+        xy, idx, attrs = state
+        self.road_class, self.osm_id = np.asarray(attrs[0], np.int8), np.asarray(attrs[1], np.int64)
+        self.oneway, self.lanes = np.asarray(attrs[2], np.int8), np.asarray(attrs[3], np.int16)
         n = len(self.road_class)
         self.parts = _lines(xy, idx, n)
         self.tree = shapely.STRtree(self.parts)
@@ -141,15 +145,10 @@ class PolylineShard:
             np.concatenate(s_off),
             np.concatenate(v_off),
             np.concatenate([s.xy_m for s in shards]).reshape(-1, 2).astype(np.float32),
-            *(
-                np.concatenate([getattr(s, f) for s in shards]).astype(dt)
-                for f, dt in (
-                    ("road_class", np.int8),
-                    ("osm_id", np.int64),
-                    ("oneway", np.int8),
-                    ("lanes", np.int16),
-                )
-            ),
+            np.concatenate([s.road_class for s in shards]).astype(np.int8),
+            np.concatenate([s.osm_id for s in shards]).astype(np.int64),
+            np.concatenate([s.oneway for s in shards]).astype(np.int8),
+            np.concatenate([s.lanes for s in shards]).astype(np.int16),
         )
 
     @classmethod

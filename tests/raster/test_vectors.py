@@ -155,3 +155,36 @@ def test_resample_spaces_points_evenly_along_the_line():
     assert np.allclose(out[0], [0, 0]) and np.allclose(out[-1], [3, 4])
     steps = np.hypot(*np.diff(out, axis=0).T)
     assert np.allclose(steps, 1.0, atol=1e-5)  # 7 m in 7 equal steps, the corner included
+
+
+def test_clipping_in_the_ego_frame_and_shards_of_two_cities():
+    """A way crossing the tile is cut at its edges, in the ego frame; a shard of two cities concatenates."""
+    import shapely
+
+    from sdprep.frames.tile import TileSpec
+    from sdprep.raster.vectors import PolylineShard, SdVectorizer, WayTable
+
+    geoms = np.array(
+        [
+            shapely.LineString([(0, 0), (10, 0)]),
+            shapely.MultiLineString([[(500, 0), (520, 0)], [(600, 0), (700, 0)]]),
+        ],
+        dtype=object,
+    )
+    ways = WayTable.from_skeleton(
+        geoms, ["primary", "minor"], np.array([11, 12]), np.array([1, 0], np.int8), np.array([2, 0], np.int16)
+    )
+    vec = SdVectorizer(TileSpec(), ways)
+    a = vec.shard(np.array([[5000.0, 5000.0, 0.0], [0.0, 0.0, 0.3]]))  # nothing near; a rotated ego
+    b = vec.shard(np.array([[650.0, 0.0, np.pi]]))  # facing west from x = 650 m
+    assert a.sample_offsets.tolist() == [0, 0, 1] and b.sample_offsets.tolist() == [0, 2]
+    c, s = np.cos(0.3), np.sin(0.3)
+    assert np.allclose(a.xy_m, [[0, 0], [10 * c, -10 * s]], atol=1e-5)
+    lines, classes = b.sample(0)
+    # the part 500-520 m lies 130-150 m ahead; the part 600-700 m is cut to the tile's x in [-200, 200]
+    assert [sorted(ln[:, 0].round(3).tolist()) for ln in lines] == [[130.0, 150.0], [-50.0, 50.0]]
+    assert classes.tolist() == [VECTOR_CLASSES.index("minor")] * 2 and b.osm_id.tolist() == [12, 12]
+    both = PolylineShard.concat([a, b])
+    assert both.n_samples == 3 and both.sample_offsets.tolist() == [0, 0, 1, 3]
+    assert [x.tolist() for x in both.sample(2)[0]] == [x.tolist() for x in lines]
+    assert both.osm_id.tolist() == [11, 12, 12]
