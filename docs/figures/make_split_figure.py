@@ -25,21 +25,32 @@ from sdprep.synthetic import WorldConfig, build_world
 OUT = Path(__file__).with_name("split_map.png")
 AV2 = Path(__file__).resolve().parents[3] / "shared" / "data" / "av2"
 WORLD = WorldConfig(seed=2, n_scenes=10, keyframes_per_scene=40, image_width_px=64, blocks=(2, 2))
-MIN_DISTANCE_M = 50.0
+#: the generated world's scenes do not revisit streets, so a wide distance shows the buffer
+MIN_DISTANCE_M = {"nuscenes": 250.0, "av2": 50.0}
 
 
 def panel(
-    ax: plt.Axes, dataset: str, root: Path, out: Path, version: str | None, title: str, **kw: float
+    ax: plt.Axes,
+    dataset: str,
+    root: Path,
+    out: Path,
+    version: str | None,
+    title: str,
+    city: str,
+    val_share: float,
 ) -> None:
-    rep = run_split(
-        SplitConfig(
-            dataset=dataset, dataroot=root, version=version, out=out, min_distance_m=MIN_DISTANCE_M, **kw
-        )
-    )  # type: ignore[arg-type]
-    print("\n".join(rep.lines()))
+    cfg = SplitConfig(
+        dataset=dataset,
+        dataroot=root,
+        version=version,
+        out=out,
+        min_distance_m=MIN_DISTANCE_M[dataset],
+        val_share=val_share,
+    )
+    print("\n".join(run_split(cfg).lines()))
     doc = read_split_file(out)
     table = get_adapter(dataset).keyframe_table(root, version, 5)
-    units = np.asarray(table.unit)
+    units = np.where(np.asarray(table.city) == city, np.asarray(table.unit), "")
     for name, members, colour in (
         ("train", doc.splits["train"], "tab:blue"),
         ("val", doc.splits["val"], "tab:orange"),
@@ -53,7 +64,7 @@ def panel(
             color=colour,
             label=f"{name}: {int(sel.sum())} keyframes",
         )
-    lk = doc.leakage["all"]
+    lk = doc.leakage["cities"][city]["within"]
     ax.set_title(
         f"{title}\nwritten pair: val within 5 / 10 / 50 m of train: "
         f"{100 * lk['5']:.0f} / {100 * lk['10']:.0f} / {100 * lk['50']:.0f} %",
@@ -83,7 +94,8 @@ def main() -> None:
             root,
             work / "geo_nus.json",
             "v1.0-mini",
-            f"generated world, {WORLD.n_scenes} scenes: disjoint pair, min distance {MIN_DISTANCE_M:g} m",
+            f"generated world, {WORLD.n_scenes} scenes, min distance {MIN_DISTANCE_M['nuscenes']:g} m",
+            "boston-seaport",
             val_share=0.25,
         )
         if panels == 2:
@@ -93,7 +105,8 @@ def main() -> None:
                 AV2,
                 work / "geo_av2.json",
                 None,
-                "real av2 logs (../shared/data/av2, PIT), stride 5",
+                f"real av2 logs (shared data): PIT, stride 5, min distance {MIN_DISTANCE_M['av2']:g} m",
+                "PIT",
                 val_share=0.3,
             )
         fig.tight_layout()
