@@ -21,7 +21,9 @@ quarter and of all the samples (best of two each): the difference of their wall 
 difference of their sample counts, so that start-up cancels; it is then set against the devkit's
 GT-only cost. Part ``real`` measures it the same way on a map sdprep did not generate: the
 real-schema map as boston-seaport, with 850 x 41 keyframes driven along its divider lines (no SD:
-there is no OSM of its frame), against the devkit on that map.
+there is no OSM of its frame), against the devkit on that map. Part ``vectors``: rasterize of all
+samples (--workers 2) with and without the per-sample SD polylines, alternated, best of two each:
+what the polylines add to the run's wall time, its render phase and the store's bytes.
 
     python bench/bench_scale.py [--workdir DIR] [--scenes 850] [--sweeps 70] [--padding-nodes 10000000]
 """
@@ -174,9 +176,15 @@ def stage_rasterize(a: dict[str, Any]) -> dict[str, Any]:
         allow_missing_sd=a["align_dir"] is None,  # the real-schema world: GT only, SD tiles empty
         store=Path(a["store"]),
         workers=a["workers"],
+        sd_vectors=a.get("sd_vectors", True),
     )
     s = rasterize(cfg)
-    return {"samples": s.n_samples, "render_s": s.seconds, "kb_per_sample": s.bytes_per_sample / 1024}
+    return {
+        "samples": s.n_samples,
+        "render_s": s.seconds,
+        "kb_per_sample": s.bytes_per_sample / 1024,
+        "polyline_kb_per_sample": s.polyline_bytes_per_sample / 1024,
+    }
 
 
 def stage_verify(a: dict[str, Any]) -> dict[str, Any]:
@@ -429,7 +437,7 @@ def main() -> None:
     p.add_argument("--av2-logs", type=int, default=700)
     p.add_argument(
         "--parts",
-        default="import,align,samples,rasterize,devkit,serial,real",
+        default="import,align,samples,rasterize,vectors,devkit,serial,real",
         help="comma-separated parts to run (a rerun in the same --workdir reuses inputs and alignments)",
     )
     p.add_argument("--stage", choices=sorted(STAGES), help=argparse.SUPPRESS)
@@ -528,6 +536,8 @@ def bench(work: Path, ns: argparse.Namespace) -> None:
             )
         else:
             print(f"GT on the real-schema map: left out ({REAL_SCHEMA_MAP} is not present)")
+    if "vectors" in parts:
+        vectors_cost(work, nus, split_file, align_dir)
     if "serial" in parts:
         per_sample_cost(work, nus, split_file, align_dir, devkit_ms)
     if "real" in parts and REAL_SCHEMA_MAP.is_file():
@@ -581,7 +591,13 @@ def per_sample_cost(
 
 
 def rasterize_stage(
-    nus: Path, split: str, split_file: Path, align_dir: Path | None, store: Path, workers: int
+    nus: Path,
+    split: str,
+    split_file: Path,
+    align_dir: Path | None,
+    store: Path,
+    workers: int,
+    sd_vectors: bool = True,
 ) -> dict[str, Any]:
     """The ``rasterize`` stage of ``split`` into a new ``store`` (removed first when present)."""
     _rm(store)
@@ -593,6 +609,39 @@ def rasterize_stage(
         align_dir=align_dir,
         store=store,
         workers=workers,
+        sd_vectors=sd_vectors,
+    )
+
+
+def vectors_cost(work: Path, nus: Path, split_file: Path, align_dir: Path, repeats: int = 2) -> None:
+    """Part ``vectors``: rasterize all samples (--workers 2) with and without the SD polylines, alternated.
+
+    Each configuration runs ``repeats`` times (with, without, with, without ...) and keeps its fastest
+    run; the ratio of the wall times, of the render phases and of the store bytes is the polylines' cost.
+    """
+    best: dict[bool, dict[str, Any]] = {}
+    for _ in range(repeats):
+        for vectors in (True, False):
+            store = work / f"vectors_{int(vectors)}.zarr"
+            r = rasterize_stage(nus, "all", split_file, align_dir, store, workers=2, sd_vectors=vectors)
+            label = "with" if vectors else "without"
+            print(
+                _row(f"rasterize --workers 2, all, {label} polylines", r, r["samples"])
+                + f"   render {r['render_s']:.1f} s, tiles {r['kb_per_sample']:.2f} KB/sample, "
+                + f"polylines {r['polyline_kb_per_sample']:.2f} KB/sample"
+            )
+            if vectors not in best or r["wall_s"] < best[vectors]["wall_s"]:
+                best[vectors] = r
+            _rm(store)
+    on, off = best[True], best[False]
+    total_on = on["kb_per_sample"] + on["polyline_kb_per_sample"]
+    print(
+        f"SD polylines (best of {repeats}): whole run {on['wall_s']:.1f} s vs {off['wall_s']:.1f} s "
+        f"(+{100 * (on['wall_s'] / off['wall_s'] - 1):.1f} %), render {on['render_s']:.1f} s vs "
+        f"{off['render_s']:.1f} s (+{100 * (on['render_s'] / off['render_s'] - 1):.1f} %); store "
+        f"{total_on:.2f} vs {off['kb_per_sample']:.2f} KB/sample "
+        f"(+{100 * (total_on / off['kb_per_sample'] - 1):.1f} %, "
+        f"polylines {100 * on['polyline_kb_per_sample'] / total_on:.1f} % of the store)"
     )
 
 
