@@ -180,9 +180,9 @@ def main() -> None:
     os.environ.clear()
     os.environ.update(env)
 
-    from sdprep.synthetic.prepare import prepare_world
     from sdprep.raster import RasterConfig, rasterize
     from sdprep.synthetic import Misalignment, WorldConfig, build_world
+    from sdprep.synthetic.prepare import prepare_world
 
     server = OutageServer(port)
     server.start()

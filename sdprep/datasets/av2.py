@@ -136,7 +136,7 @@ def keyframe_table(dataroot: Path, stride: int) -> KeyframeTable:
 
 
 def split_file_logs(dataroot: Path, split: str, split_file: Path) -> list[Path]:
-    """The logs an ``sdprep split`` file lists under ``split``, found anywhere in the dataroot (:func:`all_logs`)."""
+    """The logs an ``sdprep split`` file lists under ``split``, anywhere in the dataroot (:func:`all_logs`)."""
     from sdprep.splits.files import read_split_file
 
     wanted = read_split_file(Path(split_file), dataset="av2").members(split)
@@ -161,7 +161,10 @@ class Av2Samples:
         if stride < 1:
             raise InputFileError(f"frame stride must be >= 1, got {stride}")
         self.dataroot, self.stride = Path(dataroot), stride
-        self.logs = split_logs(dataroot, split) if split_file is None else split_file_logs(dataroot, split, split_file)
+        if split_file is None:
+            self.logs = split_logs(dataroot, split)
+        else:
+            self.logs = split_file_logs(dataroot, split, split_file)
 
     def __iter__(self) -> Iterator[Sample]:
         """The samples, log by log (sorted by log id), each log's in timestamp order."""
