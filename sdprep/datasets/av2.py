@@ -136,7 +136,7 @@ def keyframe_table(dataroot: Path, stride: int) -> KeyframeTable:
 
 
 def split_file_logs(dataroot: Path, split: str, split_file: Path) -> list[Path]:
-    """The logs an ``sdprep split`` file lists under ``split``, anywhere in the dataroot (:func:`all_logs`)."""
+    """The logs a split file lists under ``split``, anywhere in the dataroot (:func:`all_logs`)."""
     from sdprep.splits.files import read_split_file
 
     wanted = read_split_file(Path(split_file), dataset="av2").members(split)
