@@ -11,7 +11,7 @@ import click
 from sdprep_cli.options import config_option, dataset_option, default_of, handle_errors
 
 from sdprep.frames.tile import TileSpec
-from sdprep.raster.config import CAMERA_DECODES, SD_CLASS_CHANNELS, RasterConfig
+from sdprep.raster.config import CAMERA_DECODES, CAMERA_STORAGES, SD_CLASS_CHANNELS, RasterConfig
 
 Decorator = Callable[[Any], Any]
 _DEFAULT_TILE = TileSpec()  # the default tile grid (TileSpec's field defaults)
@@ -174,8 +174,18 @@ _RUN_OPTIONS: list[Decorator] = [
         type=click.Choice(CAMERA_DECODES),
         default=default_of(RasterConfig, "camera_decode"),
         show_default=True,
-        help="How the camera cache decodes each JPEG: full (the reference resize) or reduced_2 "
-        "(half-size decode first: faster, within the tolerance of docs/model.md).",
+        help="How the camera cache decodes each JPEG: full (the reference resize), reduced_2/4/8 "
+        "(libjpeg's scaled decode at 1/2, 1/4, 1/8 where that still covers the input), or scaled "
+        "(the smallest scale still covering twice the input: within 1 grey level of the reference, "
+        "docs/model.md).",
+    ),
+    click.option(
+        "--camera-storage",
+        type=click.Choice(CAMERA_STORAGES),
+        default=default_of(RasterConfig, "camera_storage"),
+        show_default=True,
+        help="How the camera cache stores each resized image: zstd (raw pixels, lossless) or jpeg95 "
+        "(a JPEG of quality 95: several times fewer bytes; the comparison is in docs/model.md).",
     ),
 ]
 
@@ -208,6 +218,7 @@ def rasterize(
     resume: bool,
     camera_cache: bool | None,
     camera_decode: str,
+    camera_storage: str,
 ) -> None:
     """Rasterize ego-centred SD tiles (OSM) and GT masks (HD map) of a split into a zarr v3 store.
 
@@ -248,6 +259,7 @@ def rasterize(
         allow_missing_sd=allow_missing_sd,
         camera_cache=camera_cache,
         camera_decode=camera_decode,
+        camera_storage=camera_storage,
     )
     with tqdm(unit="sample", desc="rasterize", disable=not sys.stderr.isatty(), file=sys.stderr) as bar:
         summary = run(cfg, progress=bar.update)

@@ -405,19 +405,24 @@ class CameraCache:
     """The store's camera cache (``cam_image``, docs/rasterize.md): each camera resized once for the model.
 
     ``height_px`` x ``width_px``: the model's input size; ``interpolation``: the cv2 resize
-    (``INTER_AREA``); ``decode``: ``full`` (the reference) or ``reduced_2`` (libjpeg half-size decode
-    first, within the tolerance of docs/model.md).
+    (``INTER_AREA``); ``decode``: ``full`` (the reference), ``reduced_2`` / ``_4`` / ``_8`` or
+    ``scaled`` (libjpeg's scaled decode first, docs/model.md); ``storage``: ``zstd`` (raw pixels in
+    ``cam_image``) or ``jpeg95`` (one JPEG per image in ``cam_jpeg``). Stores written before
+    ``storage`` existed have no such key: they are ``zstd``.
     """
 
     height_px: int
     width_px: int
     interpolation: str = "INTER_AREA"
     decode: str = "full"
+    storage: str = "zstd"
 
     @classmethod
     def from_dict(cls, doc: JSON) -> CameraCache:
         """Parse the manifest's ``camera_cache`` object (validated with the manifest)."""
-        return cls(doc["height_px"], doc["width_px"], doc["interpolation"], doc["decode"])
+        return cls(
+            doc["height_px"], doc["width_px"], doc["interpolation"], doc["decode"], doc.get("storage", "zstd")
+        )
 
     def to_dict(self) -> JSON:
         """The manifest's ``camera_cache`` object."""
@@ -426,6 +431,7 @@ class CameraCache:
             "width_px": self.width_px,
             "interpolation": self.interpolation,
             "decode": self.decode,
+            "storage": self.storage,
         }
 
 

@@ -26,6 +26,7 @@ from sdprep.errors import ConfigError, InputFileError, SdprepError
 from sdprep.raster.cameras import (
     CAMERA_INPUT_HW,
     DECODE_FLAGS,
+    decode_jpeg,
     normalised_lut,
     read_camera,
     resized_intrinsics,
@@ -33,6 +34,7 @@ from sdprep.raster.cameras import (
 from sdprep.records import StoreManifest
 from sdprep.store import open_store
 from sdprep.store.shard_read import ShardReader
+from sdprep.store.zarr_store import vlen_bytes_quiet
 
 IMAGE_SIZE = CAMERA_INPUT_HW  # (H, W) of LSS's camera input; the store's camera cache uses the same
 IMAGE_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
@@ -48,7 +50,8 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
     normalised, ``intrinsics`` float32 (K, 3, 3) for the resized images, ``sensor_to_ego`` float32
     (K, 4, 4). Images come from the store's camera cache when it has one (``use_camera_cache``), else
     from the JPEGs: ``dataroot`` is where their paths are relative to (default: the store's source),
-    ``decode`` ``full`` (the reference resize) or ``reduced_2`` (faster, docs/model.md's tolerance).
+    ``decode`` ``full`` (the reference resize) or a scaled decode (``scaled``, ``reduced_2``, ...:
+    faster, docs/model.md's tolerance). A cache stored as JPEG (``jpeg95``) is decoded per sample.
     The store is opened with :func:`sdprep.store.open_store` (errors name it); a missing camera image
     is an :class:`InputFileError` naming the file, also from a loader worker (:class:`StoreLoader`).
     """
@@ -78,12 +81,13 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         if decode not in DECODE_FLAGS:
             raise ConfigError(f"decode {decode!r} is unknown; use one of {', '.join(DECODE_FLAGS)}")
         cache = self.manifest.camera_cache
+        self._jpeg_cache = cache is not None and cache.storage == "jpeg95"
         self.cached = (
             cameras
             and use_camera_cache
             and cache is not None
             and (cache.height_px, cache.width_px) == IMAGE_SIZE
-            and "cam_image" in root
+            and ("cam_jpeg" if self._jpeg_cache else "cam_image") in root
         )
         self.decode = decode
         self._lut = normalised_lut(IMAGE_MEAN, IMAGE_STD)
@@ -102,6 +106,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         self._root: Any = None
         self._readers: dict[str, ShardReader] = {}
         self._pose: np.ndarray | None = None
+        self._jpegs: Any = None
         self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
 
     def __len__(self) -> int:
@@ -110,9 +115,12 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
     def _open(self) -> Any:
         if self._root is None or self._pid != os.getpid():
             self._root = open_store(self.store).root
-            names = ("sd", "gt", "cam_image") if self.cached else ("sd", "gt")
+            names = ("sd", "gt", "cam_image") if self.cached and not self._jpeg_cache else ("sd", "gt")
             self._readers = {name: ShardReader(self._root[name]) for name in names}
             self._pose = np.asarray(self._root["pose"][:])  # (N, 3) float64: 24 MB per million samples
+            if self.cached and self._jpeg_cache:
+                with vlen_bytes_quiet():
+                    self._jpegs = self._root["cam_jpeg"]
             self._pid = os.getpid()
             self._cache.clear()
         return self._root
@@ -137,7 +145,10 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         }
         if self.cameras:  # one read per shard, not three per sample
             root = self._open()
-            if self.cached:
+            if self.cached and self._jpeg_cache:  # JPEG bytes: each decoded when its sample is read
+                block["cam_jpeg"] = np.asarray(self._jpegs[lo:hi])
+                block["cam_image_src_hw"] = np.asarray(root["cam_image_src_hw"][lo:hi])
+            elif self.cached:
                 block["cam_image"] = self._readers["cam_image"].read(s)
                 block["cam_image_src_hw"] = np.asarray(root["cam_image_src_hw"][lo:hi])
             else:
@@ -226,7 +237,9 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         resized the same way (:func:`sdprep.raster.cameras.read_camera`).
         """
         block, j = self._shard(i // self.shard), i % self.shard
-        if self.cached:
+        if self.cached and self._jpeg_cache:
+            bgr, src_hw = self._cached_jpegs(block["cam_jpeg"][j], i), block["cam_image_src_hw"][j]
+        elif self.cached:
             bgr, src_hw = block["cam_image"][j], block["cam_image_src_hw"][j]
         else:
             bgr, src_hw = self._decode(block, j, i)
@@ -235,6 +248,14 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
                 np.take(self._lut[:, rgb], bgr[c, :, :, 2 - rgb], out=images[c, rgb], mode="clip")
         intr = resized_intrinsics(block["cam_intrinsics"][j], src_hw)
         return intr, block["cam_sensor_to_ego"][j].copy()
+
+    def _cached_jpegs(self, jpegs: np.ndarray, i: int) -> np.ndarray:
+        """Sample ``i``'s cached JPEGs (K,) decoded: (K, H, W, 3) BGR, zero where a camera is absent."""
+        bgr = np.zeros((len(jpegs), *IMAGE_SIZE, 3), np.uint8)
+        for c, data in enumerate(jpegs.tolist()):
+            if data:
+                bgr[c] = decode_jpeg(data, f"cached camera {c} of sample {i} in store {self.store}")
+        return bgr
 
     def _decode(self, block: dict[str, np.ndarray], j: int, i: int) -> tuple[np.ndarray, np.ndarray]:
         """The JPEGs of sample ``i`` (row ``j`` of ``block``) resized: (K, H, W, 3) BGR, source (K, 2)."""

@@ -22,27 +22,65 @@ from sdprep.errors import InputFileError
 CAMERA_INPUT_HW: Final[tuple[int, int]] = (128, 352)
 #: The interpolation of the reference resize (recorded in the manifest's ``camera_cache``).
 CAMERA_INTERPOLATION: Final[str] = "INTER_AREA"
-#: JPEG decode modes: ``full`` (the reference) or libjpeg's scaled decode to half size.
-DECODE_FLAGS: Final[dict[str, int]] = {"full": cv2.IMREAD_COLOR, "reduced_2": cv2.IMREAD_REDUCED_COLOR_2}
+#: JPEG decode modes and the libjpeg(-turbo) scaled decode each asks for: ``full`` (the reference),
+#: ``reduced_N`` (decode at 1/N of the size, where that still covers the input; else in full), and
+#: ``scaled``: the smallest of those whose decode still covers twice the input in both axes, so the
+#: final INTER_AREA still averages at least 2 x 2 decoded pixels (docs/model.md measures each).
+DECODE_FLAGS: Final[dict[str, int]] = {
+    "full": cv2.IMREAD_COLOR,
+    "reduced_2": cv2.IMREAD_REDUCED_COLOR_2,
+    "reduced_4": cv2.IMREAD_REDUCED_COLOR_4,
+    "reduced_8": cv2.IMREAD_REDUCED_COLOR_8,
+    "scaled": cv2.IMREAD_COLOR,  # resolved per image by its size (:func:`decode_factor`)
+}
+_REDUCED: Final[dict[int, int]] = {
+    1: cv2.IMREAD_COLOR,
+    2: cv2.IMREAD_REDUCED_COLOR_2,
+    4: cv2.IMREAD_REDUCED_COLOR_4,
+    8: cv2.IMREAD_REDUCED_COLOR_8,
+}
+#: How the camera cache stores each resized image: ``zstd`` (raw BGR pixels, lossless Blosc zstd 5,
+#: array ``cam_image``) or ``jpeg95`` (a JPEG of quality 95 per image, array ``cam_jpeg``).
+CAMERA_STORAGES: Final[tuple[str, ...]] = ("zstd", "jpeg95")
+#: The quality of ``jpeg95``.
+CAMERA_JPEG_QUALITY: Final[int] = 95
+
+
+def decode_factor(src_hw: tuple[int, int], decode: str) -> int:
+    """The libjpeg scale denominator (1, 2, 4 or 8) ``decode`` uses for a source of ``src_hw`` (h, w)."""
+    h, w = CAMERA_INPUT_HW
+    if decode == "full":
+        return 1
+    factors: tuple[int, ...]
+    if decode == "scaled":
+        cover = 2  # the decode keeps twice the input: INTER_AREA then averages >= 2 x 2 pixels
+        factors = (8, 4, 2)
+    else:
+        cover, factors = 1, (int(decode.rsplit("_", 1)[1]),)
+    for f in factors:
+        if src_hw[0] >= cover * f * h and src_hw[1] >= cover * f * w:
+            return f
+    return 1  # a reduced image would be smaller than the input: no gain, a blur
 
 
 def read_camera(path: Path, decode: str = "full") -> tuple[NDArray[np.uint8], tuple[int, int]]:
     """The image at ``path`` resized to :data:`CAMERA_INPUT_HW`, BGR uint8 (H, W, 3), and its source (h, w).
 
-    ``decode`` ``full`` is the reference; ``reduced_2`` decodes at half size first (faster, within
-    the tolerance of docs/model.md) where half size still covers the input (else it decodes in full).
-    The source size is that of the full image in either mode (it scales the intrinsics). A missing
+    ``decode`` ``full`` is the reference; the others decode at a reduced size first
+    (:data:`DECODE_FLAGS`, :func:`decode_factor`; faster, within the tolerance of docs/model.md).
+    The source size is that of the full image in every mode (it scales the intrinsics). A missing
     or undecodable file is an :class:`InputFileError` naming it.
     """
     # checked first: cv2 prints a warning line of its own for a missing file (a stat: a few us)
     if not path.is_file():
         raise InputFileError(f"camera image {path} not found: restore the file")
-    flag = DECODE_FLAGS[decode]
+    if decode not in DECODE_FLAGS:
+        raise ValueError(f"decode {decode!r} is unknown; use one of {', '.join(DECODE_FLAGS)}")
     src_hw = None
-    if decode == "reduced_2":
+    flag = cv2.IMREAD_COLOR
+    if decode != "full":
         src_hw = _jpeg_size(path)
-        if src_hw[0] < 2 * CAMERA_INPUT_HW[0] or src_hw[1] < 2 * CAMERA_INPUT_HW[1]:
-            flag = DECODE_FLAGS["full"]  # half size would be smaller than the input: no gain, a blur
+        flag = _REDUCED[decode_factor(src_hw, decode)]
     img = cv2.imread(str(path), flag)
     if img is None:
         raise InputFileError(
@@ -53,6 +91,22 @@ def read_camera(path: Path, decode: str = "full") -> tuple[NDArray[np.uint8], tu
     h, w = CAMERA_INPUT_HW
     out = np.asarray(cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA), dtype=np.uint8)
     return out, src_hw
+
+
+def encode_jpeg(image: NDArray[np.uint8]) -> bytes:
+    """One resized BGR image (H, W, 3) as the JPEG of the ``jpeg95`` camera storage."""
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, CAMERA_JPEG_QUALITY])
+    if not ok:
+        raise ValueError("encode_jpeg: OpenCV could not encode the image")
+    return bytes(buf)
+
+
+def decode_jpeg(data: bytes, where: str) -> NDArray[np.uint8]:
+    """A ``jpeg95`` camera image back to BGR (H, W, 3); ``where`` names it in the error of a damaged one."""
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None
+    if img is None or img.shape[:2] != CAMERA_INPUT_HW:
+        raise InputFileError(f"{where} is damaged (not a {CAMERA_INPUT_HW} JPEG): rasterize the store again")
+    return np.asarray(img, dtype=np.uint8)
 
 
 def _jpeg_size(path: Path) -> tuple[int, int]:
@@ -91,7 +145,12 @@ def normalised_lut(mean: NDArray[np.float32], std: NDArray[np.float32]) -> NDArr
 __all__ = [
     "CAMERA_INPUT_HW",
     "CAMERA_INTERPOLATION",
+    "CAMERA_JPEG_QUALITY",
+    "CAMERA_STORAGES",
     "DECODE_FLAGS",
+    "decode_factor",
+    "decode_jpeg",
+    "encode_jpeg",
     "normalised_lut",
     "read_camera",
     "resized_intrinsics",

@@ -23,7 +23,9 @@ SD_CLASS_CHANNELS: Final[tuple[str, ...]] = tuple(dict.fromkeys(ROAD_CLASSES.val
 #: Every SD channel a store can have: ``road`` (every way of the skeleton), then the classes.
 SD_CHANNELS: Final[tuple[str, ...]] = ("road", *SD_CLASS_CHANNELS)
 #: How the camera cache decodes each JPEG (sdprep.raster.cameras.DECODE_FLAGS; docs/model.md).
-CAMERA_DECODES: Final[tuple[str, ...]] = ("full", "reduced_2")
+CAMERA_DECODES: Final[tuple[str, ...]] = ("full", "reduced_2", "reduced_4", "reduced_8", "scaled")
+#: How the camera cache stores each resized image (sdprep.raster.cameras.CAMERA_STORAGES).
+CAMERA_STORAGES: Final[tuple[str, ...]] = ("zstd", "jpeg95")
 
 
 @dataclass(frozen=True)
@@ -34,7 +36,8 @@ class RasterConfig:
     where the dataset has one (ignored otherwise). ``sd_margin_px`` grows the SD tiles on every side;
     ``workers`` local processes, or ``scheduler`` a dask.distributed address (then workers is unused).
     ``camera_cache``: write each camera resized for the model into the store (docs/rasterize.md),
-    decoded per ``camera_decode``; None (the default): when the samples have cameras whose images
+    decoded per ``camera_decode`` and stored per ``camera_storage`` (the defaults: the choice
+    measured in docs/model.md); None (the default): when the samples have cameras whose images
     exist (the first sample's are probed), False: never (``--no-camera-cache``), True: always.
     """
 
@@ -57,13 +60,19 @@ class RasterConfig:
     scheduler: str | None = None
     resume: bool = False
     camera_cache: bool | None = None
-    camera_decode: str = "full"
+    camera_decode: str = "scaled"
+    camera_storage: str = "jpeg95"
 
     def __post_init__(self) -> None:
         if self.camera_decode not in CAMERA_DECODES:
             raise ConfigError(
                 f"camera_decode (--camera-decode) {self.camera_decode!r} is unknown; use one of "
                 f"{', '.join(CAMERA_DECODES)}"
+            )
+        if self.camera_storage not in CAMERA_STORAGES:
+            raise ConfigError(
+                f"camera_storage (--camera-storage) {self.camera_storage!r} is unknown; use one of "
+                f"{', '.join(CAMERA_STORAGES)}"
             )
         if self.dataset not in DATASET_NAMES:
             raise ConfigError(f"dataset {self.dataset!r} is unknown; use one of {', '.join(DATASET_NAMES)}")
@@ -128,12 +137,20 @@ class RenderJob:
     config_hash: str
     run_id: str = ""
     camera_decode: str | None = None
+    camera_storage: str = "zstd"
 
     @classmethod
-    def for_run(cls, cfg: RasterConfig, config_hash: str, camera_decode: str | None = None) -> RenderJob:
+    def for_run(
+        cls,
+        cfg: RasterConfig,
+        config_hash: str,
+        camera_decode: str | None = None,
+        camera_storage: str = "zstd",
+    ) -> RenderJob:
         """The job of a new run of ``cfg`` whose manifest hashes to ``config_hash``.
 
-        ``camera_decode``: the decode mode of the store's camera cache, None when it has none.
+        ``camera_decode``: the decode mode of the store's camera cache, None when it has none;
+        ``camera_storage``: how the cache stores the images (the manifest's ``camera_cache.storage``).
         """
         return cls(
             dataset=cfg.dataset,
@@ -148,6 +165,7 @@ class RenderJob:
             config_hash=config_hash,
             run_id=uuid.uuid4().hex,
             camera_decode=camera_decode,
+            camera_storage=camera_storage,
         )
 
     @property
@@ -156,4 +174,12 @@ class RenderJob:
         return RunKey(self.config_hash, self.store, self.dataroot, self.align_dir, self.run_id)
 
 
-__all__ = ["CAMERA_DECODES", "SD_CHANNELS", "SD_CLASS_CHANNELS", "RasterConfig", "RenderJob", "RunKey"]
+__all__ = [
+    "CAMERA_DECODES",
+    "CAMERA_STORAGES",
+    "SD_CHANNELS",
+    "SD_CLASS_CHANNELS",
+    "RasterConfig",
+    "RenderJob",
+    "RunKey",
+]

@@ -60,7 +60,7 @@ class RasterSummary:
         ]
         if self.camera_bytes_per_sample:
             out.append(
-                f"camera cache: {self.camera_bytes_per_sample / 1024:.0f} KB/sample on disk (cam_image)"
+                f"camera cache: {self.camera_bytes_per_sample / 1024:.0f} KB/sample on disk"
             )
         return out + self.notes
 
@@ -109,7 +109,12 @@ def rasterize(cfg: RasterConfig, progress: Callable[[int], None] | None = None) 
         with store_errors(store, "read the done flags of"):
             todo = pending_shards(read_done(root), manifest.shard_size)
         cache = manifest.camera_cache
-        job = RenderJob.for_run(cfg, manifest.config_hash, None if cache is None else cache.decode)
+        job = RenderJob.for_run(
+            cfg,
+            manifest.config_hash,
+            None if cache is None else cache.decode,
+            "zstd" if cache is None else cache.storage,
+        )
         # The driver builds the layers once through the dataset's API (a bad HD map fails here,
         # before any worker starts) and hands them to the workers, which never import dataset APIs.
         payload, repaired = build_payload(job, manifest)
@@ -181,7 +186,7 @@ def _summary(store: StoreLocation, n: int, rendered: int, seconds: float, notes:
     with store_errors(store, "read"):
         empty = int(np.asarray(root["empty_gt"][:]).sum())
     files = store.sizes()
-    cam_size = sum(size for name, size in files.items() if name.startswith("cam_image/"))
+    cam_size = sum(size for name, size in files.items() if name.startswith(("cam_image/", "cam_jpeg/")))
     size = sum(files.values()) - cam_size
     if empty:
         notes.append(f"{empty} samples have an empty GT tile (their pose lies off the HD map)")

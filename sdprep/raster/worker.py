@@ -160,14 +160,15 @@ def render_by_city(
     return out
 
 
-def camera_cache(root: Any, job: RenderJob, s0: int, s1: int) -> tuple[NDArray[np.uint8], NDArray[np.int32]]:
+def camera_cache(root: Any, job: RenderJob, s0: int, s1: int) -> tuple[NDArray[Any], NDArray[np.int32]]:
     """Samples s0 .. s1's cameras resized for the model (n, K, H, W, 3) and their source sizes (n, K, 2).
 
-    A camera without a path (the sample lacks that channel) stays zero; a missing or damaged image
-    is an :class:`sdprep.errors.InputFileError` naming it.
+    With ``jpeg95`` storage the images are (n, K) JPEG bytes objects instead. A camera without a
+    path (the sample lacks that channel) stays zero (an empty JPEG); a missing or damaged image is
+    an :class:`sdprep.errors.InputFileError` naming it.
     """
     from sdprep.errors import InputFileError
-    from sdprep.raster.cameras import CAMERA_INPUT_HW, read_camera
+    from sdprep.raster.cameras import CAMERA_INPUT_HW, encode_jpeg, read_camera
 
     paths = np.asarray(root["cam_path"][s0:s1])
     n, k = paths.shape
@@ -181,6 +182,12 @@ def camera_cache(root: Any, job: RenderJob, s0: int, s1: int) -> tuple[NDArray[n
             images[i, c], src_hw[i, c] = read_camera(Path(job.dataroot) / str(rel), decode)
         except InputFileError as exc:
             raise InputFileError(f"{exc}, or rasterize with --no-camera-cache (sample {s0 + i})") from None
+    if job.camera_storage == "jpeg95":
+        jpegs = np.full((n, k), b"", dtype=object)
+        for (i, c), rel in np.ndenumerate(paths):
+            if str(rel):
+                jpegs[i, c] = encode_jpeg(images[i, c])
+        return jpegs, src_hw
     return images, src_hw
 
 

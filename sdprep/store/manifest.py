@@ -103,7 +103,7 @@ def _camera_cache(cfg: RasterConfig, first: Sample) -> CameraCache | None:
     if cfg.camera_cache is None and missing_camera_image(cfg.dataroot, first) is not None:
         return None
     h, w = CAMERA_INPUT_HW
-    return CameraCache(h, w, CAMERA_INTERPOLATION, cfg.camera_decode)
+    return CameraCache(h, w, CAMERA_INTERPOLATION, cfg.camera_decode, cfg.camera_storage)
 
 
 def missing_camera_image(dataroot: Path, sample: Sample) -> Path | None:

@@ -26,7 +26,10 @@ uint8 (N, K, H, W, 3) BGR, each camera resized to the model's input
 samples inside shards of ``shard_size`` like the tiles, Blosc(zstd level 5, no shuffle)
 (:func:`camera_compressors`, the choice measured in docs/model.md), and ``cam_image_src_hw`` int32
 (N, K, 2), each source image's (h, w) (0 where the sample has no camera of that channel), which
-scales the intrinsics. Workers write both with the shard's tiles, before its ``done`` flags.
+scales the intrinsics. With ``camera_cache.storage`` ``jpeg95`` the images are ``cam_jpeg``
+instead: variable-length bytes (N, K), each resized image as a JPEG of quality 95, chunked by shard
+(no compressor: JPEG does not compress further). Workers write them with the shard's tiles, before
+its ``done`` flags.
 """
 
 from __future__ import annotations
@@ -71,7 +74,15 @@ FILL_SAMPLES: Final[int] = 4 * TABLE_CHUNK
 #: slow day, where Blosc's zstd level 5 (zstd's level 9) took 0.78 ms for 880 B (docs/rasterize.md).
 TILE_ZSTD_LEVEL: Final[int] = 3
 #: The arrays a worker writes per shard, in this order (``done`` last, docs/contract.md section 6).
-SHARD_ARRAYS: Final[tuple[str, ...]] = ("sd", "gt", "empty_gt", "cam_image", "cam_image_src_hw", "done")
+SHARD_ARRAYS: Final[tuple[str, ...]] = (
+    "sd",
+    "gt",
+    "empty_gt",
+    "cam_image",
+    "cam_jpeg",
+    "cam_image_src_hw",
+    "done",
+)
 
 
 def tile_compressors() -> list[Any]:
@@ -172,7 +183,21 @@ def _fill(arr: Any, block: Any) -> None:
 
 
 def _create_camera_cache(root: Any, cache: CameraCache, k: int, n: int, shard: int) -> None:
-    """Empty ``cam_image`` (N, K, H, W, 3) uint8 and ``cam_image_src_hw`` (N, K, 2) int32 (for workers)."""
+    """Empty ``cam_image`` (N, K, H, W, 3) uint8 (or ``cam_jpeg`` (N, K) bytes) and ``cam_image_src_hw``."""
+    root.create_array("cam_image_src_hw", shape=(n, k, 2), dtype="int32", chunks=(shard, k, 2), fill_value=0)
+    if cache.storage == "jpeg95":
+        from zarr.core.dtype import VariableLengthBytes
+
+        with vlen_bytes_quiet():
+            root.create_array(
+                "cam_jpeg",
+                shape=(n, k),
+                dtype=VariableLengthBytes(),
+                chunks=(shard, k),
+                compressors=None,
+                dimension_names=("sample", "camera"),
+            )
+        return
     shape = (k, cache.height_px, cache.width_px, 3)
     root.create_array(
         "cam_image",
@@ -184,7 +209,22 @@ def _create_camera_cache(root: Any, cache: CameraCache, k: int, n: int, shard: i
         fill_value=0,
         dimension_names=("sample", "camera", "row", "col", "bgr"),
     )
-    root.create_array("cam_image_src_hw", shape=(n, k, 2), dtype="int32", chunks=(shard, k, 2), fill_value=0)
+
+
+@contextmanager
+def vlen_bytes_quiet() -> Iterator[None]:
+    """Silence zarr's warning that variable-length bytes (``cam_jpeg``) have no zarr v3 spec yet.
+
+    zarr-python writes and reads them (its ``variable_length_bytes`` data type, pinned with zarr in
+    constraints.txt); the warning would otherwise print on every open of the array.
+    """
+    import warnings
+
+    from zarr.errors import UnstableSpecificationWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UnstableSpecificationWarning)
+        yield
 
 
 class OpenedStore(NamedTuple):
@@ -252,7 +292,8 @@ class ShardWriter:
         from sdprep.store.shard_write import shard_encoder
 
         names = [name for name in SHARD_ARRAYS if name in root]
-        self.arrays = {name: root[name].with_config({"write_empty_chunks": True}) for name in names}
+        with vlen_bytes_quiet():
+            self.arrays = {name: root[name].with_config({"write_empty_chunks": True}) for name in names}
         self.encoders = {name: shard_encoder(self.arrays[name]) for name in ("sd", "gt")}
 
     def _tiles(self, name: str, s0: int, block: NDArray[np.uint8]) -> None:
@@ -268,12 +309,12 @@ class ShardWriter:
         sd: NDArray[np.uint8],
         gt: NDArray[np.uint8],
         empty: NDArray[np.bool_],
-        cameras: tuple[NDArray[np.uint8], NDArray[np.int32]] | None = None,
+        cameras: tuple[NDArray[Any], NDArray[np.int32]] | None = None,
     ) -> None:
         """Write samples s0 .. s0 + len(sd) (one whole shard), then mark them done.
 
-        ``cameras``: the shard's camera cache, ``cam_image`` (n, K, H, W, 3) and ``cam_image_src_hw``
-        (n, K, 2), for a store that has one.
+        ``cameras``: the shard's camera cache, ``cam_image`` (n, K, H, W, 3) uint8 (or ``cam_jpeg``
+        (n, K) bytes objects) and ``cam_image_src_hw`` (n, K, 2), for a store that has one.
         """
         s1 = s0 + len(sd)
         a = self.arrays
@@ -281,7 +322,7 @@ class ShardWriter:
         self._tiles("gt", s0, gt)
         a["empty_gt"][s0:s1] = empty
         if cameras is not None:
-            a["cam_image"][s0:s1] = cameras[0]
+            a["cam_jpeg" if "cam_jpeg" in a else "cam_image"][s0:s1] = cameras[0]
             a["cam_image_src_hw"][s0:s1] = cameras[1]
         a["done"][s0:s1] = True
 

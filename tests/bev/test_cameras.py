@@ -33,13 +33,16 @@ def reference(path: Path) -> tuple[np.ndarray, float, float]:
 
 @pytest.fixture(scope="module")
 def stores(boston_world, boston_align, tmp_path_factory) -> dict[str, Path]:
-    """The Boston world's mini_train split with the camera cache (the default) and without."""
+    """The Boston world's mini_train split: the exact cache (full decode, raw zstd), the default
+    cache (scaled decode, JPEG in the store) and no cache."""
     out = tmp_path_factory.mktemp("cam_stores")
     base = dict(dataset="nuscenes", dataroot=boston_world.dataroot, align_dir=boston_align, shard_size=4)
-    cached, plain = out / "cached.zarr", out / "plain.zarr"
-    rasterize(RasterConfig(store=cached, **base))  # type: ignore[arg-type]
+    cached, default, plain = out / "cached.zarr", out / "default.zarr", out / "plain.zarr"
+    exact = dict(camera_decode="full", camera_storage="zstd")
+    rasterize(RasterConfig(store=cached, **exact, **base))  # type: ignore[arg-type]
+    rasterize(RasterConfig(store=default, **base))  # type: ignore[arg-type]
     rasterize(RasterConfig(store=plain, camera_cache=False, **base))  # type: ignore[arg-type]
-    return {"cached": cached, "plain": plain}
+    return {"cached": cached, "default": default, "plain": plain}
 
 
 def test_cache_is_the_reference_resize(stores, boston_world):
@@ -51,6 +54,7 @@ def test_cache_is_the_reference_resize(stores, boston_world):
         "width_px": W,
         "interpolation": "INTER_AREA",
         "decode": "full",
+        "storage": "zstd",
     }
     images = np.asarray(root["cam_image"][:])
     src_hw = np.asarray(root["cam_image_src_hw"][:])
@@ -89,6 +93,77 @@ def test_dataset_from_cache_equals_dataset_from_jpegs(stores, boston_world):
         torch.testing.assert_close(batch["intrinsics"][b], jpeg[i]["intrinsics"], rtol=0, atol=0)
 
 
+def test_default_cache_is_jpeg_in_the_store_close_to_the_reference(stores, boston_world):
+    root, manifest = open_store(stores["default"])
+    assert manifest.camera_cache is not None
+    assert (manifest.camera_cache.decode, manifest.camera_cache.storage) == ("scaled", "jpeg95")
+    assert "cam_jpeg" in root and "cam_image" not in root
+    ds = StoreDataset(stores["default"], cameras=True)
+    exact = StoreDataset(stores["cached"], cameras=True)
+    assert ds.cached
+    paths = np.asarray(root["cam_path"][:])
+    jpegs = np.asarray(root["cam_jpeg"][:])
+    diffs = []
+    for k in (0, len(ds) - 1):
+        a, b = ds[k], exact[k]
+        for key in ("intrinsics", "sensor_to_ego"):  # calibration untouched by the image codec
+            torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+        for c in range(paths.shape[1]):
+            ref, _, _ = reference(boston_world.dataroot / str(paths[k, c]))
+            stored = cv2.imdecode(np.frombuffer(jpegs[k, c], np.uint8), cv2.IMREAD_COLOR)
+            assert stored.shape == (H, W, 3)
+            # the Dataset's floats are the stored JPEG decoded, RGB, normalised
+            want = (stored[:, :, ::-1].astype(np.float32) / 255.0 - IMAGE_MEAN) / IMAGE_STD
+            np.testing.assert_allclose(a["images"][c].numpy(), want.transpose(2, 0, 1), atol=1e-6)
+            diffs.append(np.abs(stored.astype(int) - ref.astype(int)).mean())
+    assert 0 < max(diffs) < 2.0  # lossy, and close: docs/model.md has the measured difference
+
+
+def test_stores_written_before_the_storage_field_read_as_raw_pixels(stores, tmp_path):
+    import shutil
+
+    import zarr
+
+    old = tmp_path / "old.zarr"
+    shutil.copytree(stores["cached"], old)
+    group = zarr.open_group(old, mode="r+", zarr_format=3)
+    doc = dict(group.attrs["sdprep"])
+    doc["camera_cache"] = {k: v for k, v in doc["camera_cache"].items() if k != "storage"}
+    group.attrs["sdprep"] = doc
+    manifest = open_store(old).manifest
+    assert manifest.camera_cache is not None and manifest.camera_cache.storage == "zstd"
+    a, b = StoreDataset(old, cameras=True)[1], StoreDataset(stores["cached"], cameras=True)[1]
+    assert StoreDataset(old, cameras=True).cached
+    torch.testing.assert_close(a["images"], b["images"], rtol=0, atol=0)
+
+
+def test_decode_factor_is_the_largest_libjpeg_scale_covering_the_input():
+    from sdprep.raster.cameras import decode_factor
+
+    assert decode_factor((900, 1600), "full") == 1
+    assert decode_factor((900, 1600), "scaled") == 2  # nuScenes: 800 x 450 >= 2 x (352 x 128)
+    assert decode_factor((1550, 2048), "scaled") == 2  # av2 ring: 1024 x 775
+    assert decode_factor((2048, 1550), "scaled") == 2  # av2 front (portrait): 775 wide >= 704
+    assert decode_factor((900, 1600), "reduced_4") == 4  # 400 x 225 covers 352 x 128 once
+    assert decode_factor((900, 1600), "reduced_8") == 1  # 200 x 112 would not: decoded in full
+    assert decode_factor((3600, 6400), "scaled") == 8
+    assert decode_factor((200, 400), "scaled") == decode_factor((200, 400), "reduced_2") == 1
+
+
+def test_scaled_decode_of_real_nuscenes_jpegs_is_within_one_grey_level(shared_data):
+    from sdprep.raster.cameras import read_camera
+
+    paths = sorted((shared_data / "nuscenes-cameras").glob("*/*.jpg"))
+    assert len(paths) == 6, paths
+    diffs = []
+    for path in paths:
+        ref, _, _ = reference(path)
+        img, hw = read_camera(path, "scaled")
+        assert hw == (900, 1600)
+        diffs.append(np.abs(img.astype(int) - ref.astype(int)).mean())
+    assert np.mean(diffs) <= 1.0, diffs  # docs/model.md: the tolerance of the scaled decode
+
+
 def test_reduced_decode_is_within_the_documented_tolerance(tmp_path):
     from sdprep.raster.cameras import read_camera, resized_intrinsics
 
@@ -104,7 +179,8 @@ def test_reduced_decode_is_within_the_documented_tolerance(tmp_path):
     full, full_hw = read_camera(path, "full")
     np.testing.assert_array_equal(full, ref)
     reduced, reduced_hw = read_camera(path, "reduced_2")
-    assert full_hw == reduced_hw == (900, 1600)  # the intrinsics scale by the full image's size
+    assert full_hw == reduced_hw == (900, 1600)
+    np.testing.assert_array_equal(read_camera(path, "scaled")[0], reduced)  # 1600 x 900: half size  # the intrinsics scale by the full image's size
     diff = np.abs(full.astype(int) - reduced.astype(int))
     assert diff.mean() < 1.0  # docs/model.md: reduced_2 within 1 grey level mean abs difference
     k = np.array([[[1266.4, 0.0, 816.3], [0.0, 1266.4, 491.5], [0.0, 0.0, 1.0]]], np.float32)
@@ -159,11 +235,11 @@ def test_cli_flag_and_resume_with_the_cache(stores, boston_world, boston_align, 
     assert any(line.startswith("camera cache: ") for line in summary.lines())
     root = open_store(torn, mode="r+").root
     root["done"][4:8] = False
-    root["cam_image"][4:8] = 0
+    root["cam_jpeg"][4:8] = np.full((4, root["cam_jpeg"].shape[1]), b"", dtype=object)
     rasterize(RasterConfig(store=torn, resume=True, **base))  # type: ignore[arg-type]
     assert read_done(open_store(torn).root).all()
-    clean = np.asarray(open_store(stores["cached"]).root["cam_image"][:])
-    np.testing.assert_array_equal(np.asarray(open_store(torn).root["cam_image"][:]), clean)
+    clean = np.asarray(open_store(stores["default"]).root["cam_jpeg"][:])
+    assert np.asarray(open_store(torn).root["cam_jpeg"][:]).tolist() == clean.tolist()
     # the cached store cannot be resumed with --no-camera-cache (another config hash)
     with pytest.raises(InputFileError, match="another configuration"):
         rasterize(RasterConfig(store=torn, resume=True, camera_cache=False, **base))  # type: ignore[arg-type]
