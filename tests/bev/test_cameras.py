@@ -179,8 +179,8 @@ def test_reduced_decode_is_within_the_documented_tolerance(tmp_path):
     full, full_hw = read_camera(path, "full")
     np.testing.assert_array_equal(full, ref)
     reduced, reduced_hw = read_camera(path, "reduced_2")
-    assert full_hw == reduced_hw == (900, 1600)
-    np.testing.assert_array_equal(read_camera(path, "scaled")[0], reduced)  # 1600 x 900: half size  # the intrinsics scale by the full image's size
+    assert full_hw == reduced_hw == (900, 1600)  # the intrinsics scale by the full image's size
+    np.testing.assert_array_equal(read_camera(path, "scaled")[0], reduced)  # 1600 x 900: half size
     diff = np.abs(full.astype(int) - reduced.astype(int))
     assert diff.mean() < 1.0  # docs/model.md: reduced_2 within 1 grey level mean abs difference
     k = np.array([[[1266.4, 0.0, 816.3], [0.0, 1266.4, 491.5], [0.0, 0.0, 1.0]]], np.float32)
