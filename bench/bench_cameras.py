@@ -1,24 +1,48 @@
-"""Benchmark: camera input at the real size, the store's camera cache against decoding JPEGs (make bench).
+"""Benchmark: the camera cache at the real size, how it decodes and how it stores (make bench).
 
-A generated world with 1600 x 900 cameras (nuScenes' size: rendered at 400 px and upscaled, with
-sensor-like noise, since rendering 1600-px images costs ~0.7 s each), ``sdprep rasterize`` with its defaults
-(camera cache on) and with ``--no-camera-cache``; then StoreDataset(cameras=True) through
-make_loader(batch_size=8, num_workers=2), samples/s of the second epoch: (a) the cache, (b) JPEGs,
-full decode + INTER_AREA (the reference), (c) JPEGs, half-size decode first. Plus the pixel
-difference of the reduced decode to the reference, the cache's bytes per sample and its compressor
-choices, and what the cache costs rasterize. All in one process, so the ratios hold on a loaded
-machine. docs/model.md holds a run of it.
+Three tables, all in one process so that the ratios hold on a loaded machine (times are CPU seconds
+of this process, ``time.process_time``, so other processes sharing the cores do not count; OpenCV
+and Blosc are held to one thread: one core):
+
+1. **decode**: each decode mode of ``sdprep.raster.cameras.read_camera`` (libjpeg-turbo's scaled
+   decode through OpenCV, then INTER_AREA to 128 x 352) on the real nuScenes keyframe of
+   ``../shared/data/nuscenes-cameras`` (six 1600 x 900 JPEGs; ``--cameras DIR`` for another folder
+   of JPEGs): ms per sample of six images (median of interleaved rounds), mean / max absolute
+   grey-level difference to the reference (full decode + INTER_AREA). Without that folder it says
+   so and uses the generated world's images instead.
+2. **storage**: a generated world with 1600 x 900 cameras (rendered at 400 px and upscaled with
+   sensor-like grain) rasterized with the cache stored as raw pixels in zstd and as JPEG q95:
+   camera bytes per sample, ``StoreDataset(cameras=True)`` + ``make_loader(batch 8, 2 workers)``
+   samples/s (second epoch), and the stored images' difference to the reference; the choice is the
+   fewest bytes that keeps >= 250 samples/s. The real keyframe's six images are encoded both ways too.
+3. **rasterize**: what the cache costs per sample on one worker (rasterize with it minus without
+   it) for each decode / storage pair, against the reference decode of the same JPEGs timed here.
+
+docs/model.md holds a run of it.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+TARGET_SAMPLES_PER_S = 250.0
+SHARED_CAMERAS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "nuscenes-cameras"
+
+
+def _one_core() -> None:
+    """OpenCV and Blosc on one thread: every time below is one core's."""
+    import cv2
+    import numcodecs
+
+    cv2.setNumThreads(1)
+    numcodecs.blosc.set_nthreads(1)
 
 
 def _loader_rate(store: Path, **kw: Any) -> float:
@@ -34,47 +58,99 @@ def _loader_rate(store: Path, **kw: Any) -> float:
     return n / (time.perf_counter() - t)
 
 
-def _decode_costs(paths: list[Path]) -> dict[str, tuple[float, float, float]]:
-    """Per decode mode: (ms per image, mean and max abs grey-level difference to the full decode)."""
+def _batch_cpu_ms(store: Path, rounds: int = 3) -> float:
+    """CPU ms per sample of ``StoreDataset.batch`` (cameras, batches of 8) in this process, best of rounds.
+
+    One core's cost of what a loader worker does per sample: 2 workers on 2 idle cores serve about
+    2000 / this samples/s, whatever else the machine runs now.
+    """
+    from sdprep.bev.dataset import StoreDataset
+
+    ds = StoreDataset(store, cameras=True, cache_shards=1)
+    n = len(ds)
+    best = float("inf")
+    for _ in range(rounds):
+        ds._cache.clear()
+        t = time.process_time()
+        for b0 in range(0, n, 8):
+            ds.batch(list(range(b0, min(b0 + 8, n))))
+        best = min(best, (time.process_time() - t) / n * 1e3)
+    return best
+
+
+def _reference(paths: list[Path]) -> dict[Path, np.ndarray]:
     from sdprep.raster.cameras import read_camera
 
-    ref = {p: read_camera(p, "full")[0].astype(np.int16) for p in paths}
+    return {p: read_camera(p, "full")[0].astype(np.int16) for p in paths}
+
+
+def decode_table(paths: list[Path], rounds: int = 7) -> dict[str, tuple[float, float, float, str]]:
+    """Per decode mode: (CPU ms per 6 images, mean / max abs grey-level diff to the reference, scale)."""
+    from sdprep.raster.cameras import DECODE_FLAGS, _jpeg_size, decode_factor, read_camera
+
+    ref = _reference(paths)
+    modes = list(DECODE_FLAGS)
+    times: dict[str, list[float]] = {m: [] for m in modes}
+    for _ in range(rounds):  # interleaved: a burst of load hits every mode alike
+        for mode in modes:
+            t = time.process_time()
+            for p in paths:
+                read_camera(p, mode)
+            times[mode].append((time.process_time() - t) / len(paths) * 6e3)
     out = {}
-    for mode in ("full", "reduced_2"):
-        t = time.perf_counter()
-        imgs = {p: read_camera(p, mode)[0].astype(np.int16) for p in paths}
-        ms = (time.perf_counter() - t) / len(paths) * 1e3
-        diff = np.stack([np.abs(imgs[p] - ref[p]) for p in paths])
-        out[mode] = (ms, float(diff.mean()), float(diff.max()))
+    for mode in modes:
+        diff = np.stack([np.abs(read_camera(p, mode)[0].astype(np.int16) - ref[p]) for p in paths])
+        scales = sorted({decode_factor(_jpeg_size(p), mode) for p in paths})
+        out[mode] = (
+            float(np.median(times[mode])),
+            float(diff.mean()),
+            float(diff.max()),
+            "/".join(f"1/{f}" if f > 1 else "1" for f in scales),
+        )
     return out
 
 
-def _compressors(images: np.ndarray) -> list[tuple[str, float, float]]:
-    """(compressor, kB per sample, ms to decode a sample) of ``images`` (n, K, H, W, 3) uint8."""
-    import cv2
+def _store_diff(store: Path, dataroot: Path, n: int = 16) -> float:
+    """Mean abs grey-level difference of the store's cached images (first ``n`` samples) to the reference."""
+    from sdprep.bev.dataset import StoreDataset
+    from sdprep.store import open_store
+
+    root = open_store(store).root
+    paths = [dataroot / str(p) for p in np.asarray(root["cam_path"][:n]).ravel()]
+    ref = _reference(paths)
+    ds = StoreDataset(store, cameras=True)
+    diffs = []
+    for i in range(n):
+        block, j = ds._shard(i // ds.shard), i % ds.shard
+        bgr = ds._cached_jpegs(block["cam_jpeg"][j], i) if "cam_jpeg" in block else block["cam_image"][j]
+        for c in range(len(bgr)):
+            diffs.append(np.abs(bgr[c].astype(np.int16) - ref[paths[i * len(bgr) + c]]).mean())
+    return float(np.mean(diffs))
+
+
+def _camera_bytes(store: Path) -> int:
+    return sum(
+        p.stat().st_size
+        for name in ("cam_image", "cam_jpeg")
+        if (store / name).exists()
+        for p in (store / name).rglob("*")
+        if p.is_file()
+    )
+
+
+def _encoded_bytes(paths: list[Path]) -> dict[str, float]:
+    """Bytes per sample of six images resized (scaled decode) and stored each way, without a store."""
     import numcodecs
 
-    out = []
-    n = len(images)
-    for name, codec in (
-        ("blosc zstd 1", numcodecs.Blosc("zstd", 1, numcodecs.Blosc.NOSHUFFLE)),
-        ("blosc zstd 3", numcodecs.Blosc("zstd", 3, numcodecs.Blosc.NOSHUFFLE)),
-        ("blosc zstd 5 (chosen)", numcodecs.Blosc("zstd", 5, numcodecs.Blosc.NOSHUFFLE)),
-        ("blosc zstd 3 bitshuffle", numcodecs.Blosc("zstd", 3, numcodecs.Blosc.BITSHUFFLE)),
-        ("blosc lz4 5", numcodecs.Blosc("lz4", 5, numcodecs.Blosc.NOSHUFFLE)),
-    ):
-        chunks = [codec.encode(images[i : i + 2]) for i in range(0, n, 2)]
-        t = time.perf_counter()
-        for c in chunks:
-            codec.decode(c)
-        out.append((name, sum(len(c) for c in chunks) / n / 1e3, (time.perf_counter() - t) / n * 1e3))
-    flat = images.reshape(-1, *images.shape[2:])
-    jpgs = [cv2.imencode(".jpg", im, [cv2.IMWRITE_JPEG_QUALITY, 95])[1] for im in flat]
-    t = time.perf_counter()
-    for j in jpgs:
-        cv2.imdecode(j, cv2.IMREAD_COLOR)
-    out.append(("JPEG q95 (lossy)", sum(len(j) for j in jpgs) / n / 1e3, (time.perf_counter() - t) / n * 1e3))
-    return out
+    from sdprep.raster.cameras import encode_jpeg, read_camera
+
+    images = np.stack([read_camera(p, "scaled")[0] for p in paths])[None]
+    blosc = numcodecs.Blosc("zstd", 5, numcodecs.Blosc.NOSHUFFLE)
+    per = 6 / len(paths)
+    return {
+        "zstd": len(blosc.encode(images)) * per,
+        "jpeg95": sum(len(encode_jpeg(im)) for im in images[0]) * per,
+    }
 
 
 def _upscale(dataroot: Path, width_px: int, seed: int = 0) -> int:
@@ -91,21 +167,29 @@ def _upscale(dataroot: Path, width_px: int, seed: int = 0) -> int:
 
 
 def _rasterize(world: Any, align: Path, store: Path, **kw: Any) -> float:
-    """Seconds per sample of rasterize (one worker) of the world's mini_train into ``store``."""
+    """CPU seconds per sample of rasterize (one worker, in this process) of the world's mini_train."""
     from sdprep.raster.job import RasterConfig, rasterize
 
     cfg = RasterConfig(dataset="nuscenes", dataroot=world.dataroot, align_dir=align, store=store, **kw)
-    t = time.perf_counter()
+    t = time.process_time()
     summary = rasterize(cfg)
-    return (time.perf_counter() - t) / summary.n_samples
+    return (time.process_time() - t) / summary.n_samples
 
 
-def main(keyframes: int, width_px: int) -> None:
-    """Build the world, the stores, and print the tables."""
+def _real_paths(folder: Path | None) -> list[Path]:
+    if folder is None or not folder.is_dir():
+        return []
+    return sorted(folder.rglob("*.jpg"))
+
+
+def main(keyframes: int, width_px: int, cameras: Path | None) -> None:
+    """Build the world and the stores, print the three tables."""
     from sdprep.pipeline import prepare_world
     from sdprep.store import open_store
     from sdprep.synthetic import WorldConfig, build_world
 
+    _one_core()
+    real = _real_paths(cameras)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         t = time.perf_counter()
@@ -114,41 +198,77 @@ def main(keyframes: int, width_px: int) -> None:
         align = prepare_world(world, out, []).align_dir
         dt = time.perf_counter() - t
         print(f"world built ({n_img} images upscaled to {width_px} px) and aligned in {dt:.0f} s")
-        stores = {m: out / f"{m}.zarr" for m in ("cache", "plain", "reduced")}
-        cost = {
-            "cache": _rasterize(world, align, stores["cache"]),  # the defaults
-            "plain": _rasterize(world, align, stores["plain"], camera_cache=False),
-            "reduced": _rasterize(world, align, stores["reduced"], camera_decode="reduced_2"),
+        print(f"os.getloadavg() at start: {os.getloadavg()[0]:.1f} (the machine's other work)")
+
+        if real:
+            print(f"\n1. decode: {len(real)} real JPEGs of {cameras} (nuScenes, 1600 x 900)")
+            decode_paths = real
+        else:
+            print(f"\n1. decode: no real JPEGs at {cameras}: the generated world's images instead")
+            decode_paths = sorted(world.dataroot.glob("samples/CAM_*/*.jpg"))[:12]
+        table = decode_table(decode_paths)
+        ref_ms = table["full"][0]
+        print("   decode | libjpeg scale | CPU ms / sample (6 images) | vs full | mean / max abs diff")
+        for mode, (ms, mean, mx, scale) in table.items():
+            print(f"   {mode:9s} | {scale:5s} | {ms:6.1f} | {ref_ms / ms:4.1f}x | {mean:.2f} / {mx:.0f}")
+
+        configs = {
+            "none": dict(camera_cache=False),
+            "scaled + jpeg95 (default)": dict(camera_decode="scaled", camera_storage="jpeg95"),
+            "scaled + zstd": dict(camera_decode="scaled", camera_storage="zstd"),
+            "full + zstd (before)": dict(camera_decode="full", camera_storage="zstd"),
         }
-        root, manifest = open_store(stores["cache"])
-        n = manifest.n_samples
-        cam = Path(stores["cache"]) / "cam_image"
-        cache_bytes = sum(p.stat().st_size for p in cam.rglob("*") if p.is_file())
-        k = len(manifest.camera_channels)
-        print(f"{n} samples x {k} cameras; camera cache {cache_bytes / n / 1e3:.0f} kB/sample")
-        print("rasterize, 1 worker, ms/sample: " + ", ".join(f"{k} {v * 1e3:.0f}" for k, v in cost.items()))
-        paths = [world.dataroot / str(p) for p in np.asarray(root["cam_path"][:12]).ravel()]
-        print("decode + INTER_AREA to 128 x 352 | ms/image | mean abs diff | max abs diff (grey levels)")
-        for mode, (ms, mean, mx) in _decode_costs(paths).items():
-            print(f"  {mode:9s} | {ms:6.1f} | {mean:.2f} | {mx:.0f}")
-        print("cam_image compressor | kB/sample | decode ms/sample")
-        for name, kb, ms in _compressors(np.asarray(root["cam_image"][:16])):
-            print(f"  {name:24s} | {kb:7.0f} | {ms:.2f}")
-        rates = {
-            "(a) camera cache (default store)": _loader_rate(stores["cache"]),
-            "(b) no cache, full decode (the reference)": _loader_rate(stores["plain"]),
-            "(c) no cache, reduced_2 decode": _loader_rate(stores["plain"], decode="reduced_2"),
-        }
-        print("make_loader(batch 8, 2 workers), second epoch, cameras=True")
-        for name, rate in rates.items():
-            print(f"  {name:42s} {rate:7.0f} samples/s")
-        a, b = rates["(a) camera cache (default store)"], rates["(b) no cache, full decode (the reference)"]
-        print(f"  cache / reference: {a / b:.1f}x")
+        stores = {name: out / f"s{i}.zarr" for i, name in enumerate(configs)}
+        cost = {name: _rasterize(world, align, stores[name], **kw) for name, kw in configs.items()}
+        root, manifest = open_store(stores["scaled + zstd"])
+        n, k = manifest.n_samples, len(manifest.camera_channels)
+        world_paths = [world.dataroot / str(p) for p in np.asarray(root["cam_path"][:24]).ravel()]
+        world_ref = decode_table(world_paths, rounds=3)["full"][0]
+
+        print(f"\n2. storage: {n} samples x {k} cameras of the generated world ({width_px} px)")
+        rows = {}
+        for name, storage in (("scaled + zstd", "zstd"), ("scaled + jpeg95 (default)", "jpeg95")):
+            rows[storage] = (
+                _camera_bytes(stores[name]) / n,
+                _loader_rate(stores[name]),
+                _store_diff(stores[name], world.dataroot),
+                _batch_cpu_ms(stores[name]),
+            )
+        print("   storage | camera bytes / sample | make_loader samples/s (2 workers) | diff to reference")
+        for storage, (b, rate, diff, cpu) in rows.items():
+            print(
+                f"   {storage:7s} | {b / 1e3:7.1f} kB | {rate:6.0f} | {diff:.2f} | "
+                f"{cpu:.2f} CPU ms / sample in a worker: {2e3 / cpu:.0f} samples/s on 2 idle cores"
+            )
+        if real:
+            enc = _encoded_bytes(real)
+            print(
+                "   the real keyframe's six images, bytes / sample: "
+                + ", ".join(f"{s} {b / 1e3:.1f} kB" for s, b in enc.items())
+            )
+        # the rule on the CPU cost (2 workers on 2 idle cores), not on the wall rate of a loaded machine
+        keep = [s for s, row in rows.items() if 2e3 / row[3] >= TARGET_SAMPLES_PER_S]
+        choice = min(keep, key=lambda s: rows[s][0]) if keep else min(rows, key=lambda s: rows[s][3])
+        print(
+            f"   choice (fewest bytes with >= {TARGET_SAMPLES_PER_S:.0f} samples/s): {choice}"
+            + ("" if keep else " (none reached the target: the fastest)")
+        )
+
+        print(
+            f"\n3. rasterize, one worker, CPU ms / sample; reference decode of the JPEGs: {world_ref:.1f} ms"
+        )
+        for name, c in cost.items():
+            extra = (c - cost["none"]) * 1e3
+            line = f"   {name:26s} {c * 1e3:6.1f}"
+            if name != "none":
+                line += f"   cache cost {extra:6.1f} ms = {extra / world_ref:.2f} of the reference decode"
+            print(line)
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--keyframes", type=int, default=20, help="keyframes per scene (8 train scenes)")
-    parser.add_argument("--width", type=int, default=1600, help="camera image width, px")
+    parser.add_argument("--width", type=int, default=1600, help="camera image width of the world, px")
+    parser.add_argument("--cameras", type=Path, default=SHARED_CAMERAS, help="a folder of real camera JPEGs")
     args = parser.parse_args()
-    main(args.keyframes, args.width)
+    main(args.keyframes, args.width, args.cameras.resolve() if args.cameras else None)
