@@ -86,7 +86,7 @@ def _reference(paths: list[Path]) -> dict[Path, np.ndarray]:
 
 def decode_table(paths: list[Path], rounds: int = 7) -> dict[str, tuple[float, float, float, str]]:
     """Per decode mode: (CPU ms per 6 images, mean / max abs grey-level diff to the reference, scale)."""
-    from sdprep.raster.cameras import DECODE_FLAGS, _jpeg_size, decode_factor, read_camera
+    from sdprep.raster.cameras import DECODE_FLAGS, image_size, decode_factor, read_camera
 
     ref = _reference(paths)
     modes = list(DECODE_FLAGS)
@@ -100,7 +100,7 @@ def decode_table(paths: list[Path], rounds: int = 7) -> dict[str, tuple[float, f
     out = {}
     for mode in modes:
         diff = np.stack([np.abs(read_camera(p, mode)[0].astype(np.int16) - ref[p]) for p in paths])
-        scales = sorted({decode_factor(_jpeg_size(p), mode) for p in paths})
+        scales = sorted({decode_factor(image_size(p), mode) for p in paths})
         out[mode] = (
             float(np.median(times[mode])),
             float(diff.mean()),

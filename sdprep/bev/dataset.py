@@ -27,6 +27,7 @@ from sdprep.raster.cameras import (
     CAMERA_INPUT_HW,
     DECODE_FLAGS,
     decode_jpeg,
+    image_size,
     normalised_lut,
     read_camera,
     resized_intrinsics,
@@ -248,6 +249,26 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
                 np.take(self._lut[:, rgb], bgr[c, :, :, 2 - rgb], out=images[c, rgb], mode="clip")
         intr = resized_intrinsics(block["cam_intrinsics"][j], src_hw)
         return intr, block["cam_sensor_to_ego"][j].copy()
+
+    def calibration(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Sample ``i``'s (``intrinsics`` (K, 3, 3), ``sensor_to_ego`` (K, 4, 4)), as its item carries them.
+
+        Without decoding an image: the source sizes come from the camera cache, or else from each
+        JPEG's header (the size a decode would give). ``sdprep verify`` projects with these.
+        """
+        block, j = self._shard(i // self.shard), i % self.shard
+        if self.cached:
+            src_hw = block["cam_image_src_hw"][j]
+        else:
+            src_hw = np.zeros((len(block["cam_path"][j]), 2), np.int64)
+            for c, rel in enumerate(str(p) for p in block["cam_path"][j].tolist()):
+                if not rel:  # the sample has no camera of this channel: its matrix is kept
+                    continue
+                path = self.dataroot / rel
+                if not path.is_file():
+                    raise self._camera_error(path, i)
+                src_hw[c] = image_size(path)
+        return resized_intrinsics(block["cam_intrinsics"][j], src_hw), block["cam_sensor_to_ego"][j].copy()
 
     def _cached_jpegs(self, jpegs: np.ndarray, i: int) -> np.ndarray:
         """Sample ``i``'s cached JPEGs (K,) decoded: (K, H, W, 3) BGR, zero where a camera is absent."""

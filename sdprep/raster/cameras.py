@@ -79,7 +79,7 @@ def read_camera(path: Path, decode: str = "full") -> tuple[NDArray[np.uint8], tu
     src_hw = None
     flag = cv2.IMREAD_COLOR
     if decode != "full":
-        src_hw = _jpeg_size(path)
+        src_hw = image_size(path)
         flag = _REDUCED[decode_factor(src_hw, decode)]
     img = cv2.imread(str(path), flag)
     if img is None:
@@ -109,7 +109,7 @@ def decode_jpeg(data: bytes, where: str) -> NDArray[np.uint8]:
     return np.asarray(img, dtype=np.uint8)
 
 
-def _jpeg_size(path: Path) -> tuple[int, int]:
+def image_size(path: Path) -> tuple[int, int]:
     """(h, w) of the image file at ``path`` from its header (no decode)."""
     from PIL import Image
 
@@ -151,6 +151,7 @@ __all__ = [
     "decode_factor",
     "decode_jpeg",
     "encode_jpeg",
+    "image_size",
     "normalised_lut",
     "read_camera",
     "resized_intrinsics",

@@ -33,6 +33,8 @@ from sdprep.verify.checks import Check, Thresholds, city_checks
 from sdprep.verify.metrics import BandAccumulator, accumulate, band_accumulators
 
 STORE_SCHEMA = "schemas/store.schema.json"
+#: Samples whose cameras ``verify`` draws (``cameras/cameras_<index>.png``), at most ``--samples``.
+CAMERA_SHEETS = 3
 
 
 @dataclass
@@ -291,14 +293,19 @@ def verify_store(
         return write_report(out, VerifyReport(report_document(store, th, [failed]), [failed]))
     done = read_done(root)
     integ, integrity_checks = integrity(root, manifest, done)
-    found = measure(root, manifest, metric_picks(done, metric_samples, seed))
+    picks = metric_picks(done, metric_samples, seed)
+    found = measure(root, manifest, picks)
     per_city, per_city_checks = city_reports(found, manifest, th)
+    from sdprep.verify.camera import camera_checks
+
+    cameras, cam_checks = camera_checks(store, manifest, picks)
     checks = [
         Check("manifest schema", True, "valid", STORE_SCHEMA),
         *integrity_checks,
         empty_gt_check(integ, th),
         *tile_checks(found),
         *per_city_checks,
+        *cam_checks,
     ]
     integrity_doc = {
         **asdict(integ),
@@ -314,11 +321,17 @@ def verify_store(
         integrity=integrity_doc,
         cities=per_city,
     )
+    if cameras is not None:
+        document["cameras"] = cameras
     report = VerifyReport(document, checks)
     if draw:
+        from sdprep.verify.camera import camera_sheets
         from sdprep.verify.figures import draw_all
 
         out.mkdir(parents=True, exist_ok=True)
         report.figures = draw_all(root, manifest, out, samples, done, seed)
+        if cameras is not None and cameras["checked"]:
+            cam_picks = metric_picks(done, min(samples, CAMERA_SHEETS), seed).tolist()
+            report.figures += camera_sheets(store, manifest, cam_picks, out / "cameras")
         document["figures"] = [str(p.relative_to(out)) for p in report.figures]
     return write_report(out, report)
