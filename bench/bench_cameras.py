@@ -86,7 +86,7 @@ def _reference(paths: list[Path]) -> dict[Path, np.ndarray]:
 
 def decode_table(paths: list[Path], rounds: int = 7) -> dict[str, tuple[float, float, float, str]]:
     """Per decode mode: (CPU ms per 6 images, mean / max abs grey-level diff to the reference, scale)."""
-    from sdprep.raster.cameras import DECODE_FLAGS, image_size, decode_factor, read_camera
+    from sdprep.raster.cameras import DECODE_FLAGS, decode_factor, image_size, read_camera
 
     ref = _reference(paths)
     modes = list(DECODE_FLAGS)

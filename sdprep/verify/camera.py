@@ -343,7 +343,7 @@ def camera_sheet(store: str | Path, manifest: StoreManifest, i: int, path: Path)
     aspects = source_aspects(ds, i)
     tallest = max((a for a in aspects if a), default=h / w)
     fig, axes = plt.subplots(
-        len(grid), n_cols, figsize=(4.6 * n_cols, (4.6 * tallest + 0.4) * len(grid) + 1.4), squeeze=False
+        len(grid), n_cols, figsize=(4.6 * n_cols, (4.6 * tallest + 0.6) * len(grid) + 1.4), squeeze=False
     )
     for ax in axes.ravel():
         ax.axis("off")
@@ -366,8 +366,13 @@ def camera_sheet(store: str | Path, manifest: StoreManifest, i: int, path: Path)
         fontsize=10,
     )
     handles = [
-        Patch(facecolor=col if filled else "none", edgecolor=col, lw=2, label=name.replace("_", " "))
-        for name, _, col, _, filled in layers
+        Patch(
+            facecolor=col if filled else "none",
+            edgecolor=col,
+            lw=2,
+            label=name.replace("_", " ") + ("" if mask.any() else " (none in this tile)"),
+        )
+        for name, mask, col, _, filled in layers
     ]
     legend = fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=9, frameon=True)
     legend.get_frame().set_facecolor("0.45")
