@@ -59,9 +59,7 @@ class RasterSummary:
             f"empty GT tiles (pose off the HD map): {self.empty_gt}",
         ]
         if self.camera_bytes_per_sample:
-            out.append(
-                f"camera cache: {self.camera_bytes_per_sample / 1024:.0f} KB/sample on disk"
-            )
+            out.append(f"camera cache: {self.camera_bytes_per_sample / 1024:.0f} KB/sample on disk")
         return out + self.notes
 
 
