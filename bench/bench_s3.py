@@ -94,7 +94,7 @@ def main() -> None:
                 summary = rasterize(cfg)
                 write[name] = (summary.n_samples / (time.perf_counter() - t), summary)
             a, b = (open_store(s).root for s in stores.values())
-            for key in ("sd", "gt", "cam_image"):
+            for key in ("sd", "gt", "cam_image" if "cam_image" in a else "cam_jpeg"):
                 assert np.array_equal(np.asarray(a[key][:]), np.asarray(b[key][:])), key
             n = write["local disk"][1].n_samples
             print(f"{n} samples, 6 cameras each (camera cache in the store); both stores hold equal arrays")

@@ -183,7 +183,9 @@ def store_missing_images(bev_stores, tmp_path_factory) -> tuple[Path, Path]:
     """(a copy of mini_train whose camera paths all name one absent file, that file)."""
     copy = tmp_path_factory.mktemp("cams") / "mini_train.zarr"
     shutil.copytree(bev_stores["mini_train"], copy)
-    shutil.rmtree(copy / "cam_image")  # without its camera cache the Dataset decodes the JPEGs
+    for cache in ("cam_image", "cam_jpeg"):  # without its camera cache the Dataset decodes the JPEGs
+        if (copy / cache).exists():
+            shutil.rmtree(copy / cache)
     root, manifest = open_store(copy, mode="r+")
     root["cam_path"][:] = np.full(root["cam_path"].shape, "samples/CAM_FRONT/gone.jpg")
     missing = Path(manifest.dataroot) / "samples" / "CAM_FRONT" / "gone.jpg"
