@@ -67,9 +67,7 @@ class RasterSummary:
             kb = self.polyline_bytes_per_sample / 1024
             out.append(f"SD polylines: {kb:.1f} KB/sample on disk (sd_polylines)")
         if self.camera_bytes_per_sample:
-            out.append(
-                f"camera cache: {self.camera_bytes_per_sample / 1024:.0f} KB/sample on disk (cam_image)"
-            )
+            out.append(f"camera cache: {self.camera_bytes_per_sample / 1024:.0f} KB/sample on disk")
         return out + self.notes
 
 
@@ -146,6 +144,7 @@ def _render(
         cfg,
         manifest.config_hash,
         None if cache is None else cache.decode,
+        "zstd" if cache is None else cache.storage,
         manifest.sd_vectors is not None,
     )
     # The driver builds the layers once through the dataset's API (a bad HD map fails here,
@@ -245,7 +244,7 @@ def _summary(store: StoreLocation, n: int, rendered: int, seconds: float, notes:
     with store_errors(store, "read"):
         empty = int(np.asarray(root["empty_gt"][:]).sum())
     files = store.sizes()
-    cam_size = sum(size for name, size in files.items() if name.startswith("cam_image/"))
+    cam_size = sum(size for name, size in files.items() if name.startswith(("cam_image/", "cam_jpeg/")))
     vec_size = sum(size for name, size in files.items() if name.startswith("sd_polylines/"))
     size = sum(files.values()) - cam_size - vec_size
     if empty:
