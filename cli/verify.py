@@ -107,6 +107,8 @@ def verify(
     )
     for check in report.checks:
         click.echo(check.line())
+    for line in report.info_lines():
+        click.echo(line)
     click.echo(
         f"wrote {out_dir / 'verify.json'}" + (f" and {len(report.figures)} PNGs" if report.figures else "")
     )

@@ -124,6 +124,32 @@ class Coverage:
 
 
 @dataclass(frozen=True)
+class DividerOffsets:
+    """OSM two-way centrelines to the HD road dividers (``sdprep.align.divider``), metres.
+
+    ``before``: as the projection placed OSM (the exact k, no refinement); ``after``: what the
+    skeleton holds (every applied correction). ``reach_m``: dividers farther away are not matched.
+    """
+
+    before: ResidualStats
+    after: ResidualStats
+    reach_m: float
+
+    @classmethod
+    def from_dict(cls, doc: JSON) -> DividerOffsets:
+        """From the record's ``divider_offset_m`` object (already validated)."""
+        return cls(
+            ResidualStats.from_dict(doc["before"]),
+            ResidualStats.from_dict(doc["after"]),
+            float(doc["reach_m"]),
+        )
+
+    def to_dict(self) -> JSON:
+        """As the record stores it."""
+        return {"before": self.before.to_dict(), "after": self.after.to_dict(), "reach_m": self.reach_m}
+
+
+@dataclass(frozen=True)
 class LocalGrid:
     """Control points of a bilinear displacement field: point (row r, column c) at (x0 + c cell, y0 + r cell).
 
@@ -284,7 +310,9 @@ class AlignmentRecord:
     similarity of ``--refine`` (identity without it), whose own ``scale`` is the fitted one.
     ``skeleton`` is the aligned road skeleton's path relative to the align folder. ``coverage`` (None in
     records written before it existed) counts the OSM points on and outside the HD map; ``local`` is the
-    local correction when one was fitted (None: the similarity alone, JSON key absent).
+    local correction when one was fitted (None: the similarity alone, JSON key absent);
+    ``divider_offset_m`` the distance of OSM two-way centrelines to the HD road dividers (None where the
+    dataset's HD map has no road dividers, or in older records).
     ``residual_after_m`` is measured with every applied correction (what the skeleton holds).
     """
 
@@ -309,6 +337,7 @@ class AlignmentRecord:
     schema_version: int = 1
     coverage: Coverage | None = None
     local: LocalCorrection | None = None
+    divider_offset_m: DividerOffsets | None = None
 
     @property
     def refinement_scale(self) -> float:
@@ -320,7 +349,7 @@ class AlignmentRecord:
         """Validate ``doc`` against ``alignment.schema.json`` and parse it; errors name ``source``."""
         validate("alignment", doc, source=source)
         imp = doc["import"]
-        coverage, local = doc.get("coverage"), doc.get("local")
+        coverage, local, divider = doc.get("coverage"), doc.get("local"), doc.get("divider_offset_m")
         return cls(
             city=doc["city"],
             dataset=doc["dataset"],
@@ -345,12 +374,14 @@ class AlignmentRecord:
             schema_version=doc["schema_version"],
             coverage=None if coverage is None else Coverage.from_dict(coverage),
             local=None if local is None else LocalCorrection.from_dict(local),
+            divider_offset_m=None if divider is None else DividerOffsets.from_dict(divider),
         )
 
     def to_dict(self) -> JSON:
         """The JSON document (keys in the order ``sdprep align`` has always written them).
 
-        ``coverage`` and ``local`` are written only when present, so older records stay byte-identical.
+        ``coverage``, ``local`` and ``divider_offset_m`` are written only when present, so older records
+        stay byte-identical.
         """
         doc: JSON = {
             "schema_version": self.schema_version,
@@ -376,6 +407,8 @@ class AlignmentRecord:
             doc["coverage"] = self.coverage.to_dict()
         if self.local is not None:
             doc["local"] = self.local.to_dict()
+        if self.divider_offset_m is not None:
+            doc["divider_offset_m"] = self.divider_offset_m.to_dict()
         validate("alignment", doc, source=f"alignment record of {self.city}")
         return doc
 

@@ -21,6 +21,7 @@ import shapely
 from numpy.typing import NDArray
 
 from sdprep import __version__
+from sdprep.align.divider import DIVIDER_REACH_M, divider_offsets, divider_stats
 from sdprep.align.local import CORRECTIONS, Correction, GridField, LocalConfig, LocalFit, fit_local, skipped
 from sdprep.align.register import (
     IDENTITY,
@@ -45,6 +46,7 @@ from sdprep.osm.reader import ImportStats, RoadWays, read_road_ways, sha256_of
 from sdprep.records import (
     AlignmentRecord,
     Coverage,
+    DividerOffsets,
     ImportCounts,
     LocalCorrection,
     RefineState,
@@ -124,9 +126,19 @@ class AlignResult:
                 f"OSM road points {c.osm_points}: {c.on_hd_map} on the HD map, {c.outside_hd_map} outside it "
                 "(not measured)"
             )
+        if r.divider_offset_m is not None:
+            lines.append(divider_line(r.divider_offset_m))
         lines += [f"WARNING: {w}" for w in r.warnings]
         lines.append(f"wrote {self.skeleton_path} and {self.record_path}")
         return lines
+
+
+def divider_line(d: DividerOffsets) -> str:
+    """One line: the two-way OSM centrelines' distance to the HD road divider, projected and aligned."""
+    return (
+        f"two-way OSM centrelines to the HD road divider (within {d.reach_m:g} m): "
+        f"as projected {_fmt_res(d.before)}; aligned {_fmt_res(d.after)}"
+    )
 
 
 def _fmt_res(res: ResidualStats) -> str:
@@ -263,6 +275,7 @@ def align_city(cfg: AlignConfig) -> AlignResult:
         if grid is not None:
             geometry = grid.apply_to_geometry(geometry, cfg.local.max_segment_m)
     write_skeleton(cfg.out / skeleton_rel, placed.ways, geometry, meta)
+    divider = _divider_offsets(cfg, placed, geometry)
     record = AlignmentRecord(
         city=city.name,
         dataset=cfg.dataset,
@@ -284,10 +297,26 @@ def align_city(cfg: AlignConfig) -> AlignResult:
         sdprep_version=__version__,
         coverage=coverage,
         local=None if local is None else local.record,
+        divider_offset_m=divider,
     )
     record_path = cfg.out / "alignment" / f"{city.name}.json"
     write_json_atomic(record_path, record.to_dict())  # validated by to_dict
     return AlignResult(record, record_path, cfg.out / skeleton_rel, placed.stats)
+
+
+def _divider_offsets(
+    cfg: AlignConfig, placed: _Placed, aligned: NDArray[np.object_]
+) -> DividerOffsets | None:
+    """Two-way OSM centrelines to the HD road dividers, as projected and aligned (None: no dividers)."""
+    dividers = get_adapter(cfg.dataset).road_dividers(cfg.dataroot, placed.city.name)
+    if not dividers:
+        return None
+    oneway = placed.ways.oneway
+
+    def stats(geometry: NDArray[np.object_]) -> ResidualStats:
+        return divider_stats(divider_offsets(geometry, oneway, dividers, placed.field, cfg.spacing_m))
+
+    return DividerOffsets(stats(placed.geometry), stats(aligned), DIVIDER_REACH_M)
 
 
 def _import_counts(stats: ImportStats) -> ImportCounts:

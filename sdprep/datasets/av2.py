@@ -253,6 +253,10 @@ class Av2Adapter:
         """The drivable areas of the city's log map archives."""
         return road_surface(dataroot, city)
 
+    def road_dividers(self, dataroot: Path, city: str) -> tuple[shapely.LineString, ...]:
+        """None: av2's log maps mark lane boundaries by paint type, not a road-divider layer."""
+        return ()
+
     def gt_layers(self, dataroot: Path, city: str, line_width_m: float) -> CityLayers:
         """The four GT layers of the city."""
         return gt_layers(dataroot, city, line_width_m)

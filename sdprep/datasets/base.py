@@ -21,6 +21,8 @@ from typing import TYPE_CHECKING, Final, Protocol
 from sdprep.errors import ConfigError
 
 if TYPE_CHECKING:
+    from shapely import LineString
+
     from sdprep.align.surface import RoadSurface
     from sdprep.datasets.samples import Sample
     from sdprep.frames.cities import City
@@ -58,6 +60,10 @@ class DatasetAdapter(Protocol):
 
     def road_surface(self, dataroot: Path, city: str) -> RoadSurface:
         """The HD road-surface (and junction) polygons of ``city``, map frame."""
+        ...
+
+    def road_dividers(self, dataroot: Path, city: str) -> tuple[LineString, ...]:
+        """The HD map's road dividers (lines between the two directions of a road), map frame; () if none."""
         ...
 
     def gt_layers(self, dataroot: Path, city: str, line_width_m: float) -> CityLayers:

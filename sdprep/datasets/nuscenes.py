@@ -403,6 +403,12 @@ class NuScenesAdapter:
         """road_segment and lane polygons of the map."""
         return road_surface(dataroot, city)
 
+    def road_dividers(self, dataroot: Path, city: str) -> tuple[shapely.LineString, ...]:
+        """The map expansion's road_divider lines (devkit)."""
+        nmap = _expansion(dataroot, city)
+        lines = (nmap.extract_line(rec["line_token"]) for rec in nmap.road_divider)
+        return tuple(ln for ln in lines if not ln.is_empty)
+
     def gt_layers(self, dataroot: Path, city: str, line_width_m: float) -> CityLayers:
         """The four GT layers of the map."""
         return gt_layers(dataroot, city, line_width_m)

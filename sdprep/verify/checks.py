@@ -39,17 +39,17 @@ def check_threshold(name: str, value: float) -> None:
 class Thresholds:
     """What a passing store must measure (defaults documented in docs/verify.md)."""
 
-    # Set from real data with margins (docs/verify.md, "Calibration"): real av2 logs aligned to real SD
-    # roads with --refine measure a shift of 0.06-0.14 m, a median centre offset of 0.0-1.0 m and a
-    # p90 of 3.0-5.0 m; the same stores with the roads shifted 4 m a shift of 2.3-3.5 m and a median of
-    # 2.2-3.0 m. Real nuScenes maps leave 1.4-3.0 m of median residual after the city-wide fit on
-    # stores whose overlays look right (HD surfaces asymmetric about the OSM centreline): the median
-    # and the residual bounds only catch gross errors; the shift is what separates a displaced store.
-    max_sd_shift_m: float = 1.0
-    max_centre_offset_m: float = 2.5
-    max_centre_offset_p90_m: float = 6.5
+    # Set from real data with margins (docs/verify.md, "Calibration"): real av2 logs and real nuScenes
+    # HD-map excerpts aligned to real OSM with --refine measure a shift of 0.06-0.21 m; the same stores
+    # with the roads moved 4 m north, east or north-east 3.06-4.07 m. The shift is what separates a
+    # displaced store. The median / p90 centre offset and the on-road share do not separate them
+    # (aligned real nuScenes maps read up to 3.2 m / 8.0 m / 59.6 %, moved ones 2.2-3.2 m / 4.0-6.4 m /
+    # 55-98 %): their bounds catch gross errors only.
+    max_sd_shift_m: float = 1.5
+    max_centre_offset_m: float = 4.5
+    max_centre_offset_p90_m: float = 10.0
     min_gt_centre_covered: float = 0.6
-    min_sd_on_road: float = 0.6
+    min_sd_on_road: float = 0.5
     max_residual_m: float = 3.5
     max_empty_fraction: float = 0.2
 

@@ -47,10 +47,20 @@ OFFSET_REACH_M: Final = 15.0
 # OSM_REACH_M have no OSM road. Both are counted, not scored (see the module docstring).
 ON_MAP_M: Final = 5.0
 OSM_REACH_M: Final = 10.0
-# The shift estimate uses SD centreline pixels within SHIFT_REACH_M of a GT centre whose normal is
+# The shift estimate registers the SD centreline pixels on the centres of the GT road's cross-sections
+# along their normals (see :func:`cross_sections` and :func:`estimate_shift`): pixels whose normal is
 # well defined (coherence of the structure tensor >= MIN_COHERENCE: not at junctions or line ends),
-# and needs MIN_SHIFT_SUPPORT pixels' worth of normals in its weakest direction.
-SHIFT_REACH_M: Final = 8.0
+# sections within SECTION_REACH_M of the pixel, at most MAX_SECTION_WIDTH_M wide (wider: along a
+# crossing road) and closed inside the tile; a pixel whose section centre lies more than SHIFT_GATE_M
+# from where the current estimate puts it is left out of that iteration. The estimate needs
+# MIN_SHIFT_SUPPORT pixels' worth of normals in its weakest direction.
+SECTION_REACH_M: Final = 16.0
+SECTION_STEP_M: Final = 0.5
+MAX_SECTION_WIDTH_M: Final = 40.0
+SHIFT_GATE_M: Final = 8.0
+SHIFT_ITERATIONS: Final = 30
+SHIFT_TOLERANCE_M: Final = 0.005
+HUBER_M: Final = 1.0
 MIN_COHERENCE: Final = 0.5
 MIN_SHIFT_SUPPORT: Final = 50.0
 
@@ -81,9 +91,8 @@ class BandAccumulator:
     sd_line_outside: int = 0
     centre_all: int = 0
     offsets: list[NDArray[np.float32]] = field(default_factory=list)
-    # Normal equations of the shift estimate: sum of n n^T (2, 2) and of n * offset (2,), map frame.
-    shift_normal: NDArray[np.float64] = field(default_factory=lambda: np.zeros((2, 2)))
-    shift_rhs: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+    # The shift estimate's terms, one entry per sample (see :class:`SectionTerms`).
+    sections: list[SectionTerms] = field(default_factory=list)
 
     def result(self) -> dict[str, float | int | list[float] | None]:
         """The JSON numbers of this band (None where nothing was measured)."""
@@ -101,17 +110,20 @@ class BandAccumulator:
             **self.shift(),
         }
 
-    def shift(self) -> dict[str, float | list[float] | None]:
+    def shift(self) -> dict[str, float | list[float] | int | None]:
         """The translation (map frame, metres) from the SD centrelines to the GT road centres.
 
         None where the roads measured do not fix both directions (all parallel, or too few pixels).
         """
-        a = self.shift_normal
-        eig = np.linalg.eigvalsh(a)
-        if eig[0] < MIN_SHIFT_SUPPORT:
-            return {"sd_shift_m": None, "sd_shift_xy_m": None}
-        t = np.linalg.solve(a, self.shift_rhs)
-        return {"sd_shift_m": float(np.hypot(t[0], t[1])), "sd_shift_xy_m": [float(t[0]), float(t[1])]}
+        est = estimate_shift(SectionTerms.concatenate(self.sections))
+        if est is None:
+            return {"sd_shift_m": None, "sd_shift_xy_m": None, "sd_shift_pixels": 0}
+        t, n_used = est
+        return {
+            "sd_shift_m": float(np.hypot(t[0], t[1])),
+            "sd_shift_xy_m": [float(t[0]), float(t[1])],
+            "sd_shift_pixels": n_used,
+        }
 
     @classmethod
     def pooled(cls, bands: Iterable[BandAccumulator]) -> BandAccumulator:
@@ -126,8 +138,7 @@ class BandAccumulator:
             total.sd_line_outside += b.sd_line_outside
             total.centre_all += b.centre_all
             total.offsets.extend(b.offsets)
-            total.shift_normal = total.shift_normal + b.shift_normal
-            total.shift_rhs = total.shift_rhs + b.shift_rhs
+            total.sections.extend(b.sections)
         return total
 
 
@@ -157,29 +168,149 @@ def line_normals(line: B) -> tuple[NDArray[np.float32], NDArray[np.float32], NDA
     return np.cos(angle), np.sin(angle), coherence
 
 
-def _shift_terms(
-    line_on: B, centre: B, yaw_rad: float, res_m: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64], B]:
-    """Per usable SD centreline pixel: its map-frame normal (K, 2), offset to the nearest centre (K,) m.
+@dataclass(frozen=True)
+class SectionTerms:
+    """The GT road's cross-sections along the normals of SD centreline pixels (what the shift reads).
 
-    Also the (H, W) mask of the pixels used. The offset is the vector to the nearest GT centre pixel
-    projected on the SD line's normal; ego (x = columns forward, y = rows left) -> map by ``yaw_rad``.
+    ``normal`` (K, 2): unit normals of K SD pixels in the map frame; ``pixel`` (R,): the pixel each of
+    R sections belongs to; ``lo_m`` / ``hi_m`` (R,): where the section starts and ends along that
+    pixel's normal, metres from the pixel (a pixel has 0, 1 or several sections within reach).
     """
-    dist, label = cv2.distanceTransformWithLabels(
-        (~centre).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
-    )
-    rows, cols = np.nonzero(centre)
-    lut_row = np.zeros(int(label.max()) + 1)
-    lut_col = np.zeros(int(label.max()) + 1)
-    lut_row[label[rows, cols]], lut_col[label[rows, cols]] = rows, cols
+
+    normal: NDArray[np.float64]
+    pixel: NDArray[np.int64]
+    lo_m: NDArray[np.float64]
+    hi_m: NDArray[np.float64]
+
+    @classmethod
+    def concatenate(cls, parts: Iterable[SectionTerms]) -> SectionTerms:
+        """The terms of ``parts`` together (pixel indices renumbered)."""
+        parts = list(parts)
+        offsets = np.cumsum([0] + [len(p.normal) for p in parts])
+        return cls(
+            np.concatenate([p.normal for p in parts]) if parts else np.zeros((0, 2)),
+            np.concatenate([p.pixel + o for p, o in zip(parts, offsets, strict=False)])
+            if parts
+            else np.zeros(0, np.int64),
+            np.concatenate([p.lo_m for p in parts]) if parts else np.zeros(0),
+            np.concatenate([p.hi_m for p in parts]) if parts else np.zeros(0),
+        )
+
+    def subset(self, keep: NDArray[np.bool_]) -> SectionTerms:
+        """The terms of the pixels where ``keep`` (K,) is True."""
+        new_index = np.cumsum(keep) - 1
+        runs = keep[self.pixel]
+        return SectionTerms(self.normal[keep], new_index[self.pixel[runs]], self.lo_m[runs], self.hi_m[runs])
+
+
+def cross_sections(
+    road: B,
+    rows: NDArray[np.int64],
+    cols: NDArray[np.int64],
+    ex: NDArray[np.float64],
+    ey: NDArray[np.float64],
+    res_m: float,
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """The runs of ``road`` along each pixel's normal (ex along columns, ey along rows) within reach.
+
+    Returns (pixel index, start m, end m) per run, sampled every :data:`SECTION_STEP_M`. A run that
+    reaches the end of the search window or the tile's edge (its other end unknown) or is wider than
+    :data:`MAX_SECTION_WIDTH_M` is dropped.
+    """
+    s = np.arange(-SECTION_REACH_M, SECTION_REACH_M + SECTION_STEP_M / 2, SECTION_STEP_M)
+    cc = np.rint(cols[:, None] + ex[:, None] * (s[None, :] / res_m)).astype(np.int64)
+    rr = np.rint(rows[:, None] + ey[:, None] * (s[None, :] / res_m)).astype(np.int64)
+    h, w = road.shape
+    in_tile = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+    inside = np.zeros(rr.shape, bool)
+    inside[in_tile] = road[rr[in_tile], cc[in_tile]]
+    # An out-of-tile sample counts as "unknown": a run touching one is dropped, like one cut by the window.
+    unknown = ~in_tile
+    pad = np.zeros((len(rows), 1), bool)
+    edge = np.diff(np.concatenate([pad, inside, pad], axis=1).astype(np.int8), axis=1)
+    k_start, i_start = np.nonzero(edge == 1)
+    k_end, i_end = np.nonzero(edge == -1)  # one past the run's last sample
+    n = s.size
+    before = np.clip(i_start - 1, 0, n - 1)
+    after = np.clip(i_end, 0, n - 1)
+    closed = (i_start > 0) & (i_end < n) & ~unknown[k_start, before] & ~unknown[k_end, after]
+    lo = s[i_start] - SECTION_STEP_M / 2
+    hi = s[np.maximum(i_end - 1, 0)] + SECTION_STEP_M / 2
+    keep = closed & (hi - lo <= MAX_SECTION_WIDTH_M)
+    return k_start[keep], lo[keep], hi[keep]
+
+
+def _nearest_sections(
+    terms: SectionTerms, n_run: NDArray[np.float64], t: NDArray[np.float64]
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """Per pixel, its section with the SD layer moved by ``t``: (run index, residual m along the normal).
+
+    The section containing the moved position, else the nearest one.
+    """
+    pos = n_run @ t
+    gap = np.maximum(terms.lo_m - pos, 0.0) + np.maximum(pos - terms.hi_m, 0.0)
+    order = np.lexsort((gap, terms.pixel))
+    first = np.ones(order.size, bool)
+    first[1:] = terms.pixel[order][1:] != terms.pixel[order][:-1]
+    chosen = order[first]
+    return chosen, 0.5 * (terms.lo_m[chosen] + terms.hi_m[chosen]) - pos[chosen]
+
+
+def _register(terms: SectionTerms, t0: NDArray[np.float64]) -> tuple[NDArray[np.float64], int] | None:
+    centre = 0.5 * (terms.lo_m + terms.hi_m)
+    n_run = terms.normal[terms.pixel]
+    t = t0
+    used = np.zeros(0, np.int64)
+    for _ in range(SHIFT_ITERATIONS):
+        chosen, residual = _nearest_sections(terms, n_run, t)
+        near = np.abs(residual) <= SHIFT_GATE_M
+        used = chosen[near]
+        normals = n_run[used]
+        if np.linalg.eigvalsh(normals.T @ normals)[0] < MIN_SHIFT_SUPPORT:
+            return None
+        # Huber weights: a section centre far from the pixel counts as much as one HUBER_M away.
+        weight = np.minimum(1.0, HUBER_M / np.maximum(np.abs(residual[near]), 1e-9))
+        a = (normals * weight[:, None]).T @ normals
+        t_new = np.asarray(np.linalg.solve(a, (normals * weight[:, None]).T @ centre[used]), dtype=np.float64)
+        moved = float(np.hypot(*(t_new - t)))
+        t = t_new
+        if moved < SHIFT_TOLERANCE_M:
+            break
+    return t, int(used.size)
+
+
+def estimate_shift(terms: SectionTerms) -> tuple[NDArray[np.float64], int] | None:
+    """The translation t (map frame) that puts the SD pixels on their road sections' centres.
+
+    An iterated registration (like ICP, one dimension per pixel): with the current t each pixel
+    sits ``n . t`` along its normal; its section is the one containing that position, else the
+    nearest; the section's centre minus ``n . t`` is its residual. t is then the least-squares
+    solution of ``n . t = centre`` over the pixels whose residual is within :data:`SHIFT_GATE_M`,
+    and the sections are chosen again, until t moves less than :data:`SHIFT_TOLERANCE_M`. The least
+    squares are Huber-weighted (:data:`HUBER_M`): a section centre far from where the pixel sits
+    (a wider surface beside the road, a parking lane) counts as one at ``HUBER_M``, so it does not
+    drag the estimate, while every pixel still pulls towards its centre.
+    Choosing the sections again is what makes it a measurement: a one-shot estimate from t = 0
+    pairs a displaced pixel with whatever centre is nearest to it (another road, the far side of a
+    wide one) and read a 4 m shift as 1.3-2.2 m on real maps (docs/verify.md). Returns (t, pixels
+    used) or None when the pixels used do not fix both directions.
+    """
+    if not len(terms.pixel):
+        return None
+    return _register(terms, np.zeros(2))
+
+
+def _section_terms(
+    line_on: B, road: B, yaw_rad: float, res_m: float
+) -> tuple[SectionTerms, NDArray[np.int64]]:
+    """The shift's terms of one tile's usable SD centreline pixels, and each pixel's column."""
     nx, ny, coherence = line_normals(line_on)
-    use = line_on & (dist * res_m <= SHIFT_REACH_M) & (coherence >= MIN_COHERENCE)
-    r, c = np.nonzero(use)
+    r, c = np.nonzero(line_on & (coherence >= MIN_COHERENCE))
     ex, ey = nx[r, c].astype(np.float64), ny[r, c].astype(np.float64)
-    offset: NDArray[np.float64] = ((lut_col[label[r, c]] - c) * ex + (lut_row[label[r, c]] - r) * ey) * res_m
+    pixel, lo, hi = cross_sections(road, r, c, ex, ey, res_m)
     cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
     normal = np.column_stack([cy * ex - sy * ey, sy * ex + cy * ey])
-    return normal, offset, use
+    return SectionTerms(normal, pixel, lo, hi), c
 
 
 def accumulate(
@@ -196,11 +327,7 @@ def accumulate(
     on_map = distance_to(gt_road, res) <= ON_MAP_M
     with_osm = centre & (to_sd <= OSM_REACH_M)
     to_centre = distance_to(centre, res)
-    if centre.any() and (sd_line & on_map).any():
-        normal, offset, used = _shift_terms(sd_line & on_map, centre, yaw_rad, res)
-        used_cols = np.nonzero(used)[1]
-    else:
-        normal, offset, used_cols = np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64)
+    terms, term_cols = _section_terms(sd_line & on_map, gt_road, yaw_rad, res)
     for band, cols in zip(acc, band_masks(tile), strict=True):
         sd_b = sd_road[:, cols] & on_map[:, cols]
         band.sd_pixels += int(sd_b.sum())
@@ -217,6 +344,4 @@ def accumulate(
         d = d[d <= OFFSET_REACH_M]
         if d.size:
             band.offsets.append(d.astype(np.float32))
-        k = cols[used_cols]
-        band.shift_normal = band.shift_normal + normal[k].T @ normal[k]
-        band.shift_rhs = band.shift_rhs + normal[k].T @ offset[k]
+        band.sections.append(terms.subset(cols[term_cols]))

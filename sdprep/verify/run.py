@@ -48,6 +48,26 @@ class VerifyReport:
         """Every check passed."""
         return all(c.passed for c in self.checks)
 
+    def info_lines(self) -> list[str]:
+        """Per city: the shift estimate (map frame) and the road-divider measure of its alignment record."""
+        lines = []
+        for city, doc in self.document["cities"].items():
+            xy = doc["all"].get("sd_shift_xy_m")
+            if xy is not None:
+                lines.append(
+                    f"info {city}: SD roads -> GT road centres: dx {xy[0]:+.2f} m, dy {xy[1]:+.2f} m "
+                    f"(map frame; {doc['all']['sd_shift_pixels']} pixels)"
+                )
+            divider = (doc["alignment"] or {}).get("divider_offset_m")
+            if divider is not None:
+                from sdprep.align.pipeline import divider_line
+                from sdprep.records import DividerOffsets
+
+                lines.append(
+                    f"info {city}: {divider_line(DividerOffsets.from_dict(divider))} (alignment record)"
+                )
+        return lines
+
 
 @dataclass(frozen=True)
 class Integrity:
@@ -213,6 +233,7 @@ def alignment_summary(rec: AlignmentRecord) -> dict[str, Any]:
         "refinement": rec.refinement.to_dict(),
         "residual_before_m": rec.residual_before_m.to_dict(),
         "residual_after_m": rec.residual_after_m.to_dict(),
+        "divider_offset_m": None if rec.divider_offset_m is None else rec.divider_offset_m.to_dict(),
     }
 
 
