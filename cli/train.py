@@ -22,7 +22,7 @@ from sdprep.bev.config import (
     TrainConfig,
     Variant,
 )
-from sdprep.bev.noise import SdNoise
+from sdprep.bev.noise import SdNoise, sd_margin_warning
 from sdprep.frames.tile import DISTANCE_BANDS_M
 
 _NOISE = SdNoise()
@@ -152,6 +152,8 @@ def train(
         width=width,
         init_weights=init_weights,
     )
+    if noise and (margin_warning := sd_margin_warning(store)) is not None:
+        click.echo(margin_warning, err=True)
     run(cfg, log=click.echo)
     if int(os.environ.get("RANK", "0")) == 0:  # under torchrun only rank 0 writes
         click.echo(f"wrote {out_dir / CHECKPOINT_NAME} and {out_dir / LOG_NAME}")

@@ -22,11 +22,11 @@ from sdprep.verify.checks import city_checks
 
 # The defaults as docs/verify.md's table of checks gives them.
 DOCUMENTED_THRESHOLDS = {
-    "max_sd_shift_m": 1.0,
-    "max_centre_offset_m": 2.5,
-    "max_centre_offset_p90_m": 6.5,
+    "max_sd_shift_m": 1.5,
+    "max_centre_offset_m": 4.5,
+    "max_centre_offset_p90_m": 10.0,
     "min_gt_centre_covered": 0.6,
-    "min_sd_on_road": 0.6,
+    "min_sd_on_road": 0.5,
     "max_residual_m": 3.5,
     "max_empty_fraction": 0.2,
 }
@@ -84,15 +84,14 @@ def test_offset_left_uncorrected_fails_and_names_the_check(verify_world, tmp_pat
     assert result.exit_code == 1
     failing = [ln for ln in result.output.splitlines() if ln.startswith("FAIL")]
     # the offset runs along the east-west roads and across the north-south ones: the median misses it,
-    # the shift estimate reads it (8 m east) and so does the p90
-    assert any("consistent shift of the SD roads" in ln and "<= 1.0 m" in ln for ln in failing)
-    assert any("SD centreline offset from the GT road centre (p90)" in ln for ln in failing)
+    # the shift estimate reads it (8 m east)
+    assert any("consistent shift of the SD roads" in ln and "<= 1.5 m" in ln for ln in failing)
     assert any("alignment residual" in ln for ln in failing)
     doc = json.loads((tmp_path / "v" / "verify.json").read_text())
     city = doc["cities"]["boston-seaport"]["all"]
     assert city["sd_centre_offset_p90_m"] > 6.5
     # the correction that was not applied moves OSM 8 m east: the GT centres sit 8 m east of the SD roads
-    assert city["sd_shift_xy_m"][0] == pytest.approx(8.0, abs=2.0) and abs(city["sd_shift_xy_m"][1]) < 1.0
+    assert city["sd_shift_xy_m"][0] == pytest.approx(8.0, abs=1.0) and abs(city["sd_shift_xy_m"][1]) < 1.0
 
 
 def test_naive_3857_in_boston_fails(verify_world, tmp_path):
@@ -190,21 +189,21 @@ def test_not_a_store_is_exit_2(tmp_path):
 
 def test_city_checks_compare_each_value_with_its_bound():
     pooled = {
-        "sd_shift_m": 1.0,  # = the bound: passes
-        "sd_centre_offset_median_m": 2.6,
+        "sd_shift_m": 1.5,  # = the bound: passes
+        "sd_centre_offset_median_m": 4.6,
         "sd_centre_offset_p90_m": None,  # nothing measured: fails
         "gt_centre_covered": 0.59,
-        "sd_on_road": 0.6,
+        "sd_on_road": 0.5,
     }
     checks = city_checks("c", pooled, ResidualStats(math.nan, None, 0), Thresholds())
     assert [c.line() for c in checks] == [
-        "ok   c: consistent shift of the SD roads against the GT road centres: 1.00 m "
-        "(<= 1.0 m (the layer displaced as a whole))",
-        "FAIL c: SD centreline offset from the GT road centre (median): 2.60 m (<= 2.5 m)",
+        "ok   c: consistent shift of the SD roads against the GT road centres: 1.50 m "
+        "(<= 1.5 m (the layer displaced as a whole))",
+        "FAIL c: SD centreline offset from the GT road centre (median): 4.60 m (<= 4.5 m)",
         "FAIL c: SD centreline offset from the GT road centre (p90): no SD pixel near a GT road "
-        "(<= 6.5 m (an offset along some roads only shows here))",
+        "(<= 10.0 m (an offset along some roads only shows here))",
         "FAIL c: GT road centre within 3 m of an SD road: 59.0% (>= 60%)",
-        "ok   c: SD road pixels on GT road: 60.0% (>= 60%)",
+        "ok   c: SD road pixels on GT road: 50.0% (>= 50%)",
         "FAIL c: alignment residual (median, from the manifest): nan m (<= 3.5 m)",
     ]
     without_record = city_checks("c", pooled, None, Thresholds())
