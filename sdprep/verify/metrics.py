@@ -14,16 +14,18 @@ On what is left:
   an SD road pixel;
 - ``sd_centre_offset_m``: distance of the SD centreline pixels on the HD map to the centre of the GT
   road surface (median, p90), for those within 15 m of a GT centre;
-- ``sd_shift_m``: the one translation (map frame) that best explains those offsets along the SD
-  roads' normals (least squares, like ``align --refine``'s objective): a store whose SD layer is
-  displaced as a whole shows it here, while offsets that vary in direction from road to road (HD
-  surfaces that are asymmetric about the OSM centreline) cancel out.
+- ``sd_shift_m``: the one translation (map frame) that puts the SD centreline pixels on the centres
+  of the GT road's cross-sections along their normals, by an iterated, Huber-weighted registration
+  (:func:`estimate_shift`): a store whose SD layer is displaced as a whole reads its displacement
+  here, while offsets that vary in direction from road to road (HD surfaces that are asymmetric
+  about the OSM centreline) cancel out.
 
-Road centres are the ridge of the distance-to-edge field inside the road mask (a pixel whose depth
-is a local maximum across the road). A 4 m offset keeps most SD pixels within 5 m of GT road, so it
-is scored (not hidden as "outside"); with it, most OSM pixels still fall on a 14 m arterial, so
-``sd_on_road`` alone is a weak alarm: the median centre offset separates aligned from misaligned
-(measured on real av2 logs with real SD roads: docs/verify.md).
+Road centres (for the offsets and the coverage) are the ridge of the distance-to-edge field inside
+the road mask (a pixel whose depth is a local maximum across the road). A 4 m offset keeps most SD
+pixels within 5 m of GT road, so it is scored (not hidden as "outside"); with it, most OSM pixels
+still fall on a 14 m arterial, so ``sd_on_road`` and the median offset are weak alarms on real maps:
+the shift is what separates aligned from displaced stores (measured on real av2 and nuScenes data:
+docs/verify.md).
 """
 
 from __future__ import annotations
