@@ -77,8 +77,7 @@ def real_nuscenes(shared_data, tmp_path_factory):
                 dataroot=root / "dataroot",
                 osm=src / f"{name}.osm.gz",
                 out=root / "align",
-                refine=True,
-                correction="similarity",  # the faster fit; the local field is tested in tests/align
+                refine=True,  # with the default local correction, as users run it
             )
         ).record
     return root, records
@@ -166,8 +165,10 @@ def test_aligned_real_nuscenes_store_passes_and_reports_the_road_divider(real_nu
     for name in NUSCENES_MAPS:
         divider = records[name].divider_offset_m
         assert divider is not None and divider.after.n > 200
-        # the two-way OSM centrelines lie on the HD road divider, independently of the road surface fit
+        # the two-way OSM centrelines lie on the HD road divider, independently of the road surface fit,
+        # and the alignment brought them closer than the projection alone (0.47 / 0.58 m measured)
         assert divider.after.median < 1.0
+        assert divider.after.median < divider.before.median
     store = _nuscenes_store(root, root / "align", tmp_path / "good.zarr")
     result, doc = _verify(store, tmp_path / "v")
     assert result.exit_code == 0, result.output
