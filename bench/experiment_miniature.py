@@ -81,9 +81,10 @@ def run(args: argparse.Namespace, t: Path) -> None:
         )
         out = t / (tag + ("-noise" if args.noise else ""))
         train(
-            TrainConfig(
-                store=t / "mini_train.zarr",
-                out=out,
+            TrainConfig.from_recipe(
+                "cpu-miniature",  # AdamW, cosine decay, the small trunk; the flags below override it
+                t / "mini_train.zarr",
+                out,
                 variant=variant,
                 epochs=1000 if args.epochs is None else args.epochs,
                 batch_size=args.batch_size,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import cast
+from typing import Any, cast
 
 import click
 from sdprep_cli.options import handle_errors
@@ -16,11 +16,15 @@ from sdprep_cli.options import handle_errors
 from sdprep.bev.config import (
     DEVICES,
     FINAL_LR_FRACTION,
+    IMAGE_TRUNKS,
+    OPTIMIZERS,
+    RECIPE_FIELDS,
+    RECIPE_NAMES,
+    RECIPES,
     SCHEDULES,
     VARIANTS,
-    ModelConfig,
+    Recipe,
     TrainConfig,
-    Variant,
 )
 from sdprep.bev.noise import SdNoise
 from sdprep.frames.tile import DISTANCE_BANDS_M
@@ -29,6 +33,17 @@ _NOISE = SdNoise()
 _NOISE_HELP = f"shift <= {_NOISE.max_shift_m:g} m, yaw <= {_NOISE.max_yaw_deg:g} deg"
 _BANDS = ", ".join(f"{lo:g}-{hi:g}" for lo, hi in DISTANCE_BANDS_M) + " m"
 _D = TrainConfig.default
+_B0_FILE = "efficientnet-b0-355c32eb.pth"  # efficientnet-pytorch's ImageNet B0 (docs/model.md)
+
+
+def _by_recipe(name: str, text: str = "") -> str:
+    """Help of an option a recipe sets: ``text`` and each recipe's value (the default: the recipe's)."""
+
+    def show(v: Any) -> str:
+        return "none" if v is None else f"{v:g}" if isinstance(v, float) else str(v)
+
+    values = "; ".join(f"{r}: {show(RECIPES[r][name])}" for r in RECIPE_NAMES)
+    return f"{text} [default: the recipe's; {values}]".strip()
 
 
 @click.command()
@@ -59,16 +74,35 @@ _D = TrainConfig.default
     required=True,
     help="Writes checkpoint.pt (each epoch) and log.jsonl.",
 )
-@click.option("--epochs", type=int, default=_D("epochs"), show_default=True)
-@click.option("--batch-size", type=int, default=_D("batch_size"), show_default=True)
-@click.option("--lr", type=float, default=_D("lr"), show_default=True, help="Peak learning rate (AdamW).")
+@click.option(
+    "--recipe",
+    type=click.Choice(RECIPE_NAMES),
+    default=_D("recipe"),
+    show_default=True,
+    help="paper: the paper's model and recipe (Adam, weight decay 1e-7, lr 1e-3, 200k steps, batch 4,"
+    " EfficientNet-B0 trunk, C 64: days on a CPU, meant for a GPU); cpu-miniature: the CPU settings of"
+    " docs/model.md's miniature experiments. Options given explicitly override the recipe.",
+)
+@click.option("--epochs", type=int, default=None, help=_by_recipe("epochs", "Epoch budget."))
+@click.option(
+    "--steps",
+    type=int,
+    default=None,
+    help=_by_recipe("steps", "Step budget (optimizer steps; per rank under torchrun)."),
+)
+@click.option("--batch-size", type=int, default=None, help=_by_recipe("batch_size"))
+@click.option("--lr", type=float, default=None, help=_by_recipe("lr", "Peak learning rate."))
+@click.option("--optimizer", type=click.Choice(OPTIMIZERS), default=None, help=_by_recipe("optimizer"))
+@click.option("--weight-decay", type=float, default=None, help=_by_recipe("weight_decay"))
 @click.option(
     "--schedule",
     type=click.Choice(SCHEDULES),
-    default=_D("schedule"),
-    show_default=True,
-    help=f"cosine: decay to {100 * FINAL_LR_FRACTION:g} % of --lr over --epochs (or over --max-minutes, "
-    "whichever ends first).",
+    default=None,
+    help=_by_recipe(
+        "schedule",
+        f"cosine: decay to {100 * FINAL_LR_FRACTION:g} % of --lr over the step budget (or over --max-minutes,"
+        " whichever ends first).",
+    ),
 )
 @click.option(
     "--device",
@@ -92,66 +126,62 @@ _D = TrainConfig.default
 @click.option(
     "--width",
     type=int,
-    default=_D("width"),
-    show_default=True,
-    help=f"Channels of the BEV and SD encoders ({ModelConfig.width}: the paper's model; 16 trains ~10x "
-    "faster on a CPU).",
+    default=None,
+    help=_by_recipe(
+        "width",
+        "C of the paper's channel plan: the BEV and SD encoders give (H/2, 2C) and (H/8, 8C) features.",
+    ),
+)
+@click.option(
+    "--image-trunk",
+    type=click.Choice(IMAGE_TRUNKS),
+    default=None,
+    help=_by_recipe(
+        "image_trunk",
+        "efficientnet-b0: LSS's trunk (efficientnet-pytorch) and camera head; small: an 8-conv stack for"
+        " CPU tests and miniatures.",
+    ),
+)
+@click.option(
+    "--image-weights",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help=f"efficientnet-pytorch's ImageNet B0 file ({_B0_FILE}, fetched by you: sdprep never downloads;"
+    " docs/model.md says where) into the efficientnet-b0 trunk; every trunk tensor must be in it.",
 )
 @click.option(
     "--init-weights",
     type=click.Path(dir_okay=False, path_type=Path),
     multiple=True,
     help="Start from local weights (checkpoint.pt or a state dict): every tensor whose name and shape"
-    " fit is copied; repeat to combine, e.g. an lss run's camera branch and an sd_only run's SD"
-    " branch. Nothing is downloaded; files are read as data only (a file holding code is refused).",
+    " fit is copied (the count is printed; a file of which nothing fits is an error); repeat to combine,"
+    " e.g. an lss run's camera branch and an sd_only run's SD branch. Nothing is downloaded; files are"
+    " read as data only (a file holding code is refused).",
 )
 @handle_errors
-def train(
-    store: str,
-    val_store: str | None,
-    variant: str,
-    out_dir: Path,
-    epochs: int,
-    batch_size: int,
-    lr: float,
-    schedule: str,
-    device: str,
-    workers: int,
-    noise: bool,
-    seed: int,
-    resume: bool,
-    max_minutes: float | None,
-    width: int,
-    init_weights: tuple[Path, ...],
-) -> None:
+def train(store: str, val_store: str | None, out_dir: Path, recipe: str, **options: Any) -> None:
     """Train a BLOS-BEV variant on a store (checkpoint and log every epoch).
 
     \b
-    Example (CPU, a few minutes, on the stores `sdprep demo` writes):
+    The recipe sets the model and the optimizer; every option given explicitly
+    overrides it, and the first log line records the resolved settings.
+    The paper's model (the default, --recipe paper) on a GPU:
+      sdprep train --store train.zarr --val-store val.zarr --model concat \\
+        --device cuda --image-weights efficientnet-b0-355c32eb.pth --out runs/concat
+    A few minutes of CPU, on the stores `sdprep demo` writes:
       sdprep train --store sdprep-demo/mini_train.zarr --val-store sdprep-demo/mini_val.zarr \\
-        --model concat --width 16 --batch-size 8 --lr 2e-3 --max-minutes 5 --out runs/concat
+        --recipe cpu-miniature --model concat --max-minutes 5 --out runs/concat
     """
     from sdprep.bev.train import CHECKPOINT_NAME, LOG_NAME
     from sdprep.bev.train import train as run
 
-    cfg = TrainConfig(
-        store=store,
-        out=out_dir,
-        variant=cast(Variant, variant),
-        val_store=val_store,
-        epochs=epochs,
-        batch_size=batch_size,
-        lr=lr,
-        schedule=schedule,
-        device=device,
-        workers=workers,
-        noise=noise,
-        seed=seed,
-        resume=resume,
-        max_minutes=max_minutes,
-        width=width,
-        init_weights=init_weights,
-    )
+    ctx = click.get_current_context()
+    explicit = {
+        name: value
+        for name, value in options.items()
+        if name not in RECIPE_FIELDS or ctx.get_parameter_source(name) != click.core.ParameterSource.DEFAULT
+    }
+    cfg = TrainConfig.from_recipe(cast(Recipe, recipe), store, out_dir, val_store=val_store, **explicit)
     run(cfg, log=click.echo)
     if int(os.environ.get("RANK", "0")) == 0:  # under torchrun only rank 0 writes
         click.echo(f"wrote {out_dir / CHECKPOINT_NAME} and {out_dir / LOG_NAME}")

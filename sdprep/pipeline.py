@@ -230,13 +230,13 @@ class DemoConfig:
         """The demo's short CPU run on ``store``, into ``out/train``, stopped after ``train_minutes``."""
         from sdprep.bev.train import TrainConfig
 
-        return TrainConfig(
-            store=store,
-            out=self.out / "train",
+        return TrainConfig.from_recipe(
+            "cpu-miniature",
+            store,
+            self.out / "train",
             variant="concat",
             epochs=50,
-            lr=2e-3,
-            width=16,
+            batch_size=4,
             workers=0,
             max_minutes=self.train_minutes,
         )

@@ -6,15 +6,22 @@ both configs as JSON-able dicts). Every read goes through :func:`read_state`, wh
 ``weights_only=True``: a file that would build any other object (a pickle whose ``__reduce__`` runs
 a function, say) is refused before anything in it runs. A damaged file (truncated, garbage bytes)
 and a file of the wrong shape are one :class:`InputFileError` naming the file (docs/model.md,
-"Checkpoints").
+"Checkpoints"). A checkpoint records the model layout it was written for (``layout``); one of
+another layout (the channel plan before the paper's) is refused in one line naming the mismatch.
+
+Every weight loader (:func:`load_image_weights`, :func:`init_from`, :func:`load_checkpoint`) logs
+how many tensors it copied of how many, and fails in one line when nothing fits or a tensor the
+model needs is missing.
 """
 
 from __future__ import annotations
 
+import hashlib
 import pickle
 import re
 import warnings
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,10 +30,26 @@ import torch
 
 from sdprep.atomic import atomic_path
 from sdprep.bev.config import ModelConfig, TrainConfig
-from sdprep.bev.model import BlosBev
+from sdprep.bev.model import B0_UNUSED, BlosBev
 from sdprep.errors import ConfigError, InputFileError
 
 CHECKPOINT_NAME = "checkpoint.pt"
+# The model layout this sdprep builds. 1 (no ``layout`` key): H/2 with C and H/8 with 4C, a 3-block
+# SD encoder, the small trunk only. 2: the paper's channel plan (2C at H/2, 8C at H/8, VGG-16's
+# blocks 1-4) and the image trunk in the model config.
+MODEL_LAYOUT = 2
+_LAYOUTS = {
+    1: "C at H/2, 4C at H/8, a 3-block SD encoder, the small image trunk",
+    2: "the paper's channel plan: 2C at H/2, 8C at H/8, VGG-16 blocks 1-4, the image trunk named",
+}
+# efficientnet-pytorch's ImageNet B0 file (its utils.url_map; sdprep never downloads it) and the
+# 8 hex digits in its name, by torch.hub's naming convention the start of the file's sha256.
+B0_IMAGENET_FILE = "efficientnet-b0-355c32eb.pth"
+B0_IMAGENET_URL = (
+    "https://github.com/lukemelas/EfficientNet-PyTorch/releases/download/1.0/" + B0_IMAGENET_FILE
+)
+B0_IMAGENET_SHA256_PREFIX = "355c32eb"
+Log = Callable[[str], object]
 # What torch's weights-only unpickler says when a file asks for a global it does not allow.
 _UNSAFE_MARK = "Unsupported global"
 
@@ -89,6 +112,8 @@ class Checkpoint:
     model_config: ModelConfig
     optimizer_state: dict[str, Any] | None = None
     epoch: int | None = None
+    step: int | None = None  # the global step after ``epoch`` (None in files before step budgets)
+    rng: dict[str, Any] | None = None  # torch's generator states (drop-connect draws from them)
 
     @classmethod
     def read(cls, path: Path, what: str, map_location: str | torch.device = "cpu") -> Checkpoint:
@@ -101,7 +126,8 @@ class Checkpoint:
                 f"{what}: {path} is not a checkpoint of `sdprep train` (no {', '.join(missing)}); "
                 "pass the checkpoint.pt a training run wrote"
             )
-        kinds = {"model": dict, "model_config": dict, "optimizer": dict, "epoch": int}
+        _check_layout(doc, path, what)
+        kinds = {"model": dict, "model_config": dict, "optimizer": dict, "epoch": int, "rng": dict}
         bad = [
             f"{k} is a {type(doc[k]).__name__}"
             for k, kind in kinds.items()
@@ -116,7 +142,15 @@ class Checkpoint:
             model_config = ModelConfig.from_dict(dict(doc["model_config"]))
         except ConfigError as exc:
             raise InputFileError(f"{what}: {path} has a bad model_config: {exc}") from None
-        return cls(Path(path), doc["model"], model_config, doc.get("optimizer"), doc.get("epoch"))
+        return cls(
+            Path(path),
+            doc["model"],
+            model_config,
+            doc.get("optimizer"),
+            doc.get("epoch"),
+            doc.get("step"),
+            doc.get("rng"),
+        )
 
     def training_state(self, what: str) -> tuple[dict[str, Any], int]:
         """(optimizer state, epoch) for resuming; a file without them is an error naming ``what``."""
@@ -128,16 +162,45 @@ class Checkpoint:
         return self.optimizer_state, self.epoch
 
 
+def _check_layout(doc: dict[str, Any], path: Path, what: str) -> None:
+    """A checkpoint of another model layout: one line naming both layouts."""
+    layout = doc.get("layout", 1)
+    if layout != MODEL_LAYOUT:
+        was = _LAYOUTS.get(layout, "unknown") if isinstance(layout, int) else "unknown"
+        raise InputFileError(
+            f"{what}: {path} holds model layout {layout} ({was}); this sdprep builds layout "
+            f"{MODEL_LAYOUT} ({_LAYOUTS[MODEL_LAYOUT]}): train the model again (docs/model.md, "
+            '"Checkpoints")'
+        )
+
+
+def rng_state(device: str | torch.device) -> dict[str, torch.Tensor]:
+    """The generator states of torch (CPU, and the CUDA device's): B0's drop-connect draws from them."""
+    state = {"cpu": torch.get_rng_state()}
+    if torch.device(device).type == "cuda":
+        state["cuda"] = torch.cuda.get_rng_state(device)
+    return state
+
+
 def save_checkpoint(
-    path: Path, model: BlosBev, optimizer: torch.optim.Optimizer, epoch: int, cfg: TrainConfig
+    path: Path,
+    model: BlosBev,
+    optimizer: torch.optim.Optimizer,
+    epoch: int,
+    cfg: TrainConfig,
+    step: int | None = None,
 ) -> None:
     """Write the checkpoint of ``epoch`` atomically: plain tensors and JSON-able values only."""
+    device = next(model.parameters()).device
     with atomic_path(path) as tmp:
         torch.save(
             {
+                "layout": MODEL_LAYOUT,
                 "model": model.state_dict(),
                 "optimizer": optimizer.state_dict(),
                 "epoch": epoch,
+                "step": step,
+                "rng": rng_state(device),
                 "model_config": model.cfg.to_dict(),
                 "train_config": cfg.to_dict(),
             },
@@ -153,15 +216,19 @@ def load_weights_into(model: BlosBev, path: Path, what: str, state: dict[str, An
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConfigError(
             f"{what}: {path} does not fit a {model.cfg.variant} model of width {model.cfg.width} "
-            f"on this store ({first}); use the --model / --width it was trained with"
+            f"with the {model.cfg.image_trunk} trunk on this store ({first}); use the --model / "
+            "--width / --image-trunk it was trained with"
         ) from None
 
 
 def resume_into(
     model: BlosBev, optimizer: torch.optim.Optimizer, path: Path, device: str | torch.device
-) -> int:
-    """Restore model and optimizer from the checkpoint at ``path``; returns the epoch to start at."""
-    ckpt = Checkpoint.read(path, "--resume", map_location=device)
+) -> tuple[int, int | None]:
+    """Restore model, optimizer and torch's generators from the checkpoint at ``path``.
+
+    Returns (the epoch to start at, the global step reached, or None in a file without it).
+    """
+    ckpt = Checkpoint.read(path, "--resume", map_location="cpu")
     optimizer_state, epoch = ckpt.training_state("--resume")
     load_weights_into(model, path, "--resume", ckpt.model_state)
     try:
@@ -171,17 +238,30 @@ def resume_into(
             f"--resume: the optimizer state in {path} does not fit this model ({exc}); "
             "resume with the --model / --width it was trained with"
         ) from None
-    return epoch + 1
+    rng = ckpt.rng or {}
+    if isinstance(rng.get("cpu"), torch.Tensor):
+        torch.set_rng_state(rng["cpu"])
+    if isinstance(rng.get("cuda"), torch.Tensor) and torch.device(device).type == "cuda":
+        torch.cuda.set_rng_state(rng["cuda"], device)
+    return epoch + 1, ckpt.step
 
 
-def init_from(model: BlosBev, path: Path) -> tuple[int, int]:
+def _tensors(state: dict[str, Any]) -> dict[str, torch.Tensor]:
+    """The weights of a state dict: its tensors but batch norm's counters (0-d, they fit anything)."""
+    return {k: v for k, v in state.items() if isinstance(v, torch.Tensor) and v.dim() > 0}
+
+
+def init_from(model: BlosBev, path: Path, log: Log | None = None) -> tuple[int, int]:
     """Copy every tensor of a local checkpoint (or state dict) whose name and shape ``model`` shares.
 
     So a fused model can start from an ``lss`` run's camera branch and an ``sd_only`` run's SD
     branch (one file after the other; later files win). Returns (tensors copied, tensors in
-    ``model``); a file of which less than half fits (another width, other channels) is an error.
+    ``model``), also logged; a file of which nothing or less than half fits (another width, other
+    channels, another layout) is an error.
     """
     raw = read_state(Path(path), "--init-weights")
+    if isinstance(raw, dict) and "model" in raw and "model_config" in raw:
+        _check_layout(raw, Path(path), "--init-weights")
     state = raw["model"] if isinstance(raw, dict) and "model" in raw else raw
     if not isinstance(state, dict):
         raise InputFileError(
@@ -192,21 +272,86 @@ def init_from(model: BlosBev, path: Path) -> tuple[int, int]:
     fits = {
         k: v for k, v in state.items() if k in own and isinstance(v, torch.Tensor) and v.shape == own[k].shape
     }
-    copied = sum(1 for v in fits.values() if v.dim() > 0)  # batch-norm counters fit anything
-    held = sum(1 for v in state.values() if isinstance(v, torch.Tensor) and v.dim() > 0)
-    if 2 * copied < held:  # e.g. another --width: only a bias or two happen to share a shape
+    copied, held, total = len(_tensors(fits)), len(_tensors(state)), len(_tensors(own))
+    if copied == 0 or 2 * copied < held:  # e.g. another --width: only a bias or two share a shape
         raise ConfigError(
             f"--init-weights: only {copied} of the {held} tensors of {path} fit a {model.cfg.variant} "
-            f"model of width {model.cfg.width} on this store; use the --width (and SD channels) it was "
-            "trained with"
+            f"model of width {model.cfg.width} with the {model.cfg.image_trunk} trunk on this store; "
+            "use the --width / --image-trunk (and SD channels) it was trained with"
         )
     own.update(fits)
     model.load_state_dict(own)
-    return copied, sum(1 for v in own.values() if v.dim() > 0)
+    if log is not None:
+        log(f"--init-weights {path}: copied {copied} of the model's {total} tensors ({held} in the file)")
+    return copied, total
 
 
-def load_checkpoint(path: Path, what: str = "checkpoint") -> BlosBev:
-    """The model stored in a checkpoint written by ``sdprep train`` (``what``: the option, for errors)."""
+def sha256_of(path: Path) -> str:
+    """The file's sha256 (hex)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def load_image_weights(model: BlosBev, path: Path, log: Log | None = None) -> tuple[int, int]:
+    """efficientnet-pytorch's ImageNet B0 state dict (a local file) into the model's B0 trunk.
+
+    Every trunk tensor must be in the file under efficientnet-pytorch's name with its shape (a
+    missing or misshapen one is a one-line error naming it); the file's unused tensors (the
+    classifier head LSS drops, :data:`~sdprep.bev.model.B0_UNUSED`) are counted, not copied.
+    Returns (tensors copied, tensors in the trunk), logged with the file's sha256.
+    """
+    what = "--image-weights"
+    if model.lift is None or model.cfg.image_trunk != "efficientnet-b0":
+        raise ConfigError(f"{what} {path}: the model has no efficientnet-b0 image trunk to load it into")
+    raw = read_state(Path(path), what)
+    if not isinstance(raw, dict):
+        raise InputFileError(f"{what}: {path} holds a {type(raw).__name__}, not a state dict")
+    trunk = model.lift.trunk
+    own = trunk.state_dict()
+    need = _tensors(own)
+    file_tensors = _tensors(raw)
+    missing = [k for k in need if k not in file_tensors]
+    if len(missing) == len(need):
+        raise ConfigError(
+            f"{what}: none of the {len(file_tensors)} tensors of {path} fits the efficientnet-b0 trunk "
+            f"(it needs efficientnet-pytorch's names, e.g. {next(iter(need))}); pass efficientnet-pytorch's "
+            f"ImageNet file {B0_IMAGENET_FILE}"
+        )
+    if missing:
+        raise ConfigError(
+            f"{what}: {path} lacks {len(missing)} of the trunk's {len(need)} tensors (first: {missing[0]}); "
+            f"pass the complete B0 state dict ({B0_IMAGENET_FILE})"
+        )
+    bad = [k for k, v in need.items() if file_tensors[k].shape != v.shape]
+    if bad:
+        raise ConfigError(
+            f"{what}: {path} has {bad[0]} of shape {tuple(file_tensors[bad[0]].shape)} where the B0 trunk "
+            f"needs {tuple(need[bad[0]].shape)}; it is not an EfficientNet-B0 file"
+        )
+    own.update({k: v for k, v in raw.items() if k in own and isinstance(v, torch.Tensor)})
+    trunk.load_state_dict(own)
+    unused = [k for k in file_tensors if k not in own]
+    dropped = sum(1 for k in unused if k.split(".")[0] in B0_UNUSED)
+    digest = sha256_of(Path(path))
+    prefix = "matches" if digest.startswith(B0_IMAGENET_SHA256_PREFIX) else "differs from"
+    if log is not None:
+        log(
+            f"{what} {path}: copied {len(need)} of the trunk's {len(need)} tensors; {len(unused)} file "
+            f"tensors unused ({dropped} of them the head LSS drops: {', '.join(B0_UNUSED)}); sha256 "
+            f"{digest} ({prefix} the {B0_IMAGENET_SHA256_PREFIX} of the published file's name)"
+        )
+    return len(need), len(need)
+
+
+def load_checkpoint(path: Path, what: str = "checkpoint", log: Log | None = print) -> BlosBev:
+    """The model stored in a checkpoint written by ``sdprep train`` (``what``: the option, for errors).
+
+    Every tensor of the model must come from the file (a missing one is an error); the count is
+    logged.
+    """
     ckpt = Checkpoint.read(Path(path), what)
     model = BlosBev(ckpt.model_config)
     try:
@@ -217,16 +362,26 @@ def load_checkpoint(path: Path, what: str = "checkpoint") -> BlosBev:
             f"{what}: the weights in {path} do not fit the model its model_config describes ({first}); "
             "the file is damaged or was edited: use the checkpoint.pt a training run wrote"
         ) from None
+    if log is not None:
+        n = len(_tensors(model.state_dict()))
+        log(f"{what} {path}: copied {n} of the model's {n} tensors")
     return model
 
 
 __all__ = [
+    "B0_IMAGENET_FILE",
+    "B0_IMAGENET_SHA256_PREFIX",
+    "B0_IMAGENET_URL",
     "CHECKPOINT_NAME",
+    "MODEL_LAYOUT",
     "Checkpoint",
     "init_from",
     "load_checkpoint",
+    "load_image_weights",
     "load_weights_into",
     "read_state",
     "resume_into",
+    "rng_state",
     "save_checkpoint",
+    "sha256_of",
 ]

@@ -3,12 +3,17 @@
 Importable without torch, so the CLI builds its options (choices, defaults) from here and nowhere
 else. Both configs travel inside a checkpoint as plain JSON-able dicts (:meth:`ModelConfig.to_dict`,
 :meth:`TrainConfig.to_dict`), never as pickled objects (docs/model.md, "Checkpoints").
+
+The defaults are the paper's model and recipe (docs/model.md, "Recipes"): :class:`TrainConfig`'s
+field defaults *are* the ``paper`` recipe, and :data:`RECIPES` holds the ``cpu-miniature`` recipe's
+values for the same fields; nothing else keeps a copy.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Final, Literal, get_args
 
 from sdprep.errors import ConfigError
@@ -16,6 +21,13 @@ from sdprep.errors import ConfigError
 Variant = Literal["lss", "sd_only", "add", "concat", "cross_attn"]
 # The paper's rows: LSS only, SD only and the three fusions (docs/contract.md section 7).
 VARIANTS: Final[tuple[Variant, ...]] = get_args(Variant)
+ImageTrunkName = Literal["efficientnet-b0", "small"]
+# efficientnet-b0: LSS's ImageNet trunk (efficientnet-pytorch); small: an 8-conv stack for CPU tests.
+IMAGE_TRUNKS: Final[tuple[ImageTrunkName, ...]] = get_args(ImageTrunkName)
+Optimizer = Literal["adam", "adamw"]
+OPTIMIZERS: Final[tuple[Optimizer, ...]] = get_args(Optimizer)
+Recipe = Literal["paper", "cpu-miniature"]
+RECIPE_NAMES: Final[tuple[Recipe, ...]] = get_args(Recipe)
 SCHEDULES: Final = ("cosine", "constant")
 DEVICES: Final = ("cpu", "cuda")
 # The cosine schedule decays the learning rate to this fraction of its peak (docs/model.md).
@@ -36,13 +48,23 @@ class ModelConfig:
     image_hw: tuple[int, int] = (128, 352)
     depth_m: tuple[float, float, float] = (4.0, 45.0, 1.0)  # LSS: 4-45 m in 1 m bins
     cam_channels: int | None = None  # context channels lifted into the BEV grid; None: ``width``
-    width: int = 64  # BEV / SD encoder and image-trunk channels scale with it (64: the paper's sizes)
+    width: int = 64  # C of the channel plan: BEV / SD encoders give (H/2, 2C) and (H/8, 8C)
+    image_trunk: ImageTrunkName = "efficientnet-b0"  # LSS's trunk; "small" for CPU tests
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ConfigError(f"unknown model {self.variant!r}; known: {', '.join(VARIANTS)}")
+        if self.image_trunk not in IMAGE_TRUNKS:
+            raise ConfigError(f"unknown image trunk {self.image_trunk!r}; known: {', '.join(IMAGE_TRUNKS)}")
         if self.bev_hw[0] % 8 or self.bev_hw[1] % 8:
             raise ConfigError(f"the BEV grid {self.bev_hw} must be divisible by 8")
+        if self.width < 4 or self.width % 4:
+            raise ConfigError(f"--width must be a multiple of 4 (>= 4), got {self.width}")
+        stride = 32 if self.image_trunk == "efficientnet-b0" else 16  # B0 joins strides 16 and 32
+        if self.image_hw[0] % stride or self.image_hw[1] % stride:
+            raise ConfigError(
+                f"image size {self.image_hw} must be divisible by {stride} for the {self.image_trunk} trunk"
+            )
 
     @property
     def lifted_channels(self) -> int:
@@ -81,16 +103,27 @@ class ModelConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """One training run (``sdprep train``; the CLI takes its defaults from here)."""
+    """One training run (``sdprep train``; the CLI takes its defaults from here).
+
+    The defaults of the recipe fields (:data:`RECIPE_FIELDS`) are the paper's recipe: Adam, weight
+    decay 1e-7, lr 1e-3, 200k steps, batch 4 (as LSS), the EfficientNet-B0 trunk, C = 64, a constant
+    learning rate and LSS's gradient clipping at norm 5. :meth:`from_recipe` applies a named recipe
+    and then the fields given explicitly. The budget: training ends at ``epochs``, ``steps`` or
+    ``max_minutes``, whichever comes first (None: no such limit; at least one must be set).
+    """
 
     store: str | Path  # a folder or an object-store URL (docs/scale.md)
     out: Path
     variant: Variant = "concat"
     val_store: str | Path | None = None
-    epochs: int = 10
+    recipe: Recipe = "paper"  # the recipe the other values started from (recorded in the log)
+    epochs: int | None = None
+    steps: int | None = 200_000
     batch_size: int = 4
     lr: float = 1e-3
-    weight_decay: float = 1e-4
+    weight_decay: float = 1e-7
+    optimizer: Optimizer = "adam"
+    max_grad_norm: float | None = 5.0  # LSS clips the gradient norm at 5 (None: no clipping)
     device: str = "cpu"
     workers: int = 2
     noise: bool = False
@@ -98,21 +131,41 @@ class TrainConfig:
     resume: bool = False
     max_minutes: float | None = None
     width: int = 64
+    image_trunk: ImageTrunkName = "efficientnet-b0"
+    image_weights: Path | None = None  # efficientnet-pytorch's ImageNet B0 file, local only
     init_weights: tuple[Path, ...] = ()
-    schedule: str = "cosine"
+    schedule: str = "constant"
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ConfigError(f"unknown model {self.variant!r}; known: {', '.join(VARIANTS)}")
-        for name in ("epochs", "batch_size"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.recipe not in RECIPE_NAMES:
+            raise ConfigError(f"unknown recipe {self.recipe!r}; known: {', '.join(RECIPE_NAMES)}")
+        if self.epochs is None and self.steps is None and self.max_minutes is None:
+            raise ConfigError("no budget: give --epochs, --steps or --max-minutes")
+        for name in ("epochs", "steps", "batch_size"):
+            value = getattr(self, name)
+            if value is not None and value < 1:
+                raise ConfigError(f"{name} must be >= 1, got {value}")
         if not self.lr > 0:
             raise ConfigError(f"lr must be > 0, got {self.lr}")
+        if self.optimizer not in OPTIMIZERS:
+            raise ConfigError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, got {self.optimizer!r}")
+        if self.max_grad_norm is not None and not self.max_grad_norm > 0:
+            raise ConfigError(f"max_grad_norm must be > 0 (or None), got {self.max_grad_norm}")
         if self.schedule not in SCHEDULES:
             raise ConfigError(f"schedule must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}")
         if self.width < 4 or self.width % 4:
             raise ConfigError(f"--width must be a multiple of 4 (>= 4), got {self.width}")
+        if self.image_trunk not in IMAGE_TRUNKS:
+            raise ConfigError(f"unknown image trunk {self.image_trunk!r}; known: {', '.join(IMAGE_TRUNKS)}")
+        b0_cameras = self.image_trunk == "efficientnet-b0" and self.variant != "sd_only"
+        if self.image_weights is not None and not b0_cameras:
+            raise ConfigError(
+                f"--image-weights {self.image_weights}: ImageNet weights fit the efficientnet-b0 trunk of a "
+                f"camera model; this run is {self.variant} with the {self.image_trunk} trunk "
+                "(use --image-trunk efficientnet-b0 and a model other than sd_only)"
+            )
         if self.device not in DEVICES:
             raise ConfigError(f"device must be one of {', '.join(DEVICES)}, got {self.device!r}")
         if self.device == "cuda":
@@ -120,6 +173,13 @@ class TrainConfig:
 
             if not torch.cuda.is_available():
                 raise ConfigError("--device cuda: no CUDA device is available to torch here")
+
+    @classmethod
+    def from_recipe(cls, recipe: Recipe, store: str | Path, out: Path, **explicit: Any) -> TrainConfig:
+        """``recipe``'s values, then every field given in ``explicit`` (explicit flags win)."""
+        if recipe not in RECIPES:
+            raise ConfigError(f"unknown recipe {recipe!r}; known: {', '.join(RECIPE_NAMES)}")
+        return cls(store=store, out=out, recipe=recipe, **{**RECIPES[recipe], **explicit})
 
     @classmethod
     def default(cls, name: str) -> Any:
@@ -138,12 +198,57 @@ class TrainConfig:
         return {f.name: plain(getattr(self, f.name)) for f in fields(self)}
 
 
+# The fields a recipe sets (the rest, e.g. --store or --seed, are the run's own).
+RECIPE_FIELDS: Final = (
+    "optimizer",
+    "lr",
+    "weight_decay",
+    "max_grad_norm",
+    "schedule",
+    "batch_size",
+    "epochs",
+    "steps",
+    "width",
+    "image_trunk",
+)
+RECIPES: Final[MappingProxyType[str, MappingProxyType[str, Any]]] = MappingProxyType(
+    {
+        # the paper's (Adam, wd 1e-7, lr 1e-3, 200k steps; batch 4, clipping and no schedule as LSS)
+        "paper": MappingProxyType({name: TrainConfig.default(name) for name in RECIPE_FIELDS}),
+        # the CPU settings of docs/model.md's miniature experiments (minutes, not days)
+        "cpu-miniature": MappingProxyType(
+            {
+                "optimizer": "adamw",
+                "lr": 2e-3,
+                "weight_decay": 1e-4,
+                "max_grad_norm": None,
+                "schedule": "cosine",
+                "batch_size": 8,
+                "epochs": 10,
+                "steps": None,
+                "width": 16,
+                "image_trunk": "small",
+            }
+        ),
+    }
+)
+assert all(tuple(r) == RECIPE_FIELDS for r in RECIPES.values()) and tuple(RECIPES) == RECIPE_NAMES
+
+
 __all__ = [
     "DEVICES",
+    "IMAGE_TRUNKS",
+    "OPTIMIZERS",
+    "RECIPES",
+    "RECIPE_FIELDS",
+    "RECIPE_NAMES",
     "FINAL_LR_FRACTION",
     "SCHEDULES",
     "VARIANTS",
+    "ImageTrunkName",
     "ModelConfig",
+    "Optimizer",
+    "Recipe",
     "TrainConfig",
     "Variant",
 ]

@@ -1,14 +1,17 @@
-"""BLOS-BEV: an LSS camera BEV backbone fused with a VGG-16-style SD-map encoder.
+"""BLOS-BEV: an LSS camera BEV backbone fused with a VGG-16 SD-map encoder (docs/model.md, "The model").
 
 The model of docs/contract.md section 7. Camera branch (LSS, Philion & Fidler): an image trunk per
-camera, a depth distribution over ``depth_bins`` times context features, lifted along each pixel's
-ray through the camera's intrinsics and sensor-to-ego extrinsics and sum-pooled into the ego BEV
-grid of the store's tile. A 4-stage BEV encoder gives features at H, H/2, H/4, H/8. The SD encoder
-(VGG-16 blocks) gives features at H/2 and H/8. Fusion at H/2 and H/8: ``add``, ``concat`` (two 3x3
-convs) or ``cross_attn`` (SD features as queries, BEV features as keys / values). Decoder: the H/8
-fused feature upsampled x4, concatenated with the H/2 one, two convs, upsampled to H x W x N.
-Variants: ``lss`` (no SD), ``sd_only`` (no cameras) and the three fusions. Trunks are plain torch
-(no weights are downloaded; ``load_weights`` takes a local file). The variants and
+camera (``efficientnet-b0``: efficientnet-pytorch's B0 with LSS's camera head, reductions 4 and 5
+joined at stride 16; ``small``: an 8-conv stack for CPU tests), a depth distribution over D bins
+times C context features, lifted along each pixel's ray through the camera's intrinsics and
+sensor-to-ego extrinsics and sum-pooled into the ego BEV grid of the store's tile. The paper's
+channel plan with C = ``width``: a 4-stage BEV encoder (H: C, H/2: 2C, H/4: 4C, H/8: 8C) gives F_v2
+(H/2, 2C) and F_v4 (H/8, 8C); the SD encoder (VGG-16's blocks 1-4) gives F_sd2 and F_sd4 at the
+same scales. Fusion at H/2 and H/8: ``add``, ``concat`` (two 3x3 convs) or ``cross_attn`` (SD
+features as queries, BEV features as keys / values). Decoder: the H/8 fused feature upsampled x4,
+concatenated with the H/2 one, two convs, upsampled to H x W x N. Variants: ``lss`` (no SD),
+``sd_only`` (no cameras) and the three fusions. Nothing is downloaded: ImageNet weights and other
+initial weights come from local files (:mod:`sdprep.bev.checkpoint`). The variants and
 :class:`ModelConfig` live in :mod:`sdprep.bev.config` (importable without torch) and are re-exported
 here.
 """
@@ -16,12 +19,14 @@ here.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from sdprep.bev.config import VARIANTS, ModelConfig, Variant
+from sdprep.errors import ConfigError
 
 
 def conv_bn(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
@@ -32,7 +37,7 @@ def conv_bn(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
 
 
 class ImageTrunk(nn.Module):
-    """A small residual-free conv trunk, stride 16 (plain torch, in place of LSS's EfficientNet).
+    """The ``small`` trunk: a residual-free 8-conv stack, stride 16, for CPU tests and miniatures.
 
     Channels ``width / 2`` at stride 2 up to ``4 width`` at stride 16 (32 ... 256 at width 64).
     """
@@ -58,6 +63,89 @@ class ImageTrunk(nn.Module):
         return out
 
 
+# efficientnet-pytorch's B0 modules LSS's camera encoder never runs: the 1x1 head conv to 1280
+# channels, its batch norm and the ImageNet classifier (LSS stops after the last MBConv block).
+B0_UNUSED: tuple[str, ...] = ("_conv_head", "_bn1", "_fc")
+
+
+def _efficientnet_b0() -> Any:
+    """``EfficientNet.from_name("efficientnet-b0")`` (random weights; nothing is downloaded)."""
+    try:
+        from efficientnet_pytorch import EfficientNet  # type: ignore[import-untyped]
+    except ImportError:
+        raise ConfigError(
+            "the efficientnet-b0 image trunk needs the efficientnet-pytorch package: "
+            "pip install --no-deps efficientnet-pytorch==0.7.1 (or use --image-trunk small)"
+        ) from None
+    return EfficientNet.from_name("efficientnet-b0")
+
+
+class EfficientNetB0Trunk(nn.Module):
+    """efficientnet-pytorch's EfficientNet-B0 feature layers, run as LSS's ``CamEncode`` runs them.
+
+    The stem and the 16 MBConv blocks under efficientnet-pytorch's own module names (so its ImageNet
+    file loads by name: :func:`sdprep.bev.checkpoint.load_image_weights`), with its drop-connect
+    schedule; :data:`B0_UNUSED` is left out. ``forward`` returns the last two reductions: stride 16
+    (112 channels) and stride 32 (320 channels), as ``extract_endpoints``' ``reduction_4`` and
+    ``reduction_5``.
+    """
+
+    out_channels = 112 + 320
+
+    def __init__(self) -> None:
+        super().__init__()
+        net = _efficientnet_b0()
+        self._conv_stem: nn.Module = net._conv_stem
+        self._bn0: nn.Module = net._bn0
+        self._blocks: nn.ModuleList = net._blocks
+        self._swish: nn.Module = net._swish
+        self.drop_connect_rate = float(net._global_params.drop_connect_rate or 0.0)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B*K, 3, H, W) -> ((B*K, 112, H/16, W/16), (B*K, 320, H/32, W/32))."""
+        x = self._swish(self._bn0(self._conv_stem(x)))
+        reductions: list[torch.Tensor] = []
+        prev = x
+        n = len(self._blocks)
+        for idx, block in enumerate(self._blocks):
+            x = block(x, drop_connect_rate=self.drop_connect_rate * idx / n)
+            if prev.shape[2] > x.shape[2]:  # the block reduced: keep the feature before it
+                reductions.append(prev)
+            prev = x
+        return reductions[-1], x  # reduction_4 (stride 16), reduction_5 (stride 32, the last block)
+
+
+class Up(nn.Module):
+    """LSS's ``Up``: upsample the coarse feature to the fine one's size, concatenate, two 3x3 convs."""
+
+    def __init__(self, cin: int, cout: int) -> None:
+        super().__init__()
+        self.conv = nn.Sequential(conv_bn(cin, cout), conv_bn(cout, cout))
+
+    def forward(self, coarse: torch.Tensor, fine: torch.Tensor) -> torch.Tensor:
+        """cat(fine, coarse upsampled to fine's size) -> (B, cout, h, w)."""
+        up = F.interpolate(coarse, size=fine.shape[-2:], mode="bilinear", align_corners=True)
+        out: torch.Tensor = self.conv(torch.cat([fine, up], dim=1))
+        return out
+
+
+class B0CamHead(nn.Module):
+    """LSS's camera head on B0: reductions 5 and 4 joined at stride 16, then D depth bins + C context.
+
+    ``up1`` joins them (512 channels), ``depthnet`` is the 1x1 conv to D + C.
+    """
+
+    def __init__(self, out_channels: int) -> None:
+        super().__init__()
+        self.up1 = Up(EfficientNetB0Trunk.out_channels, 512)
+        self.depthnet = nn.Conv2d(512, out_channels, 1)
+
+    def forward(self, feats: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        """(reduction_4, reduction_5) -> (B*K, D + C, H/16, W/16)."""
+        out: torch.Tensor = self.depthnet(self.up1(feats[1], feats[0]))
+        return out
+
+
 class LiftSplat(nn.Module):
     """Images + calibration -> BEV features (B, C, H, W) by LSS's lift (depth x context) and splat."""
 
@@ -66,8 +154,14 @@ class LiftSplat(nn.Module):
         self.cfg = cfg
         d0, d1, dd = cfg.depth_m
         self.depths = torch.arange(d0, d1, dd)
-        self.trunk = ImageTrunk(cfg.width)
-        self.head = nn.Conv2d(self.trunk.out_channels, len(self.depths) + cfg.lifted_channels, 1)
+        n_out = len(self.depths) + cfg.lifted_channels
+        self.trunk: nn.Module
+        self.head: nn.Module
+        if cfg.image_trunk == "efficientnet-b0":
+            self.trunk, self.head = EfficientNetB0Trunk(), B0CamHead(n_out)
+        else:
+            small = ImageTrunk(cfg.width)
+            self.trunk, self.head = small, nn.Conv2d(small.out_channels, n_out, 1)
         fh, fw = cfg.image_hw[0] // 16, cfg.image_hw[1] // 16
         v, u = torch.meshgrid((torch.arange(fh) + 0.5) * 16, (torch.arange(fw) + 0.5) * 16, indexing="ij")
         self.register_buffer("pixels", torch.stack([u, v, torch.ones_like(u)], dim=-1), persistent=False)
@@ -105,39 +199,47 @@ class LiftSplat(nn.Module):
 
 
 class BevEncoder(nn.Module):
-    """Four stages: H (stem), H/2, H/4, H/8."""
+    """Four stages: H (C), then each halving H, W and doubling C: H/2 (2C), H/4 (4C), H/8 (8C)."""
 
     def __init__(self, cin: int, width: int) -> None:
         super().__init__()
-        self.stem = nn.Sequential(conv_bn(cin, width), conv_bn(width, width))
-        self.s2 = nn.Sequential(conv_bn(width, width, 2), conv_bn(width, width))
-        self.s4 = nn.Sequential(conv_bn(width, 2 * width, 2), conv_bn(2 * width, 2 * width))
-        self.s8 = nn.Sequential(conv_bn(2 * width, 4 * width, 2), conv_bn(4 * width, 4 * width))
+        c = width
+        self.stem = nn.Sequential(conv_bn(cin, c), conv_bn(c, c))
+        self.s2 = nn.Sequential(conv_bn(c, 2 * c, 2), conv_bn(2 * c, 2 * c))
+        self.s4 = nn.Sequential(conv_bn(2 * c, 4 * c, 2), conv_bn(4 * c, 4 * c))
+        self.s8 = nn.Sequential(conv_bn(4 * c, 8 * c, 2), conv_bn(8 * c, 8 * c))
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Features at H/2 (width) and H/8 (4 width)."""
+        """F_v2 at H/2 (2C) and F_v4 at H/8 (8C)."""
         f2 = self.s2(self.stem(x))
         return f2, self.s8(self.s4(f2))
 
 
+def _vgg_block(cin: int, cout: int, convs: int, pool: bool) -> nn.Sequential:
+    layers: list[nn.Module] = [nn.MaxPool2d(2)] if pool else []
+    layers += [conv_bn(cin if i == 0 else cout, cout) for i in range(convs)]
+    return nn.Sequential(*layers)
+
+
 class SdEncoder(nn.Module):
-    """VGG-16-style blocks (2, 2, 3 convs, max-pool after each): features at H/2 and H/8."""
+    """VGG-16's first four blocks: F_sd2 is block 2's output (H/2, 2C), F_sd4 block 4's (H/8, 8C).
+
+    2, 2, 3, 3 convs of C, 2C, 4C, 8C channels (batch-normed), each block after a max-pool but the
+    first. VGG-16's fifth block (H/16) feeds no fusion and is left out.
+    """
 
     def __init__(self, cin: int, width: int) -> None:
         super().__init__()
-        self.b1 = nn.Sequential(conv_bn(cin, width), conv_bn(width, width), nn.MaxPool2d(2))
-        self.b2 = nn.Sequential(conv_bn(width, 2 * width), conv_bn(2 * width, 2 * width), nn.MaxPool2d(2))
-        self.b3 = nn.Sequential(
-            conv_bn(2 * width, 4 * width),
-            conv_bn(4 * width, 4 * width),
-            conv_bn(4 * width, 4 * width),
-            nn.MaxPool2d(2),
-        )
+        c = width
+        self.b1 = _vgg_block(cin, c, 2, pool=False)
+        self.b2 = _vgg_block(c, 2 * c, 2, pool=True)
+        self.b3 = _vgg_block(2 * c, 4 * c, 3, pool=True)
+        self.b4 = _vgg_block(4 * c, 8 * c, 3, pool=True)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Features at H/2 (width) and H/8 (4 width)."""
-        f2 = self.b1(x)
-        return f2, self.b3(self.b2(f2))
+        """F_sd2 at H/2 (2C) and F_sd4 at H/8 (8C)."""
+        f2 = self.b2(self.b1(x))
+        return f2, self.b4(self.b3(f2))
 
 
 class Fusion(nn.Module):
@@ -190,9 +292,9 @@ class BlosBev(nn.Module):
         self.bev = BevEncoder(cfg.lifted_channels, w) if cfg.uses_cameras else None
         self.sd = SdEncoder(cfg.sd_channels, w) if cfg.uses_sd else None
         # cross-attention at H/2 attends to BEV keys pooled to H/8 (48 x 200 queries x 600 keys)
-        self.fuse2 = Fusion(cfg.variant, w, kv_pool=4)
-        self.fuse8 = Fusion(cfg.variant, 4 * w)
-        self.up = nn.Sequential(conv_bn(4 * w + w, 2 * w), conv_bn(2 * w, 2 * w))
+        self.fuse2 = Fusion(cfg.variant, 2 * w, kv_pool=4)
+        self.fuse8 = Fusion(cfg.variant, 8 * w)
+        self.up = nn.Sequential(conv_bn(8 * w + 2 * w, 2 * w), conv_bn(2 * w, 2 * w))
         self.out = nn.Conv2d(2 * w, cfg.n_classes, 1)
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:

@@ -1,6 +1,7 @@
 """Training and evaluation of BLOS-BEV from sdprep stores (``sdprep train`` / ``sdprep evaluate``).
 
-Training: AdamW (cosine learning-rate decay by default), BCE, one checkpoint per epoch (written
+Training: Adam or AdamW as the recipe says (docs/model.md, "Recipes"), BCE, an epoch / step / time
+budget, one checkpoint per epoch (written
 atomically, with optimizer state, so ``resume`` continues; plain data only, see
 :mod:`sdprep.bev.checkpoint`), a JSON-lines log of loss and validation IoU. Mixed precision on CUDA;
 DistributedDataParallel when started by torchrun (WORLD_SIZE > 1). Evaluation: IoU per class and
@@ -24,8 +25,15 @@ from torch.distributed.algorithms.join import Join
 from torch.nn.parallel import DistributedDataParallel
 
 from sdprep.atomic import write_json_atomic
-from sdprep.bev.checkpoint import CHECKPOINT_NAME, init_from, load_checkpoint, resume_into, save_checkpoint
-from sdprep.bev.config import FINAL_LR_FRACTION, ModelConfig, TrainConfig, Variant
+from sdprep.bev.checkpoint import (
+    CHECKPOINT_NAME,
+    init_from,
+    load_checkpoint,
+    load_image_weights,
+    resume_into,
+    save_checkpoint,
+)
+from sdprep.bev.config import FINAL_LR_FRACTION, ImageTrunkName, ModelConfig, TrainConfig, Variant
 from sdprep.bev.dataset import StoreDataset, StoreLoader, make_loader
 from sdprep.bev.metrics import IouMeter
 from sdprep.bev.model import BlosBev
@@ -35,12 +43,18 @@ Log = Callable[[str], object]
 LOG_NAME = "log.jsonl"
 
 
-def model_config_for(store: StoreDataset, variant: Variant, width: int = 64) -> ModelConfig:
-    """The model that fits a store's tile and channels (``width``: BEV / SD encoder channels)."""
+def model_config_for(
+    store: StoreDataset,
+    variant: Variant,
+    width: int = ModelConfig.width,
+    image_trunk: ImageTrunkName = ModelConfig.image_trunk,
+) -> ModelConfig:
+    """The model that fits a store's tile and channels (``width``: C of the channel plan)."""
     m = store.manifest
     return ModelConfig(
         variant=variant,
         width=width,
+        image_trunk=image_trunk,
         n_classes=len(m.gt_channels),
         sd_channels=len(m.sd_channels),
         bev_hw=store.hw,
@@ -77,6 +91,7 @@ def learning_rate(cfg: TrainConfig, progress: float, elapsed_s: float) -> float:
         return cfg.lr
     if cfg.max_minutes is not None:
         progress = max(progress, elapsed_s / (60.0 * cfg.max_minutes))
+    progress = max(progress, 0.0)
     cosine = 1.0 + math.cos(math.pi * min(progress, 1.0))
     return cfg.lr * (FINAL_LR_FRACTION + (1.0 - FINAL_LR_FRACTION) * 0.5 * cosine)
 
@@ -126,6 +141,7 @@ class _Run:
     scaler: torch.amp.GradScaler
     loader: StoreLoader
     start_epoch: int
+    start_step: int
     steps_per_epoch: int
     t0: float
 
@@ -142,20 +158,76 @@ class _Run:
         """Whether this rank has used up ``--max-minutes``."""
         return self.cfg.max_minutes is not None and self.elapsed_s() > 60 * self.cfg.max_minutes
 
+    def total_steps(self) -> float:
+        """The run's step budget: ``--steps`` or ``--epochs`` worth of steps, whichever is fewer."""
+        by_epochs = math.inf if self.cfg.epochs is None else self.cfg.epochs * self.steps_per_epoch
+        return min(by_epochs, math.inf if self.cfg.steps is None else self.cfg.steps)
+
+    def progress(self, step: int) -> float:
+        """Fraction of the step budget done (0 without one: then only the time budget counts)."""
+        total = self.total_steps()
+        return step / total if math.isfinite(total) else 0.0
+
+    def past_step_budget(self, step: int) -> bool:
+        """Whether ``--steps`` is used up."""
+        return self.cfg.steps is not None and step >= self.cfg.steps
+
+
+def _optimizer(cfg: TrainConfig, model: BlosBev) -> torch.optim.Optimizer:
+    """Adam (the paper's, weight decay as an L2 term, as LSS) or AdamW (decoupled weight decay)."""
+    kind = torch.optim.Adam if cfg.optimizer == "adam" else torch.optim.AdamW
+    return kind(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+
 
 def _model_and_optimizer(
     cfg: TrainConfig, ds: StoreDataset, device: str, log: Log
-) -> tuple[BlosBev, torch.optim.Optimizer, int]:
-    """The model (from ``--init-weights`` or resumed), its AdamW, and the first epoch to train."""
-    model = BlosBev(model_config_for(ds, cfg.variant, cfg.width))
-    if cfg.init_weights and not cfg.resume:
+) -> tuple[BlosBev, torch.optim.Optimizer, int, int]:
+    """The model (ImageNet trunk, ``--init-weights``, or resumed), its optimizer, first epoch and step.
+
+    The step is -1 for a resumed checkpoint that predates step budgets (whole epochs then).
+    """
+    model = BlosBev(model_config_for(ds, cfg.variant, cfg.width, cfg.image_trunk))
+    if not cfg.resume:
+        if cfg.image_weights is not None:
+            load_image_weights(model, Path(cfg.image_weights), log)
         for path in cfg.init_weights:
-            copied, of = init_from(model, Path(path))
-            log(f"--init-weights {path}: {copied} of {of} tensors")
+            init_from(model, Path(path), log)
     model = model.to(device)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    start = resume_into(model, opt, Path(cfg.out) / CHECKPOINT_NAME, device) if cfg.resume else 0
-    return model, opt, start
+    opt = _optimizer(cfg, model)
+    start, step = 0, 0
+    if cfg.resume:
+        start, resumed_step = resume_into(model, opt, Path(cfg.out) / CHECKPOINT_NAME, device)
+        step = -1 if resumed_step is None else resumed_step
+    return model, opt, start, step
+
+
+def settings(run: _Run) -> dict[str, Any]:
+    """The run's resolved settings, as the first log line of each run records them.
+
+    Every training option (the recipe's and the explicit ones) and the model's config.
+    """
+    return {
+        "train": run.cfg.to_dict(),
+        "model": run.model.cfg.to_dict(),
+        "world_size": run.ranks.world_size,
+        "steps_per_epoch": run.steps_per_epoch,
+    }
+
+
+def _settings_line(run: _Run) -> str:
+    cfg, m = run.cfg, run.model.cfg
+    budget = ", ".join(
+        f"{name} {value}"
+        for name, value in (("epochs", cfg.epochs), ("steps", cfg.steps), ("minutes", cfg.max_minutes))
+        if value is not None
+    )
+    clip = "none" if cfg.max_grad_norm is None else f"{cfg.max_grad_norm:g}"
+    wd = f"{cfg.weight_decay:g}"
+    return (
+        f"settings (recipe {cfg.recipe}, explicit options win): {cfg.variant}, {m.image_trunk} trunk, "
+        f"C {m.width}, images {m.image_hw[0]}x{m.image_hw[1]}; {cfg.optimizer} lr {cfg.lr:g} wd {wd}, "
+        f"{cfg.schedule} schedule, grad clip {clip}, batch {cfg.batch_size}; budget {budget}"
+    )
 
 
 def _prepare(cfg: TrainConfig, ranks: Ranks, log: Log) -> _Run:
@@ -165,16 +237,18 @@ def _prepare(cfg: TrainConfig, ranks: Ranks, log: Log) -> _Run:
     if ranks.distributed:
         ds.indices = [i for i in ds.indices if (i // ds.shard) % ranks.world_size == ranks.rank]
     val = StoreDataset(cfg.val_store, cameras=cams) if cfg.val_store else None
-    model, opt, start = _model_and_optimizer(cfg, ds, ranks.device, log)
+    model, opt, start, step = _model_and_optimizer(cfg, ds, ranks.device, log)
     ddp = DistributedDataParallel(model) if ranks.distributed else None
     scaler = torch.amp.GradScaler("cuda", enabled=cfg.device == "cuda")
     loader = make_loader(
         ds, cfg.batch_size, cfg.workers, shuffle=True, seed=cfg.seed, pin_memory=cfg.device == "cuda"
     )
     Path(cfg.out).mkdir(parents=True, exist_ok=True)
-    return _Run(
-        cfg, ranks, val, model, ddp, opt, scaler, loader, start, max(1, len(loader)), time.perf_counter()
-    )
+    steps_per_epoch = max(1, len(loader))
+    if step < 0:  # a checkpoint from before step budgets: whole epochs
+        step = start * steps_per_epoch
+    t0 = time.perf_counter()
+    return _Run(cfg, ranks, val, model, ddp, opt, scaler, loader, start, step, steps_per_epoch, t0)
 
 
 def _optimizer_step(run: _Run, batch: dict[str, torch.Tensor]) -> tuple[float, int]:
@@ -184,6 +258,9 @@ def _optimizer_step(run: _Run, batch: dict[str, torch.Tensor]) -> tuple[float, i
         loss = run.model.loss(run.net(batch), batch["gt"])
     run.opt.zero_grad(set_to_none=True)
     run.scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
+    if run.cfg.max_grad_norm is not None:
+        run.scaler.unscale_(run.opt)
+        torch.nn.utils.clip_grad_norm_(run.model.parameters(), run.cfg.max_grad_norm)
     run.scaler.step(run.opt)
     run.scaler.update()
     return float(loss.detach()), len(batch["gt"])
@@ -198,31 +275,37 @@ def _train_epoch(run: _Run, epoch: int, step: int) -> tuple[float, int]:
     # ranks hold different shard counts: Join lets a rank that ran out shadow the others' collectives
     with Join([run.ddp]) if run.ddp is not None else nullcontext():
         for batch in run.loader:
-            lr = learning_rate(cfg, step / (cfg.epochs * run.steps_per_epoch), run.elapsed_s())
+            lr = learning_rate(cfg, run.progress(step), run.elapsed_s())
             for group in run.opt.param_groups:
                 group["lr"] = lr
             step += 1
             loss, size = _optimizer_step(run, batch)
             total += loss * size
             n += size
-            if run.past_time_budget():
+            if run.past_time_budget() or run.past_step_budget(step):
                 break
     return total / max(n, 1), step
 
 
-def _end_epoch(run: _Run, epoch: int, loss: float, log: Log) -> dict[str, Any]:
-    """The epoch's log entry; rank 0 adds the validation table and writes checkpoint and log line."""
+def _end_epoch(run: _Run, epoch: int, step: int, loss: float, log: Log) -> dict[str, Any]:
+    """The epoch's log entry; rank 0 adds the validation table and writes checkpoint and log line.
+
+    The first entry of a run (and of each resume) also carries the resolved ``settings``.
+    """
     entry: dict[str, Any] = {
         "epoch": epoch,
+        "step": step,
         "loss": loss,
         "lr": run.opt.param_groups[0]["lr"],
         "seconds": run.elapsed_s(),
     }
+    if epoch == run.start_epoch:
+        entry["settings"] = settings(run)
     if not run.ranks.writes:
         return entry
     if run.val is not None:
         entry["val"] = evaluate_model(run.model, run.val, run.cfg.batch_size, 0, run.ranks.device)
-    save_checkpoint(Path(run.cfg.out) / CHECKPOINT_NAME, run.model, run.opt, epoch, run.cfg)
+    save_checkpoint(Path(run.cfg.out) / CHECKPOINT_NAME, run.model, run.opt, epoch, run.cfg, step)
     with open(Path(run.cfg.out) / LOG_NAME, "a") as fh:
         fh.write(json.dumps(entry) + "\n")
     val = f", val mean IoU {100 * (entry['val']['mean']['all'] or 0):.1f}" if "val" in entry else ""
@@ -230,9 +313,12 @@ def _end_epoch(run: _Run, epoch: int, loss: float, log: Log) -> dict[str, Any]:
     return entry
 
 
-def _out_of_time(run: _Run) -> bool:
-    """Whether ``--max-minutes`` ends the run now; every rank gets the same answer (clocks differ)."""
-    out_of_time = run.past_time_budget()
+def _budget_used(run: _Run, step: int) -> bool:
+    """Whether ``--max-minutes`` or ``--steps`` ends the run now; every rank gets the same answer.
+
+    Clocks differ, and so do the ranks' step counts when shards split unevenly.
+    """
+    out_of_time = run.past_time_budget() or run.past_step_budget(step)
     if run.ranks.distributed:
         flag = torch.tensor([float(out_of_time)], device=run.ranks.device)
         torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)
@@ -245,13 +331,17 @@ def train(cfg: TrainConfig, log: Log = print) -> dict[str, Any]:
     ranks = Ranks.start(cfg)
     torch.manual_seed(cfg.seed)
     run = _prepare(cfg, ranks, log)
+    if ranks.writes:
+        log(_settings_line(run))
     last: dict[str, Any] = {}
-    step = run.start_epoch * run.steps_per_epoch
-    for epoch in range(run.start_epoch, cfg.epochs):
+    step = run.start_step
+    epoch = run.start_epoch
+    ended = run.past_step_budget(step)  # a resumed run that had used up its steps
+    while not ended and (cfg.epochs is None or epoch < cfg.epochs):
         loss, step = _train_epoch(run, epoch, step)
-        last = _end_epoch(run, epoch, loss, log)
-        if _out_of_time(run):
-            break
+        last = _end_epoch(run, epoch, step, loss, log)
+        epoch += 1
+        ended = _budget_used(run, step)
     if ranks.distributed:
         torch.distributed.destroy_process_group()
     return last
@@ -291,5 +381,6 @@ __all__ = [
     "learning_rate",
     "load_checkpoint",
     "model_config_for",
+    "settings",
     "train",
 ]

@@ -153,6 +153,7 @@ def test_width_and_local_initial_weights(stores, tmp_path):
             batch_size=4,
             workers=0,
             width=8,
+            image_trunk="small",
             **kw,
         )
         train(cfg, log=lambda s: None)
@@ -174,6 +175,7 @@ def test_width_and_local_initial_weights(stores, tmp_path):
                 variant="lss",
                 workers=0,
                 width=16,
+                image_trunk="small",
                 init_weights=(lss,),
             ),
             log=lambda s: None,
@@ -231,6 +233,7 @@ def test_cli_options_are_the_librarys_choices_and_defaults():
 
     from sdprep_cli.train import train as command
 
+    from sdprep.bev.config import RECIPE_FIELDS, RECIPES
     from sdprep.bev.model import VARIANTS
 
     params = {p.name: p for p in command.params}
@@ -240,8 +243,33 @@ def test_cli_options_are_the_librarys_choices_and_defaults():
     shared = [f for f in fields(TrainConfig) if f.name in params and f.name not in ("store", "val_store")]
     assert {f.name for f in shared} >= {"variant", "epochs", "batch_size", "lr", "width", "schedule", "seed"}
     for f in shared:
-        if f.name != "init_weights":  # click's multiple option: () either way
+        if f.name in RECIPE_FIELDS:  # the recipe's value unless given; --help lists every recipe's
+            assert params[f.name].default is None, f.name
+            assert all(str(r) in params[f.name].help for r in RECIPES), f.name
+        elif f.name != "init_weights":  # click's multiple option: () either way
             assert params[f.name].default == f.default, f.name
+    # the paper recipe is the fields' own defaults; cpu-miniature is today's CPU settings
+    assert RECIPES["paper"]["optimizer"] == "adam" and RECIPES["paper"]["weight_decay"] == 1e-7
+    assert RECIPES["paper"]["steps"] == 200_000 and RECIPES["paper"]["image_trunk"] == "efficientnet-b0"
+
+
+def test_a_recipe_sets_the_run_and_explicit_flags_override_it(stores, tmp_path):
+    run = CliRunner().invoke(
+        cli,
+        ["train", "--store", str(stores["mini_train"]), "--model", "sd_only", "--recipe", "cpu-miniature",
+         "--width", "4", "--steps", "3", "--batch-size", "2", "--workers", "0", "--out", str(tmp_path / "r")],
+    )  # fmt: skip
+    assert run.exit_code == 0, run.output
+    assert "settings (recipe cpu-miniature" in run.output
+    log = [json.loads(ln) for ln in (tmp_path / "r" / "log.jsonl").read_text().splitlines()]
+    assert len(log) == 1 and log[0]["step"] == 3  # --steps 3 ended the first epoch (9 batches) early
+    resolved = log[0]["settings"]["train"]
+    assert resolved["recipe"] == "cpu-miniature" and resolved["optimizer"] == "adamw"  # the recipe's
+    assert resolved["lr"] == 2e-3 and resolved["epochs"] == 10
+    assert resolved["width"] == 4 and resolved["steps"] == 3 and resolved["batch_size"] == 2  # explicit
+    assert log[0]["settings"]["model"]["width"] == 4
+    ckpt = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)
+    assert ckpt["step"] == 3 and ckpt["layout"] == 2
 
 
 def test_the_cli_imports_without_torch():
