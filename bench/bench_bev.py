@@ -1,7 +1,9 @@
 """Benchmark: Dataset samples/s (shard reads vs one zarr read per sample) and the model variants (make bench).
 
-Model figures at the paper's settings (6 images of 128 x 352, 400 x 96 m BEV at 1 m, 4 classes):
-parameters, forward FLOPs (torch.utils.flop_counter) and CPU forward latency as a ratio to ``lss``.
+Model figures at the paper's settings (6 images of 128 x 352, 400 x 96 m BEV at 1 m, 4 classes),
+for both image trunks (efficientnet-b0, small): parameters (and those of the image trunk), forward
+FLOPs (torch.utils.flop_counter) and CPU forward latency as a ratio to ``lss`` of the same trunk.
+``python bench/bench_bev.py --model-only`` skips the Dataset part.
 """
 
 from __future__ import annotations
@@ -63,8 +65,8 @@ def dataset_rates(store: Path) -> None:
         )
 
 
-def model_figures(width: int = 64) -> None:
-    """Params, FLOPs and latency ratio to lss per variant (``width`` 64: the paper's sizes)."""
+def model_figures(width: int = 64, trunk: str = "efficientnet-b0", reps: int = 3) -> None:
+    """Params, FLOPs and latency ratio to lss per variant (``width`` 64: the paper's C)."""
     from torch.utils.flop_counter import FlopCounterMode
 
     from sdprep.bev.model import VARIANTS, BlosBev, ModelConfig
@@ -78,8 +80,9 @@ def model_figures(width: int = 64) -> None:
     torch.set_num_threads(2)
     rows = []
     for v in VARIANTS:
-        model = BlosBev(ModelConfig(variant=v, width=width)).eval()
+        model = BlosBev(ModelConfig(variant=v, width=width, image_trunk=trunk)).eval()  # type: ignore[arg-type]
         params = sum(p.numel() for p in model.parameters())
+        in_trunk = sum(p.numel() for p in model.lift.trunk.parameters()) if model.lift is not None else 0
         with torch.no_grad():
             counter = FlopCounterMode(display=False)
             with counter:
@@ -87,31 +90,34 @@ def model_figures(width: int = 64) -> None:
             flops = counter.get_total_flops()
             model(batch)
             t = time.perf_counter()
-            reps = 5
             for _ in range(reps):
                 model(batch)
             ms = (time.perf_counter() - t) / reps * 1000
-        rows.append((v, params, flops, ms))
-    base = next(r[3] for r in rows if r[0] == "lss")
-    print(f"  {'variant':<12}{'params':>10}{'GFLOPs':>9}{'CPU ms':>9}{'vs lss':>8}")
-    for v, p, f, ms in rows:
-        print(f"  {v:<12}{p / 1e6:>9.2f}M{f / 1e9:>9.1f}{ms:>9.0f}{ms / base:>8.2f}")
+        rows.append((v, params, in_trunk, flops, ms))
+    base = next(r[4] for r in rows if r[0] == "lss")
+    print(f"  {'variant':<12}{'params':>10}{'trunk':>9}{'GFLOPs':>9}{'CPU ms':>9}{'vs lss':>8}")
+    for v, p, tp, f, ms in rows:
+        print(f"  {v:<12}{p / 1e6:>9.2f}M{tp / 1e6:>8.2f}M{f / 1e9:>9.1f}{ms:>9.0f}{ms / base:>8.2f}")
 
 
 def main() -> None:
     """Build a store, then time the Dataset and the model."""
+    import sys
+
     from sdprep.pipeline import build_and_prepare
     from sdprep.synthetic import WorldConfig
 
-    with tempfile.TemporaryDirectory() as tmp:
-        world = WorldConfig(seed=2, n_scenes=10, keyframes_per_scene=120, image_width_px=64)
-        _, prepared = build_and_prepare(world, Path(tmp), ["mini_train"], refine=False)
-        print("Dataset (default tile, SD + GT):")
-        dataset_rates(prepared.stores["mini_train"])
-    print("Model at the paper's settings (batch 1, 2 CPU threads), width 64:")
-    model_figures(64)
-    print("The same, width 16 (the CPU experiments of bench/experiment_miniature.py):")
-    model_figures(16)
+    if "--model-only" not in sys.argv:
+        with tempfile.TemporaryDirectory() as tmp:
+            world = WorldConfig(seed=2, n_scenes=10, keyframes_per_scene=120, image_width_px=64)
+            _, prepared = build_and_prepare(world, Path(tmp), ["mini_train"], refine=False)
+            print("Dataset (default tile, SD + GT):")
+            dataset_rates(prepared.stores["mini_train"])
+    for trunk in ("efficientnet-b0", "small"):
+        print(f"Model at the paper's settings (batch 1, 2 CPU threads), C 64, {trunk} trunk:")
+        model_figures(64, trunk)
+    print("The small trunk at C 16 (the CPU experiments of bench/experiment_miniature.py):")
+    model_figures(16, "small")
 
 
 if __name__ == "__main__":
