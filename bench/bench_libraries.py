@@ -300,6 +300,7 @@ def bench_lock(repeats: int) -> None:
     """Acquire + release of each lock, and what each does with a dead holder's lock."""
     import filelock
 
+    from sdprep.store.location import StoreLocation
     from sdprep.store.zarr_store import writer_lock
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -309,7 +310,7 @@ def bench_lock(repeats: int) -> None:
 
         def ours() -> None:
             for _ in range(n):
-                with writer_lock(store):
+                with writer_lock(StoreLocation.parse(store)):
                     pass
 
         def theirs() -> None:
@@ -322,7 +323,7 @@ def bench_lock(repeats: int) -> None:
         t_fl = min(_timed(theirs) for _ in range(repeats)) / n * 1e6
         # a lock left by a process that is gone: ours names the holder and takes it over
         (store / ".sdprep-writer.lock").write_text(f"{os.uname().nodename} 999999999\n")
-        with writer_lock(store) as note:
+        with writer_lock(StoreLocation.parse(store)) as note:
             ours_stale = note
     print("| lock | us per acquire + release | a second writer | a lock of a dead process |")
     print("| --- | --- | --- | --- |")

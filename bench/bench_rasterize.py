@@ -194,8 +194,9 @@ def breakdown(world: World, align: AlignConfig, tmp: Path) -> None:
     from sdprep.raster import RasterConfig
     from sdprep.raster.config import RenderJob
     from sdprep.raster.job import build_payload
+    from sdprep.raster.manifest import build_manifest
     from sdprep.raster.worker import RenderContext, render_by_city
-    from sdprep.store.manifest import build_manifest
+    from sdprep.store.location import StoreLocation
     from sdprep.store.zarr_store import create_store
 
     adapter_samples = get_adapter("nuscenes")
@@ -212,7 +213,14 @@ def breakdown(world: World, align: AlignConfig, tmp: Path) -> None:
     t_samples = time.process_time() - t
     alignments, missing = read_alignments(cfg.align_dir, (s.city for s in samples), False)
     manifest = build_manifest(cfg, samples, alignments, missing)
-    create_store(cfg.store, manifest, samples, (1, *manifest.sd_tile.shape), (4, *manifest.tile.shape), 64)
+    create_store(
+        StoreLocation.parse(cfg.store),
+        manifest,
+        samples,
+        (1, *manifest.sd_tile.shape),
+        (4, *manifest.tile.shape),
+        64,
+    )
     job = RenderJob.for_run(cfg, manifest.config_hash, None)
     payload, _ = build_payload(job, manifest)
     ctx = RenderContext(job, payload)  # what render_shard does, part by part

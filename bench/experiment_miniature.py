@@ -65,8 +65,9 @@ def main() -> None:
 
 def run(args: argparse.Namespace, t: Path) -> None:
     """Build (or reuse) the world and stores under ``t``, train and evaluate each variant."""
+    from sdprep.bev.config import TrainConfig
     from sdprep.bev.metrics import format_table
-    from sdprep.bev.train import TrainConfig, evaluate, train
+    from sdprep.bev.train import evaluate, train
 
     build(args, t, seed=9)
     results = {}

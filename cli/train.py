@@ -190,6 +190,7 @@ def train(store: str, val_store: str | None, out_dir: Path, recipe: str, **optio
     """
     from sdprep.bev.train import CHECKPOINT_NAME, LOG_NAME
     from sdprep.bev.train import train as run
+    from sdprep.store import open_store
 
     ctx = click.get_current_context()
     explicit = {
@@ -198,7 +199,7 @@ def train(store: str, val_store: str | None, out_dir: Path, recipe: str, **optio
         if name not in RECIPE_FIELDS or ctx.get_parameter_source(name) != click.core.ParameterSource.DEFAULT
     }
     cfg = TrainConfig.from_recipe(cast(Recipe, recipe), store, out_dir, val_store=val_store, **explicit)
-    if cfg.noise and (margin_warning := sd_margin_warning(store)) is not None:
+    if cfg.noise and (margin_warning := sd_margin_warning(open_store(store).manifest, store)) is not None:
         click.echo(margin_warning, err=True)
     run(cfg, log=click.echo)
     if int(os.environ.get("RANK", "0")) == 0:  # under torchrun only rank 0 writes

@@ -59,6 +59,7 @@ def rasterize_splits(
     has one) when given. With ``overwrite``, stores of the same name are replaced; otherwise an existing
     store is an error.
     """
+    # deferred: the rasterize driver loads zarr; `sdprep --help` imports this module (cli/demo.py)
     from sdprep.raster import RasterConfig, rasterize
 
     if version is not None:

@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from sdprep.datasets import get_adapter
-from sdprep.splits.files import read_split_file
+from sdprep.datasets.split_files import read_split_file
 from sdprep.splits.run import SplitConfig, run_split
 from sdprep.synthetic import WorldConfig, build_world
 

@@ -10,18 +10,16 @@ switch), so callers such as ``sdprep verify`` can draw from worker processes.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import shapely
 
 from sdprep.align.local import GridField
+from sdprep.align.skeleton import Skeleton
+from sdprep.core.surface import RoadSurface
 from sdprep.errors import ConfigError
-
-if TYPE_CHECKING:
-    from sdprep.align.skeleton import Skeleton
-    from sdprep.align.surface import RoadSurface
-    from sdprep.records import AlignmentRecord, LocalCorrection
+from sdprep.records import AlignmentRecord, LocalCorrection
 
 
 def _view(loc: LocalCorrection) -> tuple[tuple[float, float, float, float], int]:

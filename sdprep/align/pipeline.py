@@ -35,8 +35,9 @@ from sdprep.align.register import (
     sample_lines,
 )
 from sdprep.align.skeleton import write_skeleton
-from sdprep.align.surface import CentreField, RoadSurface
+from sdprep.align.surface import CentreField
 from sdprep.atomic import write_json_atomic
+from sdprep.core.surface import RoadSurface
 from sdprep.datasets import get_adapter
 from sdprep.errors import AlignmentError, ConfigError
 from sdprep.frames.cities import City

@@ -1,4 +1,4 @@
-"""The HD map's road surface (loaded by the dataset adapters, :mod:`sdprep.datasets`) and its centre field.
+"""The centre field of the HD road surface (:class:`sdprep.core.surface.RoadSurface`, from the adapters).
 
 ``CentreField`` answers the one question alignment asks of the HD map: where is the centre of the
 road surface across a given point? It rasterizes the surface once (anti-aliased, 0.25 m/px) and,
@@ -16,29 +16,10 @@ import cv2
 import numpy as np
 import shapely
 from numpy.typing import NDArray
-from shapely.geometry import Polygon
+
+from sdprep.core.surface import RoadSurface, polygon_parts
 
 F64 = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class RoadSurface:
-    """HD road-surface polygons and junction polygons (map frame, metres) and where they came from."""
-
-    polygons: tuple[Polygon, ...]
-    junctions: tuple[Polygon, ...]
-    source: str
-
-    @property
-    def bounds(self) -> tuple[float, float, float, float]:
-        """x_min, y_min, x_max, y_max of the surface."""
-        b = shapely.total_bounds(np.array(self.polygons, dtype=object))
-        return float(b[0]), float(b[1]), float(b[2]), float(b[3])
-
-
-def polygon_parts(geom: shapely.Geometry) -> list[Polygon]:
-    """The non-empty polygons of ``geom`` (any geometry type)."""
-    return [g for g in shapely.get_parts(geom) if g.geom_type == "Polygon" and not g.is_empty]
 
 
 @dataclass(frozen=True)

@@ -17,10 +17,6 @@ model needs is missing.
 from __future__ import annotations
 
 import hashlib
-import pickle
-import re
-import warnings
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +26,8 @@ import torch
 
 from sdprep.atomic import atomic_path
 from sdprep.bev.config import ModelConfig, TrainConfig
-from sdprep.bev.model import B0_UNUSED, BlosBev
+from sdprep.bev.model import B0_UNUSED, BlosBev, load_weights_into
+from sdprep.bev.weights import read_state
 from sdprep.errors import ConfigError, InputFileError
 
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -50,53 +47,6 @@ B0_IMAGENET_URL = (
 )
 B0_IMAGENET_SHA256_PREFIX = "355c32eb"
 Log = Callable[[str], object]
-# What torch's weights-only unpickler says when a file asks for a global it does not allow.
-_UNSAFE_MARK = "Unsupported global"
-
-
-def read_state(path: Path, what: str, map_location: str | torch.device = "cpu") -> Any:
-    """The plain data in the torch file ``path``, loaded with ``weights_only=True``.
-
-    ``what`` names the option the file came from (``--resume``, ``evaluate --checkpoint`` ...) in
-    the one-line :class:`InputFileError` raised for a missing, unreadable, damaged or unsafe file.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise InputFileError(f"{what}: {path} not found")
-    try:
-        with warnings.catch_warnings():  # torch warns about pickle protocols it did not write
-            warnings.filterwarnings("ignore", message="Detected pickle protocol")
-            return torch.load(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError as exc:
-        if _UNSAFE_MARK in str(exc):
-            raise InputFileError(
-                f"{what}: {path} holds pickled code or objects other than tensors and plain values; "
-                "refused unread (sdprep loads checkpoints as data only): use a checkpoint written by "
-                "`sdprep train`, or re-save the weights as a plain state dict"
-            ) from None
-        raise _damaged(what, path, exc) from None
-    except (RuntimeError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as exc:
-        raise _damaged(what, path, exc) from None
-    except OSError as exc:
-        raise InputFileError(f"{what}: {path} cannot be read ({exc.strerror or exc})") from None
-
-
-def _damaged(what: str, path: Path, exc: Exception) -> InputFileError:
-    return InputFileError(
-        f"{what}: {path} is damaged or not a torch checkpoint ({path.stat().st_size} bytes; torch: "
-        f"{_torch_reason(exc)}); use an intact copy (train again, or copy the file again)"
-    )
-
-
-def _torch_reason(exc: Exception) -> str:
-    """The informative part of torch's (long, multi-line) load error, on one short line."""
-    text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))
-    _, mark, rest = text.partition("WeightsUnpickler error:")
-    lines = [ln.strip() for ln in (rest if mark else text).splitlines() if ln.strip()]
-    if not lines:
-        return type(exc).__name__
-    first = lines[0].split(". ")[0].rstrip(".")
-    return first if len(first) <= 100 else first[:97] + "..."
 
 
 @dataclass(frozen=True)
@@ -206,19 +156,6 @@ def save_checkpoint(
             },
             tmp,
         )
-
-
-def load_weights_into(model: BlosBev, path: Path, what: str, state: dict[str, Any]) -> None:
-    """A checkpoint's weights into ``model``, exactly, or one clear error."""
-    try:
-        model.load_state_dict(state)
-    except (RuntimeError, TypeError, AttributeError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError(
-            f"{what}: {path} does not fit a {model.cfg.variant} model of width {model.cfg.width} "
-            f"with the {model.cfg.image_trunk} trunk on this store ({first}); use the --model / "
-            "--width / --image-trunk it was trained with"
-        ) from None
 
 
 def resume_into(

@@ -23,6 +23,16 @@ from torch.utils.data import DataLoader, Dataset, Sampler, get_worker_info
 
 from sdprep.bev.noise import SdNoise, perturb_sd
 from sdprep.bev.polylines import ATTRIBUTES, SamplePolylines, pack, sample_polylines
+from sdprep.core.arrays import (
+    CAM_IMAGE,
+    CAM_IMAGE_SRC_HW,
+    CAM_INTRINSICS,
+    CAM_PATH,
+    CAM_SENSOR_TO_EGO,
+    GT,
+    POSE,
+    SD,
+)
 from sdprep.errors import ConfigError, InputFileError, SdprepError
 from sdprep.raster.cameras import (
     CAMERA_INPUT_HW,
@@ -84,7 +94,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         n = self.manifest.n_samples
         self.indices = list(range(n)) if indices is None else list(indices)
         self.cameras = cameras
-        if cameras and (not self.manifest.camera_channels or "cam_path" not in root):
+        if cameras and (not self.manifest.camera_channels or CAM_PATH not in root):
             raise InputFileError(
                 f"{store} holds no camera paths (its samples had no cameras): use cameras=False, "
                 "or a model without cameras (sd_only)"
@@ -104,7 +114,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         self._lut = normalised_lut(IMAGE_MEAN, IMAGE_STD)
         self.noise = noise
         self.epoch = 0
-        self.shard = int(root["gt"].shards[0]) if root["gt"].shards else int(root["gt"].chunks[0])
+        self.shard = int(root[GT].shards[0]) if root[GT].shards else int(root[GT].chunks[0])
         self.dataroot = Path(dataroot or self.manifest.dataroot or ".")
         self._dataroot_given = dataroot is not None
         self.tile = self.manifest.tile
@@ -126,9 +136,9 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
     def _open(self) -> Any:
         if self._root is None or self._pid != os.getpid():
             self._root = open_store(self.store).root
-            names = ("sd", "gt", "cam_image") if self.cached and not self._jpeg_cache else ("sd", "gt")
+            names = (SD, GT, CAM_IMAGE) if self.cached and not self._jpeg_cache else (SD, GT)
             self._readers = {name: ShardReader(self._root[name]) for name in names}
-            self._pose = np.asarray(self._root["pose"][:])  # (N, 3) float64: 24 MB per million samples
+            self._pose = np.asarray(self._root[POSE][:])  # (N, 3) float64: 24 MB per million samples
             if self.cached and self._jpeg_cache:
                 with vlen_bytes_quiet():
                     self._jpegs = self._root["cam_jpeg"]
@@ -150,8 +160,8 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         assert self._pose is not None
         lo, hi = s * self.shard, min((s + 1) * self.shard, self.manifest.n_samples)
         block: dict[str, Any] = {
-            "sd": self._readers["sd"].read(s),
-            "gt": self._readers["gt"].read(s),
+            "sd": self._readers[SD].read(s),
+            "gt": self._readers[GT].read(s),
             "pose": self._pose[lo:hi],
         }
         if self.vectors:  # one read per shard, like the tiles
@@ -160,14 +170,14 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             root = self._open()
             if self.cached and self._jpeg_cache:  # JPEG bytes: each decoded when its sample is read
                 block["cam_jpeg"] = np.asarray(self._jpegs[lo:hi])
-                block["cam_image_src_hw"] = np.asarray(root["cam_image_src_hw"][lo:hi])
+                block["cam_image_src_hw"] = np.asarray(root[CAM_IMAGE_SRC_HW][lo:hi])
             elif self.cached:
-                block["cam_image"] = self._readers["cam_image"].read(s)
-                block["cam_image_src_hw"] = np.asarray(root["cam_image_src_hw"][lo:hi])
+                block["cam_image"] = self._readers[CAM_IMAGE].read(s)
+                block["cam_image_src_hw"] = np.asarray(root[CAM_IMAGE_SRC_HW][lo:hi])
             else:
-                block["cam_path"] = np.asarray(root["cam_path"][lo:hi])
-            block["cam_intrinsics"] = np.asarray(root["cam_intrinsics"][lo:hi], dtype=np.float32)
-            block["cam_sensor_to_ego"] = np.asarray(root["cam_sensor_to_ego"][lo:hi], dtype=np.float32)
+                block["cam_path"] = np.asarray(root[CAM_PATH][lo:hi])
+            block["cam_intrinsics"] = np.asarray(root[CAM_INTRINSICS][lo:hi], dtype=np.float32)
+            block["cam_sensor_to_ego"] = np.asarray(root[CAM_SENSOR_TO_EGO][lo:hi], dtype=np.float32)
         self._cache[s] = block
         if len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)

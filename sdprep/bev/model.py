@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from sdprep.bev.config import VARIANTS, ModelConfig, Variant
+from sdprep.bev.weights import read_state
 from sdprep.errors import ConfigError
 
 
@@ -320,9 +321,20 @@ class BlosBev(nn.Module):
 
     def load_weights(self, path: Path) -> None:
         """Load a local state dict (no downloads; read as data only, as every checkpoint is)."""
-        from sdprep.bev.checkpoint import load_weights_into, read_state
-
         load_weights_into(self, Path(path), "load_weights", read_state(Path(path), "load_weights"))
+
+
+def load_weights_into(model: BlosBev, path: Path, what: str, state: dict[str, Any]) -> None:
+    """A checkpoint's weights into ``model``, exactly, or one clear error."""
+    try:
+        model.load_state_dict(state)
+    except (RuntimeError, TypeError, AttributeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(
+            f"{what}: {path} does not fit a {model.cfg.variant} model of width {model.cfg.width} "
+            f"with the {model.cfg.image_trunk} trunk on this store ({first}); use the --model / "
+            "--width / --image-trunk it was trained with"
+        ) from None
 
 
 __all__ = ["VARIANTS", "BlosBev", "ModelConfig", "Variant"]

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 from sdprep.errors import ConfigError
 from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
+from sdprep.records import StoreManifest
 
 
 @dataclass(frozen=True)
@@ -108,17 +109,18 @@ def required_margin_px(noise: SdNoise, tile: TileSpec) -> int:
     return math.ceil(required_margin_m(noise, tile) / tile.res_m_per_px - 1e-9)
 
 
-def sd_margin_warning(store: str | Path, noise: SdNoise | None = None) -> str | None:
-    """One line when ``store``'s SD margin is smaller than ``noise`` needs (None: it is enough).
+def sd_margin_warning(
+    manifest: StoreManifest, store: str | Path, noise: SdNoise | None = None
+) -> str | None:
+    """One line when the SD margin of ``store`` (its ``manifest``) is smaller than ``noise`` needs.
+
+    None where the margin is enough.
 
     Past the margin the perturbed tiles read 0 (no road): training then sees SD roads that stop short
     of the tile's corners. The margin enters the store's config hash, so fixing it means
     rasterizing again with ``--sd-margin`` (docs/real-data.md).
     """
-    from sdprep.store import open_store
-
     noise = noise or SdNoise()
-    _, manifest = open_store(store)
     need = required_margin_px(noise, manifest.tile)
     have = manifest.sd_margin_px
     if have >= need:

@@ -4,7 +4,7 @@
 protocol (:mod:`sdprep.datasets.base`); the stages talk to datasets only through it.
 """
 
+from sdprep.core.samples import CameraCalib, Sample
 from sdprep.datasets.base import ADAPTERS, DATASET_NAMES, DatasetAdapter, get_adapter
-from sdprep.datasets.samples import CameraCalib, Sample
 
 __all__ = ["ADAPTERS", "DATASET_NAMES", "CameraCalib", "DatasetAdapter", "Sample", "get_adapter"]

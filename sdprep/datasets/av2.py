@@ -12,18 +12,18 @@ import os
 import re
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Final
+from typing import Final
 
 import numpy as np
 import shapely
 
-from sdprep.datasets.samples import CameraCalib, KeyframeTable, Sample
+from sdprep.core.layers import CityLayers, Layer, valid_polygons
+from sdprep.core.samples import CameraCalib, KeyframeTable, Sample
+from sdprep.core.surface import RoadSurface, polygon_parts
+from sdprep.datasets.split_files import read_split_file
 from sdprep.errors import ConfigError, InputFileError
 from sdprep.frames.cities import City, av2_city
-
-if TYPE_CHECKING:
-    from sdprep.align.surface import RoadSurface
-    from sdprep.raster.layers import CityLayers
+from sdprep.frames.poses import Se3
 
 # The paper's Table 2 classes plus lane / lane_divider from lane segments, in gt array order.
 GT_CHANNELS: Final[tuple[str, ...]] = ("drivable_area", "road_boundary", "lane", "lane_divider")
@@ -137,8 +137,6 @@ def keyframe_table(dataroot: Path, stride: int) -> KeyframeTable:
 
 def split_file_logs(dataroot: Path, split: str, split_file: Path) -> list[Path]:
     """The logs a split file lists under ``split``, anywhere in the dataroot (:func:`all_logs`)."""
-    from sdprep.splits.files import read_split_file
-
     wanted = read_split_file(Path(split_file), dataset="av2").members(split)
     by_id = {p.name: p for p in all_logs(dataroot)}
     missing = [w for w in wanted if w not in by_id]
@@ -153,7 +151,7 @@ def split_file_logs(dataroot: Path, split: str, split_file: Path) -> list[Path]:
 class Av2Samples:
     """Every ``stride``-th pose of every log of the split (av2 poses are ~10 Hz lidar sweeps).
 
-    A :class:`sdprep.datasets.samples.SampleSource`: each iteration reads the logs' poses and
+    A :class:`sdprep.core.samples.SampleSource`: each iteration reads the logs' poses and
     calibration again, log by log, and makes the samples one at a time.
     """
 
@@ -213,7 +211,6 @@ def _cameras(log_dir: Path, read_feather):  # type: ignore[no-untyped-def]
         return []
     intr = read_feather(calib / "intrinsics.feather").set_index("sensor_name")
     ext = read_feather(calib / "egovehicle_SE3_sensor.feather").set_index("sensor_name")
-    from sdprep.frames.poses import Se3
 
     rows = []
     for name in RING_CAMERAS:
@@ -230,8 +227,6 @@ def road_surface(dataroot: Path, city_code: str) -> RoadSurface:
     """Drivable areas (and junction lane segments) of every av2 log map archive of ``city_code``."""
     from av2.map.map_api import ArgoverseStaticMap
     from shapely.geometry import Polygon
-
-    from sdprep.align.surface import RoadSurface, polygon_parts
 
     archives = map_archives(dataroot, city_code)
     polys: list[Polygon] = []
@@ -256,8 +251,6 @@ def gt_layers(dataroot: Path, city: str, divider_width_m: float) -> CityLayers:
     """drivable_area, road_boundary, lane, lane_divider of an av2 city from its log map archives."""
     from av2.map.lane_segment import LaneMarkType
     from av2.map.map_api import ArgoverseStaticMap
-
-    from sdprep.raster.layers import CityLayers, Layer, valid_polygons
 
     areas: dict[int, shapely.Geometry] = {}
     lanes: dict[int, shapely.Geometry] = {}

@@ -18,15 +18,14 @@ import importlib
 from pathlib import Path
 from typing import TYPE_CHECKING, Final, Protocol
 
+from sdprep.core.layers import CityLayers
+from sdprep.core.samples import KeyframeTable, Sample, SampleSource
+from sdprep.core.surface import RoadSurface
 from sdprep.errors import ConfigError
+from sdprep.frames.cities import City
 
 if TYPE_CHECKING:
     from shapely import LineString
-
-    from sdprep.align.surface import RoadSurface
-    from sdprep.datasets.samples import KeyframeTable, Sample, SampleSource
-    from sdprep.frames.cities import City
-    from sdprep.raster.layers import CityLayers
 
 
 class DatasetAdapter(Protocol):

@@ -12,20 +12,20 @@ import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final, NamedTuple
+from typing import Any, Final, NamedTuple
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from sdprep.datasets.samples import CameraCalib, KeyframeTable, Sample
+from sdprep.core.layers import CityLayers, Layer, valid_polygons
+from sdprep.core.samples import CameraCalib, KeyframeTable, Sample
+from sdprep.core.surface import RoadSurface, polygon_parts
+from sdprep.datasets.split_files import is_split_file, read_split_file
 from sdprep.errors import ConfigError, InputFileError
 from sdprep.frames.cities import City, NuScenesCity, nuscenes_city
 from sdprep.frames.poses import Se3, yaw_from_quaternion
-
-if TYPE_CHECKING:
-    from sdprep.align.surface import RoadSurface
-    from sdprep.raster.layers import CityLayers
+from sdprep.frames.projection import METHODS
 
 # The paper's four GT classes, in the order of the store's gt array (docs/contract.md section 4).
 GT_CHANNELS: Final[tuple[str, ...]] = ("lane", "road_segment", "lane_divider", "road_divider")
@@ -60,7 +60,6 @@ def split_scenes(version: str, split: str, split_file: Path | None = None) -> li
         path = Path(split_file)
         if not path.is_file():
             raise InputFileError(f"split file {path} not found")
-        from sdprep.splits.files import is_split_file, read_split_file
 
         if is_split_file(path):
             doc = read_split_file(path, dataset="nuscenes")
@@ -95,7 +94,6 @@ def split_sample_tokens(split: str, split_file: Path | None) -> set[str] | None:
     """The sample tokens of ``split`` when ``split_file`` is a split file of samples, else None."""
     if split_file is None:
         return None
-    from sdprep.splits.files import is_split_file, read_split_file
 
     if not is_split_file(Path(split_file)):
         return None
@@ -106,7 +104,7 @@ def split_sample_tokens(split: str, split_file: Path | None) -> set[str] | None:
 class NuScenesSamples:
     """Keyframes of the split's scenes in ``dataroot``: the LIDAR_TOP ego pose, six cameras each.
 
-    A :class:`sdprep.datasets.samples.SampleSource`: the keyframe tables are read once, here
+    A :class:`sdprep.core.samples.SampleSource`: the keyframe tables are read once, here
     (:func:`read_keyframes`: the devkit's ``NuScenes`` holds every table row as a dict, 2.6 M
     sample_data and 2.6 M ego_pose rows in v1.0-trainval, several GB, while the keyframe rows are
     about 7 per sample), and each iteration makes the samples one at a time, scene by scene (by
@@ -433,8 +431,6 @@ def _expansion(dataroot: Path, map_name: str) -> Any:
 
 def road_surface(dataroot: Path, map_name: str) -> RoadSurface:
     """road_segment and lane polygons of ``<dataroot>/maps/expansion/<map_name>.json`` (devkit)."""
-    from sdprep.align.surface import RoadSurface, polygon_parts
-
     nmap = _expansion(dataroot, map_name)
     path = Path(dataroot) / "maps" / "expansion" / f"{map_name}.json"
     polys: list[Any] = []
@@ -452,8 +448,6 @@ def road_surface(dataroot: Path, map_name: str) -> RoadSurface:
 
 def gt_layers(dataroot: Path, map_name: str, divider_width_m: float) -> CityLayers:
     """lane, road_segment (polygons), lane_divider, road_divider (lines) of a nuScenes map (devkit)."""
-    from sdprep.raster.layers import CityLayers, Layer, valid_polygons
-
     nmap = _expansion(dataroot, map_name)
     out = CityLayers([])
     for name in ("lane", "road_segment"):
@@ -486,8 +480,6 @@ class NuScenesAdapter:
 
     def projection_method(self, method: str) -> str:
         """Every method of :data:`sdprep.frames.projection.METHODS` applies to nuScenes maps."""
-        from sdprep.frames.projection import METHODS
-
         if method not in METHODS:
             raise ConfigError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
         return method

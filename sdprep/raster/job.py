@@ -1,11 +1,11 @@
 """``sdprep rasterize``: samples -> SD tiles + GT masks -> the zarr store, serial, local processes or dask.
 
 The driver :func:`rasterize` streams the samples (the dataset adapter's
-:class:`~sdprep.datasets.samples.SampleSource`) twice and never holds them together: once for the
-manifest's :class:`~sdprep.datasets.samples.SampleDigest` (count, cities, camera channels, the
+:class:`~sdprep.core.samples.SampleSource`) twice and never holds them together: once for the
+manifest's :class:`~sdprep.core.samples.SampleDigest` (count, cities, camera channels, the
 tokens' hash), once into the store's per-sample arrays when it creates the store, a run of chunks
 at a time; so its memory does not grow with the split. It reads the alignment records
-(:mod:`sdprep.align.io`), builds the manifest and its config hash (:mod:`sdprep.store.manifest`),
+(:mod:`sdprep.align.io`), builds the manifest and its config hash (:mod:`sdprep.raster.manifest`),
 creates the store (or reopens it for ``--resume`` after checking the hash), takes the writer lock
 and hands out whole shards to an executor (:mod:`sdprep.raster.executors`); the workers read each
 shard's poses and cities from the store. A worker (:mod:`sdprep.raster.worker`; any process, on any
@@ -26,15 +26,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdprep.align.io import read_alignments, skeleton_path
+from sdprep.align.skeleton import read_skeleton
+from sdprep.core.arrays import EMPTY_GT
+from sdprep.core.layers import sd_layers
+from sdprep.core.samples import Sample, SampleDigest, SampleSource
 from sdprep.datasets.base import get_adapter
-from sdprep.datasets.samples import Sample, SampleDigest, SampleSource
 from sdprep.errors import InputFileError, StoreAccessError
 from sdprep.raster.config import RasterConfig, RenderJob
 from sdprep.raster.executors import Shard, execute
+from sdprep.raster.manifest import build_manifest, missing_camera_image
+from sdprep.raster.vectors import WayTable
 from sdprep.raster.worker import Payload, install_context, release_context, render_shard
 from sdprep.records import StoreManifest
 from sdprep.store.location import StoreLocation, store_errors
-from sdprep.store.manifest import build_manifest, missing_camera_image
 from sdprep.store.zarr_store import amended, create_store, open_store, read_done, writer_lock
 
 
@@ -76,10 +80,6 @@ def build_payload(job: RenderJob, manifest: StoreManifest) -> tuple[Payload, dic
 
     A city without an alignment (``sd_missing_cities``) gets SD layers without geometry.
     """
-    from sdprep.align.skeleton import read_skeleton
-    from sdprep.raster.layers import sd_layers
-    from sdprep.raster.vectors import WayTable
-
     adapter = get_adapter(job.dataset)
     align_dir = None if job.align_dir is None else Path(job.align_dir)
     payload: Payload = {}
@@ -242,7 +242,7 @@ def _camera_notes(cfg: RasterConfig, manifest: StoreManifest, first: Sample | No
 def _summary(store: StoreLocation, n: int, rendered: int, seconds: float, notes: list[str]) -> RasterSummary:
     root = open_store(store).root
     with store_errors(store, "read"):
-        empty = int(np.asarray(root["empty_gt"][:]).sum())
+        empty = int(np.asarray(root[EMPTY_GT][:]).sum())
     files = store.sizes()
     cam_size = sum(size for name, size in files.items() if name.startswith(("cam_image/", "cam_jpeg/")))
     vec_size = sum(size for name, size in files.items() if name.startswith("sd_polylines/"))

@@ -41,9 +41,9 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
+from sdprep.core.layers import Layer
 from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
-from sdprep.raster.layers import Layer
 
 SHIFT = 4
 _ONE = 1 << SHIFT

@@ -24,6 +24,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from sdprep.errors import InputFileError
 from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
 from sdprep.raster.config import SD_CLASS_CHANNELS
@@ -226,8 +227,6 @@ def encode_shard(shard: PolylineShard) -> bytes:
 
 def decode_shard(data: bytes, where: str) -> PolylineShard:
     """The :class:`PolylineShard` of :func:`encode_shard`'s bytes; ``where`` names it in errors."""
-    from sdprep.errors import InputFileError
-
     try:
         with np.load(io.BytesIO(bytes(data)), allow_pickle=False) as z:
             fields = {f: np.asarray(z[f]) for f in SHARD_FIELDS}

@@ -19,10 +19,14 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+from sdprep.core.arrays import CAM_PATH, CITY, POSE
+from sdprep.core.layers import Layer
+from sdprep.errors import InputFileError
+from sdprep.raster.cameras import CAMERA_INPUT_HW, encode_jpeg, read_camera
 from sdprep.raster.config import RenderJob, RunKey
-from sdprep.raster.layers import Layer
 from sdprep.raster.tiles import TileRasterizer
 from sdprep.raster.vectors import PolylineShard, SdVectorizer, WayTable, encode_shard
+from sdprep.store.location import StoreLocation, store_errors
 from sdprep.store.zarr_store import ShardWriter
 
 #: city -> (GT layers, SD layers, the skeleton's ways for the polylines or None): what the driver
@@ -39,8 +43,6 @@ class RenderContext:
     def __init__(self, job: RenderJob, payload: Payload) -> None:
         import zarr
 
-        from sdprep.store.location import StoreLocation, store_errors
-
         # the driver created the store and checked its manifest; a worker only writes into it
         store = self.location = StoreLocation.parse(job.store)
         with store_errors(store, "open"):
@@ -54,12 +56,12 @@ class RenderContext:
     @cached_property
     def pose(self) -> Any:
         """The store's ``pose`` array, opened once per run (not once per shard)."""
-        return self.root["pose"]
+        return self.root[POSE]
 
     @cached_property
     def city(self) -> Any:
         """The store's ``city`` array, opened once per run."""
-        return self.root["city"]
+        return self.root[CITY]
 
     def poses_and_cities(self, s0: int, s1: int) -> tuple[NDArray[np.float64], NDArray[np.str_]]:
         """Samples s0 .. s1's poses (n, 3) and cities (n,), from the chunk of them last read.
@@ -129,10 +131,8 @@ def render_shard(job: RenderJob, s0: int, s1: int, payload: Payload | None = Non
     The process's context comes from its initializer (local pool), the driver (serial), or is built
     from ``payload`` on first use (dask).
     """
-    from sdprep.store.location import StoreLocation, store_errors
-
     ctx = _context(job, payload)
-    store = StoreLocation.parse(job.store)
+    store = ctx.location
     with store_errors(store, "read", f"arrays pose and city, samples {s0}..{s1 - 1}"):
         poses, cities = ctx.poses_and_cities(s0, s1)
     sd = render_by_city(ctx.sd, poses, cities)
@@ -183,12 +183,8 @@ def camera_cache(root: Any, job: RenderJob, s0: int, s1: int) -> tuple[NDArray[A
     path (the sample lacks that channel) stays zero (an empty JPEG); a missing or damaged image is
     an :class:`sdprep.errors.InputFileError` naming it.
     """
-    from sdprep.errors import InputFileError
-    from sdprep.raster.cameras import CAMERA_INPUT_HW, encode_jpeg, read_camera
-    from sdprep.store.location import StoreLocation, store_errors
-
     with store_errors(StoreLocation.parse(job.store), "read", f"array cam_path, samples {s0}..{s1 - 1}"):
-        paths = np.asarray(root["cam_path"][s0:s1])
+        paths = np.asarray(root[CAM_PATH][s0:s1])
     n, k = paths.shape
     images = np.zeros((n, k, *CAMERA_INPUT_HW, 3), np.uint8)
     src_hw = np.zeros((n, k, 2), np.int32)

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree  # type: ignore[import-untyped]
 
-from sdprep.datasets.samples import KeyframeTable
+from sdprep.core.samples import KeyframeTable
 
 #: The radii of the leakage report (metres): Lilja et al. report 5 m.
 RADII_M: Final[tuple[float, ...]] = (5.0, 10.0, 50.0)

@@ -7,10 +7,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sdprep.core.samples import KeyframeTable
 from sdprep.datasets import get_adapter
-from sdprep.datasets.samples import KeyframeTable
+from sdprep.datasets.split_files import SplitDoc, read_lilja, read_split_file, write_split_file
 from sdprep.errors import ConfigError, InputFileError
-from sdprep.splits.files import SplitDoc, read_lilja, read_split_file, write_split_file
 from sdprep.splits.leakage import RADII_M, CityLeakage, disjoint_split, leakage
 
 #: The official pair reported by default, per nuScenes version (av2: its split folders).

@@ -1,6 +1,8 @@
-"""The zarr v3 store (docs/contract.md section 6): manifest, layout, shard writes and done flags."""
+"""The zarr v3 store (docs/contract.md section 6): opening, layout, shard writes, done flags, the writer lock.
 
-from sdprep.store.manifest import build_manifest, config_hash
+The manifest a run writes is built by the stage that writes it (:mod:`sdprep.raster.manifest`).
+"""
+
 from sdprep.store.zarr_store import OpenedStore, create_store, open_store, read_done
 
-__all__ = ["OpenedStore", "build_manifest", "config_hash", "create_store", "open_store", "read_done"]
+__all__ = ["OpenedStore", "create_store", "open_store", "read_done"]

@@ -15,7 +15,6 @@ and the fix; it pickles, so a worker process's failure reaches the driver whole.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -23,15 +22,11 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any, Final
 
-from sdprep.errors import MissingDependencyError, StoreAccessError
+from sdprep.errors import MissingDependencyError, SdprepError, StoreAccessError
+from sdprep.store.loops import install_storage_handlers, storage_errors
 
 #: The writer lock's file (object) name inside a store.
 LOCK_NAME: Final[str] = ".sdprep-writer.lock"
-# Packages whose exceptions mean "the store could not be reached or written" (besides OSError).
-_STORAGE_ERROR_MODULES = (
-    ("botocore.exceptions", ("BotoCoreError", "ClientError")),
-    ("aiohttp", ("ClientError",)),
-)
 # s3fs reads a whole object with a HEAD (its size) and then parallel ranged GETs; a shard is a few
 # hundred kB to a few MB, so one plain GET per shard is both fewer requests and faster.
 _STORAGE_OPTIONS: dict[str, dict[str, Any]] = {"s3": {"max_concurrency": 1}, "s3a": {"max_concurrency": 1}}
@@ -54,10 +49,12 @@ class StoreLocation:
     local: Path | None
 
     @classmethod
-    def parse(cls, location: str | Path | StoreLocation) -> StoreLocation:
-        """A location from ``--store``'s value (paths and ``file://`` URLs are local)."""
-        if isinstance(location, StoreLocation):
-            return location
+    def parse(cls, location: str | Path) -> StoreLocation:
+        """A location from ``--store``'s value (paths and ``file://`` URLs are local).
+
+        Parsed once where a location enters (a config, an ``open_store`` call, a worker's job);
+        everything below takes the :class:`StoreLocation`.
+        """
         text = str(location)
         if isinstance(location, Path) or "://" not in text:
             return cls(text, Path(text))
@@ -89,8 +86,6 @@ class StoreLocation:
             return str(self.local)
         from zarr.storage import FsspecStore
 
-        from sdprep.store.loops import install_storage_handlers
-
         self._check_protocol()
         install_storage_handlers()  # a failed request's leftovers go to the debug log (loops.py)
         return FsspecStore.from_url(
@@ -101,8 +96,6 @@ class StoreLocation:
     def fs(self) -> Any:
         """A synchronous fsspec filesystem of a URL store (the lock, sizes, existence checks)."""
         import fsspec.core
-
-        from sdprep.store.loops import install_storage_handlers
 
         self._check_protocol()
         install_storage_handlers()
@@ -169,18 +162,6 @@ class StoreLocation:
             ) from exc
 
 
-def storage_errors() -> tuple[type[BaseException], ...]:
-    """The exception types that mean a store could not be reached, read or written."""
-    found: list[type[BaseException]] = [OSError]
-    for module, names in _STORAGE_ERROR_MODULES:
-        try:
-            mod = importlib.import_module(module)
-        except ImportError:
-            continue
-        found += [getattr(mod, name) for name in names]
-    return tuple(found)
-
-
 def describe(location: StoreLocation, action: str, exc: BaseException, what: str | None = None) -> str:
     """One line: what failed on which store (``what``: the object, when known), why, and what to do."""
     reason = " ".join(str(exc).split()) or type(exc).__name__
@@ -214,8 +195,6 @@ def store_errors(location: StoreLocation, action: str, what: str | None = None) 
     ``action`` is the verb of the message ("write", "read", "open"); ``what`` names the part of the
     store (an array's shard and its object). Errors of sdprep itself pass.
     """
-    from sdprep.errors import SdprepError
-
     try:
         yield
     except SdprepError:

@@ -26,6 +26,7 @@ each process that talks to a store has them before its first request.
 from __future__ import annotations
 
 import asyncio
+import importlib
 import logging
 import threading
 import weakref
@@ -88,8 +89,6 @@ def request_leftover(context: dict[str, Any]) -> str | None:
     has raised already), or a task of the storage libraries still pending when it was destroyed
     (the loop stopped at exit with a request in flight). None for anything else.
     """
-    from sdprep.store.location import storage_errors
-
     exc = context.get("exception")
     message = str(context.get("message", ""))
     task = context.get("task") or context.get("future")
@@ -114,6 +113,25 @@ def _from_requests(task: Any) -> bool:
 def _name(task: Any) -> str:
     coro = _coroutine(task)
     return getattr(coro, "__qualname__", None) or type(task).__name__
+
+
+# Packages whose exceptions mean "the store could not be reached or written" (besides OSError).
+_STORAGE_ERROR_MODULES = (
+    ("botocore.exceptions", ("BotoCoreError", "ClientError")),
+    ("aiohttp", ("ClientError",)),
+)
+
+
+def storage_errors() -> tuple[type[BaseException], ...]:
+    """The exception types that mean a store could not be reached, read or written."""
+    found: list[type[BaseException]] = [OSError]
+    for module, names in _STORAGE_ERROR_MODULES:
+        try:
+            mod = importlib.import_module(module)
+        except ImportError:
+            continue
+        found += [getattr(mod, name) for name in names]
+    return tuple(found)
 
 
 __all__ = ["install_storage_handlers", "request_leftover"]

@@ -50,10 +50,27 @@ import zarr
 from numpy.typing import NDArray
 from zarr.codecs import BloscCodec, BloscShuffle, ZstdCodec
 
-from sdprep.datasets.samples import Sample
+from sdprep.core.arrays import (
+    CAM_IMAGE,
+    CAM_IMAGE_SRC_HW,
+    CAM_INTRINSICS,
+    CAM_PATH,
+    CAM_SENSOR_TO_EGO,
+    CITY,
+    DONE,
+    EMPTY_GT,
+    GT,
+    POSE,
+    SAMPLE_TOKEN,
+    SD,
+    TIMESTAMP_US,
+)
+from sdprep.core.samples import Sample
 from sdprep.errors import InputFileError, SdprepError
 from sdprep.records import CameraCache, StoreManifest
-from sdprep.store.location import LOCK_NAME, StoreLocation, storage_errors, store_errors
+from sdprep.store.location import LOCK_NAME, StoreLocation, store_errors
+from sdprep.store.loops import storage_errors
+from sdprep.store.shard_codec import shard_encoder
 
 log = logging.getLogger("sdprep.store")
 
@@ -83,7 +100,7 @@ SHARD_ARRAYS: Final[tuple[str, ...]] = (
     "sd",
     "gt",
     "empty_gt",
-    "cam_image",
+    CAM_IMAGE,
     "cam_jpeg",
     "cam_image_src_hw",
     "sd_polylines",
@@ -104,26 +121,25 @@ def camera_compressors() -> list[Any]:
 
 
 def create_store(
-    location: str | Path | StoreLocation,
+    loc: StoreLocation,
     manifest: StoreManifest,
     samples: Iterable[Sample],
     sd_shape: tuple[int, int, int],
     gt_shape: tuple[int, int, int],
     shard_size: int,
 ) -> Any:
-    """A new store at ``location`` holding the per-sample arrays, empty tile arrays and ``done`` = False.
+    """A new store at ``loc`` holding the per-sample arrays, empty tile arrays and ``done`` = False.
 
     ``samples``: the manifest's ``n_samples`` samples in store order, iterated once and written a
     run of whole chunks at a time (:func:`_fill_per_sample`): the split is never held whole.
     """
-    loc = StoreLocation.parse(location)
     if loc.has_group():
         raise InputFileError(f"store {loc} exists already")
     with store_errors(loc, "create"):
         n = manifest.n_samples
         # mode "a": the location may hold the writer lock already
         root: Any = zarr.open_group(loc.zarr_store(read_only=False), mode="a", zarr_format=3)
-        for name, shape in (("sd", sd_shape), ("gt", gt_shape)):
+        for name, shape in ((SD, sd_shape), (GT, gt_shape)):
             root.create_array(
                 name,
                 shape=(n, *shape),
@@ -143,12 +159,12 @@ def create_store(
         k = len(manifest.camera_channels)
         if k:  # the Dataset reads them by shard
             arrays += [
-                root.create_array("cam_path", shape=(n, k), dtype=str, chunks=(flat, k)),
+                root.create_array(CAM_PATH, shape=(n, k), dtype=str, chunks=(flat, k)),
                 root.create_array(
-                    "cam_intrinsics", shape=(n, k, 3, 3), dtype="float64", chunks=(flat, k, 3, 3)
+                    CAM_INTRINSICS, shape=(n, k, 3, 3), dtype="float64", chunks=(flat, k, 3, 3)
                 ),
                 root.create_array(
-                    "cam_sensor_to_ego", shape=(n, k, 4, 4), dtype="float64", chunks=(flat, k, 4, 4)
+                    CAM_SENSOR_TO_EGO, shape=(n, k, 4, 4), dtype="float64", chunks=(flat, k, 4, 4)
                 ),
             ]
         _fill_per_sample(arrays, samples, manifest.camera_channels, math.lcm(table, flat))
@@ -156,18 +172,18 @@ def create_store(
             _create_camera_cache(root, manifest.camera_cache, k, n, flat)
         if manifest.sd_vectors is not None:
             _create_polylines(root, -(-n // flat))
-        root.create_array("empty_gt", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
-        root.create_array("done", shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
+        root.create_array(EMPTY_GT, shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
+        root.create_array(DONE, shape=(n,), dtype="bool", chunks=(flat,), fill_value=False)
         root.attrs[MANIFEST_ATTR] = manifest.to_dict()
         return root
 
 
 #: The per-sample arrays the driver writes once: name, dtype, shape after the sample axis.
 PER_SAMPLE_ARRAYS: Final[tuple[tuple[str, Any, tuple[int, ...]], ...]] = (
-    ("pose", "float64", (3,)),
-    ("sample_token", str, ()),
-    ("city", str, ()),
-    ("timestamp_us", "int64", ()),
+    (POSE, "float64", (3,)),
+    (SAMPLE_TOKEN, str, ()),
+    (CITY, str, ()),
+    (TIMESTAMP_US, "int64", ()),
 )
 
 
@@ -222,7 +238,7 @@ def _camera_block(block: list[Sample], channels: tuple[str, ...]) -> list[Any]:
 
 def _create_camera_cache(root: Any, cache: CameraCache, k: int, n: int, shard: int) -> None:
     """Empty ``cam_image`` (N, K, H, W, 3) uint8 (or ``cam_jpeg`` (N, K) bytes) and ``cam_image_src_hw``."""
-    root.create_array("cam_image_src_hw", shape=(n, k, 2), dtype="int32", chunks=(shard, k, 2), fill_value=0)
+    root.create_array(CAM_IMAGE_SRC_HW, shape=(n, k, 2), dtype="int32", chunks=(shard, k, 2), fill_value=0)
     if cache.storage == "jpeg95":
         from zarr.core.dtype import VariableLengthBytes
 
@@ -238,7 +254,7 @@ def _create_camera_cache(root: Any, cache: CameraCache, k: int, n: int, shard: i
         return
     shape = (k, cache.height_px, cache.width_px, 3)
     root.create_array(
-        "cam_image",
+        CAM_IMAGE,
         shape=(n, *shape),
         dtype="uint8",
         chunks=(math.gcd(CAMERA_SAMPLES_PER_CHUNK, shard), *shape),
@@ -300,7 +316,7 @@ def open_store(location: str | Path | StoreLocation, mode: Literal["r", "r+"] = 
     manifest breaks ``store.schema.json``; :class:`StoreAccessError` when object storage cannot be
     reached or denies access.
     """
-    loc = StoreLocation.parse(location)
+    loc = location if isinstance(location, StoreLocation) else StoreLocation.parse(location)
     if loc.local is not None and not loc.local.is_dir():
         raise InputFileError(f"store {loc} not found (expected a folder written by `sdprep rasterize`)")
     if loc.remote and not loc.has_group():
@@ -319,7 +335,7 @@ def open_store(location: str | Path | StoreLocation, mode: Literal["r", "r+"] = 
 
 def read_done(root: Any) -> NDArray[np.bool_]:
     """The ``done`` flags; a shard whose flags cannot be decoded (a torn write) counts as not done."""
-    arr = root["done"]
+    arr = root[DONE]
     n = arr.shape[0]
     step = arr.chunks[0]
     out = np.zeros(n, dtype=bool)
@@ -349,12 +365,10 @@ class ShardWriter:
     """
 
     def __init__(self, root: Any, location: StoreLocation | None = None) -> None:
-        from sdprep.store.shard_codec import shard_encoder
-
         names = [name for name in SHARD_ARRAYS if name in root]
         with vlen_bytes_quiet():
             self.arrays = {name: root[name].with_config({"write_empty_chunks": True}) for name in names}
-        self.encoders = {name: shard_encoder(self.arrays[name]) for name in ("sd", "gt")}
+        self.encoders = {name: shard_encoder(self.arrays[name]) for name in (SD, GT)}
         self.location = location
 
     def _errors(self, name: str, s0: int, s1: int) -> AbstractContextManager[None]:
@@ -394,23 +408,23 @@ class ShardWriter:
         s1 = s0 + len(sd)
         a = self.arrays
         with self._errors("sd", s0, s1):
-            self._tiles("sd", s0, sd)
+            self._tiles(SD, s0, sd)
         with self._errors("gt", s0, s1):
-            self._tiles("gt", s0, gt)
+            self._tiles(GT, s0, gt)
         with self._errors("empty_gt", s0, s1):
-            a["empty_gt"][s0:s1] = empty
+            a[EMPTY_GT][s0:s1] = empty
         if cameras is not None:
             images = "cam_jpeg" if "cam_jpeg" in a else "cam_image"
             with self._errors(images, s0, s1):
                 a[images][s0:s1] = cameras[0]
             with self._errors("cam_image_src_hw", s0, s1):
-                a["cam_image_src_hw"][s0:s1] = cameras[1]
+                a[CAM_IMAGE_SRC_HW][s0:s1] = cameras[1]
         if polylines is not None:
-            k = s0 // int(a["done"].chunks[0])  # done is chunked by shard
+            k = s0 // int(a[DONE].chunks[0])  # done is chunked by shard
             with self._errors("sd_polylines", s0, s1):
                 a["sd_polylines"][k : k + 1] = np.array([polylines], dtype=object)
         with self._errors("done", s0, s1):
-            a["done"][s0:s1] = True
+            a[DONE][s0:s1] = True
 
 
 # The stores whose writer lock this process holds (a lock of this pid elsewhere was left behind).
@@ -429,7 +443,7 @@ def _pid_alive(pid: int) -> bool:
 
 
 @contextmanager
-def writer_lock(location: str | Path | StoreLocation) -> Iterator[str | None]:
+def writer_lock(loc: StoreLocation) -> Iterator[str | None]:
     """Hold the store's writer lock; yields a note when a stale lock (its process gone) was taken over.
 
     The lock is a file (an object, on object storage) created only if absent: ``O_EXCL`` locally, a
@@ -445,7 +459,6 @@ def writer_lock(location: str | Path | StoreLocation) -> Iterator[str | None]:
     (Lustre without ``-o flock``, several FUSE mounts) where an ``O_EXCL`` create is atomic (NFSv3 and
     later too), and the object-store lock needs the same host/pid file anyway.
     """
-    loc = StoreLocation.parse(location)
     me = f"{socket.gethostname()} {os.getpid()}"
     where = loc.resolved()
     if loc.local is not None:

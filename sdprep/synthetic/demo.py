@@ -11,13 +11,12 @@ import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final
+from typing import Any, Final
 
+from sdprep.bev.config import TrainConfig
+from sdprep.datasets import get_adapter
 from sdprep.errors import ConfigError, InputFileError
 from sdprep.synthetic.world import WORLD_FILE, Misalignment, WorldConfig
-
-if TYPE_CHECKING:
-    from sdprep.bev.train import TrainConfig
 
 # The splits of a v1.0-mini world (8 + 2 scene names), as the devkit's mini split defines them.
 DEMO_SPLITS: Final[tuple[str, str]] = ("mini_train", "mini_val")
@@ -51,8 +50,6 @@ class DemoConfig:
     @property
     def city_name(self) -> str:
         """The world's city by its canonical name (``boston`` -> ``boston-seaport``)."""
-        from sdprep.datasets import get_adapter
-
         return get_adapter(self.world.dataset).city(self.world.city).name
 
     @property
@@ -75,8 +72,6 @@ class DemoConfig:
 
     def train_config(self, store: Path) -> TrainConfig:
         """The demo's short CPU run on ``store``, into ``out/train``, stopped after ``train_minutes``."""
-        from sdprep.bev.train import TrainConfig
-
         return TrainConfig.from_recipe(
             "cpu-miniature",
             store,
@@ -94,6 +89,8 @@ def train_and_evaluate(run: TrainConfig, val_store: Path, log: Callable[[str], N
 
     Returns :func:`sdprep.bev.train.evaluate`'s result, also written to ``run.out/evaluate.json``.
     """
+    # deferred: sdprep.bev.train needs torch, an optional extra (sdprep[torch]); `sdprep --help` imports
+    # this module (cli/demo.py) and must not load it
     from sdprep.bev.train import evaluate, train
 
     if run.out.exists():

@@ -36,6 +36,7 @@ from sdprep.errors import ConfigError
 from sdprep.frames.cities import NUSCENES_CITIES, Av2City, NuScenesCity, get_city
 from sdprep.frames.poses import quaternion_from_yaw
 from sdprep.frames.projection import projection_for
+from sdprep.synthetic.av2_log import write_av2_log
 from sdprep.synthetic.cameras import Camera, camera_rig
 from sdprep.synthetic.hdmap import HdGeometry, av2_map_archive, build_hd_geometry, nuscenes_map_json
 from sdprep.synthetic.network import RoadNetwork, make_city_network
@@ -382,8 +383,6 @@ def crop_archive(archive: dict[str, Any], box_m: tuple[float, float, float, floa
 
 def write_av2_scale(cfg: ScaleConfig, root: Path, rng: np.random.Generator) -> tuple[int, OsmDraft]:
     """``cfg.av2_logs`` logs of ``cfg.av2_city`` under ``root``; returns (logs written, OSM draft)."""
-    from sdprep.synthetic.av2_log import write_av2_log
-
     network = make_city_network((600.0, 1800.0), rng, AV2_BLOCKS, cfg.block_size_m)
     geom: HdGeometry = build_hd_geometry(network)
     archive = av2_map_archive(geom, rng)

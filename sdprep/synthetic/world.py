@@ -24,9 +24,12 @@ from sdprep.frames.cities import Av2City, NuScenesCity, get_city
 from sdprep.frames.projection import projection_for
 from sdprep.frames.similarity import Similarity
 from sdprep.schema import validate
+from sdprep.synthetic.av2_log import write_av2_log
+from sdprep.synthetic.cameras import camera_rig
 from sdprep.synthetic.deform import Deformation
 from sdprep.synthetic.hdmap import av2_map_archive, build_hd_geometry, nuscenes_map_json
 from sdprep.synthetic.network import make_city_network
+from sdprep.synthetic.nuscenes_db import write_nuscenes
 from sdprep.synthetic.osm import densify_draft, draft_osm, write_osm
 from sdprep.synthetic.trajectories import plan_drives
 
@@ -148,9 +151,6 @@ def build_world(cfg: WorldConfig, out: Path, overwrite: bool = False, progress: 
 
     version: str | None
     if isinstance(city, NuScenesCity):
-        from sdprep.synthetic.cameras import camera_rig
-        from sdprep.synthetic.nuscenes_db import write_nuscenes
-
         drives = plan_drives(geom.lane_paths, cfg.n_scenes, cfg.keyframes_per_scene, rng)
         map_json = nuscenes_map_json(geom, city.extent_m, rng)
         written = write_nuscenes(
@@ -248,8 +248,6 @@ def _way_kind(tags: dict[str, str]) -> str:
 def _write_av2(
     cfg: WorldConfig, city: Av2City | NuScenesCity, geom: Any, root: Path, rng: np.random.Generator
 ) -> tuple[str, str | None, list[str], int]:
-    from sdprep.synthetic.av2_log import write_av2_log
-
     # av2 sensor logs are 10 Hz; keyframes_per_scene counts frames at 2 Hz, so 5x as many poses.
     drives = plan_drives(
         geom.lane_paths, cfg.n_scenes, cfg.keyframes_per_scene * 5 - 4, rng, keyframe_dt_s=0.1

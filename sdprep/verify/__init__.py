@@ -18,6 +18,8 @@ __all__ = ["Check", "Thresholds", "VerifyReport", "verify_store"]
 
 def __getattr__(name: str) -> Any:
     if name in ("VerifyReport", "verify_store"):
+        # deferred: the package face stays light (the CLI reads the thresholds); the run loads the store
+        # (zarr) and the figures (matplotlib) on first use
         from sdprep.verify import run
 
         return getattr(run, name)

@@ -29,8 +29,12 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+from sdprep.bev.dataset import IMAGE_MEAN, IMAGE_STD, StoreDataset
+from sdprep.errors import SdprepError
+from sdprep.raster.cameras import CAMERA_INPUT_HW, image_size
 from sdprep.records import StoreManifest
 from sdprep.verify.checks import Check
+from sdprep.verify.run import road_channel_indices
 
 #: Camera images with the overlay are drawn at this multiple of the model's input size.
 DISPLAY_SCALE: Final[int] = 2
@@ -165,8 +169,6 @@ def ground_ahead(
     principal row, for a camera above the ground). Points: pixel centres of any road-surface GT
     channel within 3 m of the ego's axis.
     """
-    from sdprep.verify.run import road_channel_indices
-
     tile = manifest.tile
     road = np.asarray(gt[road_channel_indices(manifest)].any(axis=0), dtype=bool)
     centres = tile.pixel_centres_ego()
@@ -184,8 +186,6 @@ def ground_ahead(
 
 
 def _input_hw() -> tuple[int, int]:
-    from sdprep.raster.cameras import CAMERA_INPUT_HW
-
     return CAMERA_INPUT_HW
 
 
@@ -199,8 +199,6 @@ def camera_checks(
     """
     if not manifest.camera_channels:
         return None, []
-    from sdprep.bev.dataset import StoreDataset
-    from sdprep.errors import SdprepError
 
     ds = StoreDataset(store, cameras=True)
     chosen = [int(i) for i in picks[:CALIBRATION_SAMPLES]]
@@ -323,8 +321,6 @@ def camera_sheet(store: str | Path, manifest: StoreManifest, i: int, path: Path)
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
-    from sdprep.bev.dataset import IMAGE_MEAN, IMAGE_STD, StoreDataset
-
     ds = StoreDataset(store, cameras=True)
     item = ds[i]
     images = item["images"].numpy().transpose(0, 2, 3, 1) * IMAGE_STD + IMAGE_MEAN
@@ -385,8 +381,6 @@ def camera_sheet(store: str | Path, manifest: StoreManifest, i: int, path: Path)
 
 def source_aspects(ds: Any, i: int) -> list[float | None]:
     """The height / width of each source image of sample ``i`` (cache or JPEG header); None if unknown."""
-    from sdprep.raster.cameras import image_size
-
     block, j = ds._shard(i // ds.shard), i % ds.shard
     if "cam_image_src_hw" in block:
         sizes = [tuple(int(v) for v in hw) for hw in block["cam_image_src_hw"][j]]
@@ -398,8 +392,6 @@ def source_aspects(ds: Any, i: int) -> list[float | None]:
 
 def camera_sheets(store: str | Path, manifest: StoreManifest, picks: list[int], folder: Path) -> list[Path]:
     """``folder/cameras_<i>.png`` for each sample of ``picks`` (none when its images cannot be read)."""
-    from sdprep.errors import SdprepError
-
     written = []
     for i in picks:
         try:

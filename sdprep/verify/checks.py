@@ -11,12 +11,10 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any, Final, Literal
+from typing import Any, Final, Literal
 
 from sdprep.errors import ConfigError
-
-if TYPE_CHECKING:
-    from sdprep.records import ResidualStats
+from sdprep.records import ResidualStats
 
 # Thresholds that are fractions in [0, 1]; the others are distances in metres.
 FRACTION_THRESHOLDS: Final[frozenset[str]] = frozenset(

@@ -5,15 +5,18 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    from sdprep.align.surface import RoadSurface
-    from sdprep.frames.tile import TileSpec
-    from sdprep.records import AlignmentRecord, ResidualStats, StoreManifest
+from sdprep.align.figures import draw_local_field
+from sdprep.align.skeleton import read_skeleton
+from sdprep.core.arrays import CITY, GT, POSE, SAMPLE_TOKEN, SD
+from sdprep.core.surface import RoadSurface
+from sdprep.datasets.base import get_adapter
+from sdprep.frames.tile import TileSpec
+from sdprep.records import AlignmentRecord, ResidualStats, StoreManifest
 
 # GT channel colours (RGB) and the SD road colour; later channels paint over earlier ones.
 GT_COLOURS = {
@@ -45,8 +48,8 @@ def _overlay(ax: Any, root: Any, manifest: StoreManifest, i: int, small: bool = 
     tile = manifest.tile
     names = manifest.gt_channels
     m = manifest.sd_margin_px
-    gt = np.asarray(root["gt"][i])
-    sd = np.asarray(root["sd"][i])[:, m : m + tile.height_px, m : m + tile.width_px]
+    gt = np.asarray(root[GT][i])
+    sd = np.asarray(root[SD][i])[:, m : m + tile.height_px, m : m + tile.width_px]
     img = paint(gt, np.asarray(sd.any(axis=0), dtype=bool), names)
     ax.imshow(img, extent=(tile.x_min_m, tile.x_max_m, tile.y_min_m, tile.y_max_m), interpolation="nearest")
     ax.annotate("", xy=(12, 0), xytext=(-6, 0), arrowprops={"arrowstyle": "-|>", "color": "lime", "lw": 2})
@@ -55,9 +58,9 @@ def _overlay(ax: Any, root: Any, manifest: StoreManifest, i: int, small: bool = 
     ax.set_yticks([tile.y_min_m, 0, tile.y_max_m])
     ax.tick_params(labelsize=6 if small else 8)
     ax.grid(axis="x", color="0.35", lw=0.5, alpha=0.6)
-    x, y, yaw = (float(v) for v in root["pose"][i])
-    token = str(root["sample_token"][i])
-    city = str(root["city"][i])
+    x, y, yaw = (float(v) for v in root[POSE][i])
+    token = str(root[SAMPLE_TOKEN][i])
+    city = str(root[CITY][i])
     ax.set_title(
         f"{token[:16]}  {city}  pose ({x:.1f}, {y:.1f}) m, {math.degrees(yaw):.1f} deg",
         fontsize=7 if small else 9,
@@ -167,10 +170,6 @@ def _city_overviews(manifest: StoreManifest, out: Path) -> list[Path]:
     Needs the store's sources (dataroot, align folder); a city whose HD map or skeleton cannot be
     read there (sources moved) gets no overview, its metrics stand.
     """
-    from sdprep.align.figures import draw_local_field
-    from sdprep.align.skeleton import read_skeleton
-    from sdprep.datasets.base import get_adapter
-
     if not manifest.dataroot or not manifest.align_dir:
         return []
     adapter = get_adapter(manifest.dataset)

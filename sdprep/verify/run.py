@@ -21,15 +21,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdprep import __version__
+from sdprep.align.pipeline import divider_line
 from sdprep.atomic import write_json_atomic
+from sdprep.core.arrays import CITY, DONE, EMPTY_GT, GT, POSE, SAMPLE_TOKEN, SD, TIMESTAMP_US
 from sdprep.datasets.base import get_adapter
 from sdprep.errors import SchemaError
 from sdprep.frames.tile import DISTANCE_BANDS_M
-from sdprep.records import AlignmentRecord, StoreManifest
+from sdprep.records import AlignmentRecord, DividerOffsets, StoreManifest
 from sdprep.schema import validate
 from sdprep.store.location import StoreLocation
 from sdprep.store.zarr_store import open_store, read_done
+from sdprep.verify.camera import camera_checks, camera_sheets
 from sdprep.verify.checks import Check, Thresholds, city_checks
+from sdprep.verify.figures import draw_all
 from sdprep.verify.metrics import BandAccumulator, accumulate, band_accumulators
 
 STORE_SCHEMA = "schemas/store.schema.json"
@@ -62,9 +66,6 @@ class VerifyReport:
                 )
             divider = (doc["alignment"] or {}).get("divider_offset_m")
             if divider is not None:
-                from sdprep.align.pipeline import divider_line
-                from sdprep.records import DividerOffsets
-
                 lines.append(
                     f"info {city}: {divider_line(DividerOffsets.from_dict(divider))} (alignment record)"
                 )
@@ -98,13 +99,13 @@ def expected_arrays(manifest: StoreManifest) -> dict[str, tuple[tuple[int, ...],
     """Name -> (shape, dtype; None for str) of every array of docs/contract.md section 6."""
     n = manifest.n_samples
     return {
-        "sd": ((n, len(manifest.sd_channels), *manifest.sd_tile.shape), "uint8"),
-        "gt": ((n, len(manifest.gt_channels), *manifest.tile.shape), "uint8"),
-        "pose": ((n, 3), "float64"),
-        "timestamp_us": ((n,), "int64"),
-        "done": ((n,), "bool"),
-        "sample_token": ((n,), None),
-        "city": ((n,), None),
+        SD: ((n, len(manifest.sd_channels), *manifest.sd_tile.shape), "uint8"),
+        GT: ((n, len(manifest.gt_channels), *manifest.tile.shape), "uint8"),
+        POSE: ((n, 3), "float64"),
+        TIMESTAMP_US: ((n,), "int64"),
+        DONE: ((n,), "bool"),
+        SAMPLE_TOKEN: ((n,), None),
+        CITY: ((n,), None),
     }
 
 
@@ -125,11 +126,11 @@ def integrity(root: Any, manifest: StoreManifest, done: NDArray[np.bool_]) -> tu
     """Shapes, dtypes, done flags, duplicate tokens, non-finite poses, empty tiles; and their checks."""
     n = manifest.n_samples
     bad_shape = shape_errors(root, manifest)
-    tokens = [str(t) for t in root["sample_token"][:].tolist()]
+    tokens = [str(t) for t in root[SAMPLE_TOKEN][:].tolist()]
     dup = int(len(tokens) - len(set(tokens)))
-    pose = np.asarray(root["pose"][:])
+    pose = np.asarray(root[POSE][:])
     nonfinite = int((~np.isfinite(pose)).any(axis=1).sum())
-    empty = np.asarray(root["empty_gt"][:]) if "empty_gt" in root else np.zeros(n, bool)
+    empty = np.asarray(root[EMPTY_GT][:]) if EMPTY_GT in root else np.zeros(n, bool)
     not_done = int((~done).sum())
     checks = [
         Check(
@@ -187,13 +188,13 @@ def measure(root: Any, manifest: StoreManifest, picks: NDArray[np.int64]) -> Mea
     road_idx = road_channel_indices(manifest)
     sd_idx = manifest.sd_channel_index("road")
     m = manifest.sd_margin_px
-    cities = [str(c) for c in root["city"][:].tolist()]
-    poses = np.asarray(root["pose"][:])
+    cities = [str(c) for c in root[CITY][:].tolist()]
+    poses = np.asarray(root[POSE][:])
     found = Measurements(len(picks))
     for i in (int(p) for p in picks):
         try:
-            gt = np.asarray(root["gt"][i])
-            sd = np.asarray(root["sd"][i])
+            gt = np.asarray(root[GT][i])
+            sd = np.asarray(root[SD][i])
         except Exception:  # noqa: BLE001 - a corrupt chunk is a finding, not a crash
             found.unreadable.append(i)
             continue
@@ -261,7 +262,7 @@ def city_reports(
 
 
 def report_document(
-    store: str | Path,
+    store: StoreLocation,
     th: Thresholds,
     checks: list[Check],
     *,
@@ -275,7 +276,7 @@ def report_document(
         "schema_version": 1,
         "sdprep_version": __version__,
         "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-        "store": StoreLocation.parse(store).resolved(),
+        "store": store.resolved(),
         "config_hash": config_hash,
         "metric_samples": metric_samples,
         "thresholds": asdict(th),
@@ -307,17 +308,17 @@ def verify_store(
     """Check ``store``; write ``out/verify.json`` and, with ``draw``, the PNGs."""
     th = thresholds or Thresholds()
     out = Path(out)
+    loc = StoreLocation.parse(store)
     try:
-        root, manifest = open_store(store)
+        root, manifest = open_store(loc)
     except SchemaError as exc:
         failed = Check("manifest schema", False, str(exc), f"{STORE_SCHEMA}; the other checks need it")
-        return write_report(out, VerifyReport(report_document(store, th, [failed]), [failed]))
+        return write_report(out, VerifyReport(report_document(loc, th, [failed]), [failed]))
     done = read_done(root)
     integ, integrity_checks = integrity(root, manifest, done)
     picks = metric_picks(done, metric_samples, seed)
     found = measure(root, manifest, picks)
     per_city, per_city_checks = city_reports(found, manifest, th)
-    from sdprep.verify.camera import camera_checks
 
     cameras, cam_checks = camera_checks(store, manifest, picks)
     checks = [
@@ -334,7 +335,7 @@ def verify_store(
         "out_of_range_samples": found.out_of_range,
     }
     document = report_document(
-        store,
+        loc,
         th,
         checks,
         config_hash=manifest.config_hash,
@@ -346,9 +347,6 @@ def verify_store(
         document["cameras"] = cameras
     report = VerifyReport(document, checks)
     if draw:
-        from sdprep.verify.camera import camera_sheets
-        from sdprep.verify.figures import draw_all
-
         out.mkdir(parents=True, exist_ok=True)
         report.figures = draw_all(root, manifest, out, samples, done, seed)
         if cameras is not None and cameras["checked"]:

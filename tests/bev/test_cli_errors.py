@@ -18,9 +18,10 @@ from click.testing import CliRunner  # noqa: E402
 from sdprep_cli.main import cli  # noqa: E402
 
 from sdprep.bev.checkpoint import save_checkpoint  # noqa: E402
+from sdprep.bev.config import TrainConfig  # noqa: E402
 from sdprep.bev.dataset import StoreDataset  # noqa: E402
 from sdprep.bev.model import BlosBev  # noqa: E402
-from sdprep.bev.train import TrainConfig, model_config_for  # noqa: E402
+from sdprep.bev.train import model_config_for  # noqa: E402
 from sdprep.store import open_store  # noqa: E402
 
 

@@ -12,9 +12,12 @@ torch = pytest.importorskip("torch")
 from click.testing import CliRunner  # noqa: E402
 from sdprep_cli.main import cli  # noqa: E402
 
-from sdprep.bev.config import VARIANTS  # noqa: E402
+from sdprep.bev.config import (  # noqa: E402
+    VARIANTS,  # noqa: E402
+    TrainConfig,  # noqa: E402
+)
 from sdprep.bev.evaluate import SampleRange, evaluate, merge_evaluations  # noqa: E402
-from sdprep.bev.train import TrainConfig, train  # noqa: E402
+from sdprep.bev.train import train  # noqa: E402
 from sdprep.errors import ConfigError  # noqa: E402
 from sdprep.schema import load_schema, validate  # noqa: E402
 from sdprep.store import open_store  # noqa: E402

@@ -17,6 +17,7 @@ from sdprep.bev.noise import (  # noqa: E402
     sd_margin_warning,
 )
 from sdprep.frames.tile import TileSpec  # noqa: E402
+from sdprep.store import open_store  # noqa: E402
 
 
 def test_margin_of_the_papers_noise_on_the_default_tile():
@@ -51,7 +52,8 @@ def test_the_margin_is_what_the_perturbation_reads(shrink):
 
 def test_train_noise_warns_when_the_store_margin_is_too_small(bev_stores):
     store = bev_stores["mini_train"]  # 10 px of margin: the default noise needs 45
-    line = sd_margin_warning(store)
+    manifest = open_store(store).manifest
+    line = sd_margin_warning(manifest, store)
     assert line is not None and "needs 45 px" in line and "--sd-margin 45" in line
     assert "\n" not in line
-    assert sd_margin_warning(store, SdNoise(2.0, 1.0)) is None
+    assert sd_margin_warning(manifest, store, SdNoise(2.0, 1.0)) is None

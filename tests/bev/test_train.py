@@ -11,7 +11,8 @@ torch = pytest.importorskip("torch")
 from click.testing import CliRunner  # noqa: E402
 from sdprep_cli.main import cli  # noqa: E402
 
-from sdprep.bev.train import TrainConfig, evaluate, train  # noqa: E402
+from sdprep.bev.config import TrainConfig  # noqa: E402
+from sdprep.bev.train import evaluate, train  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ def runner() -> CliRunner:
     return CliRunner()
 
 
-COMMANDS = ("align", "rasterize", "verify", "split", "train", "evaluate", "demo", "osm-bbox")  # docs/contract.md 5
+COMMANDS = ("align", "rasterize", "verify", "split", "train", "evaluate", "demo", "osm-bbox")  # contract.md 5
 
 
 def test_help_lists_every_command(runner):

@@ -113,7 +113,7 @@ def test_gt_agrees_with_get_map_mask_on_a_map_in_the_real_schema(shared_data, tm
 def test_repaired_polygons_keep_their_surfaces_and_lose_their_folds():
     import shapely
 
-    from sdprep.raster.layers import valid_polygons
+    from sdprep.core.layers import valid_polygons
 
     # a bow-tie with a spike: make_valid gives a collection of a MultiPolygon and a line
     bow = shapely.Polygon([(0, 0), (10, 10), (10, 0), (0, 10), (0, 0), (-5, 0), (0, 0)])

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import shapely
 
+from sdprep.core.layers import Layer
 from sdprep.datasets import get_adapter
 from sdprep.frames import TileSpec
 from sdprep.raster import tiles
-from sdprep.raster.layers import Layer
 from sdprep.raster.tiles import (
     CityRasterizer,
     TileRasterizer,
@@ -120,8 +120,8 @@ def test_groups_never_share_interior(boston_world):
 
 def test_vector_renderer_matches_plain_rendering(boston_world, boston_align):
     from sdprep.align.skeleton import read_skeleton
+    from sdprep.core.layers import sd_layers
     from sdprep.datasets.nuscenes import load_samples
-    from sdprep.raster.layers import sd_layers
 
     root = boston_world.dataroot
     samples = load_samples(root, "v1.0-mini", "mini_train") + load_samples(root, "v1.0-mini", "mini_val")

@@ -32,6 +32,7 @@ from werkzeug.serving import make_server  # noqa: E402
 from sdprep.errors import InputFileError, StoreAccessError  # noqa: E402
 from sdprep.raster import RasterConfig, rasterize  # noqa: E402
 from sdprep.store import open_store, read_done  # noqa: E402
+from sdprep.store.location import StoreLocation  # noqa: E402
 from sdprep.store.shard_codec import ShardReader  # noqa: E402
 from sdprep.store.zarr_store import writer_lock  # noqa: E402
 
@@ -243,7 +244,8 @@ def test_reading_an_s3_store_reads_whole_shards(s3_store, local_store, s3):
 
 
 def test_train_and_evaluate_read_the_s3_store(s3_store, local_store, tmp_path):
-    from sdprep.bev.train import TrainConfig, evaluate, train
+    from sdprep.bev.config import TrainConfig
+    from sdprep.bev.train import evaluate, train
 
     train(TrainConfig(store=s3_store, out=tmp_path, variant="sd_only", epochs=1, width=4, workers=2))
     remote = evaluate(s3_store, tmp_path / "checkpoint.pt")
@@ -268,7 +270,7 @@ def test_lock_and_config_refusals_hold_on_s3(s3_store, boston_world, boston_alig
         rasterize(config(boston_world, boston_align, s3_store))
     with pytest.raises(InputFileError, match="another configuration"):
         rasterize(config(boston_world, boston_align, s3_store, divider_width_m=3.0, resume=True))
-    with writer_lock(s3_store):  # another writer holds the store
+    with writer_lock(StoreLocation.parse(s3_store)):  # another writer holds the store
         with pytest.raises(InputFileError, match="is being written by"):
             rasterize(config(boston_world, boston_align, s3_store, resume=True))
         proc = _cli(
@@ -276,7 +278,7 @@ def test_lock_and_config_refusals_hold_on_s3(s3_store, boston_world, boston_alig
             "--align", str(boston_align), "--shard-size", "4", "--store", s3_store, "--resume",
         )  # fmt: skip
         _one_line_error(proc, "is being written by", s3_store)
-    with writer_lock(s3_store) as note:  # released: taken again without a note
+    with writer_lock(StoreLocation.parse(s3_store)) as note:  # released: taken again without a note
         assert note is None
 
 
@@ -399,7 +401,7 @@ def test_open_store_errors_name_the_url(s3):
         open_store("s3://no-such-bucket-sdprep/x.zarr")
     with (
         pytest.raises(StoreAccessError, match="bucket does not exist"),
-        writer_lock("s3://no-such-bucket-sdprep/x.zarr"),
+        writer_lock(StoreLocation.parse("s3://no-such-bucket-sdprep/x.zarr")),
     ):
         pass
 

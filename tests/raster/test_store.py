@@ -20,6 +20,7 @@ from sdprep.frames.tile import TileSpec
 from sdprep.raster import RasterConfig, rasterize
 from sdprep.raster.worker import cached_runs
 from sdprep.store import open_store, read_done
+from sdprep.store.location import StoreLocation
 from sdprep.store.zarr_store import writer_lock
 from sdprep.synthetic.prepare import prepare_world
 
@@ -96,7 +97,7 @@ def test_store_layout_and_manifest(serial_store, boston_world):
 def test_config_hash_is_the_documented_recipe(serial_store):
     """sha256 of the manifest JSON without when / where / by which version, plus the sample tokens.
 
-    Recomputed here from the recipe in sdprep/store/manifest.py's docstring: a store written before
+    Recomputed here from the recipe in sdprep/raster/manifest.py's docstring: a store written before
     the manifest became typed resumes only while this stays the same.
     """
     store, _ = serial_store
@@ -158,7 +159,7 @@ def test_refusals(serial_store, boston_world, boston_align):
         rasterize(config(boston_world, boston_align, store, shard_size=4))
     with pytest.raises(InputFileError, match="another configuration"):
         rasterize(config(boston_world, boston_align, store, shard_size=4, divider_width_m=3.0, resume=True))
-    with writer_lock(store):
+    with writer_lock(StoreLocation.parse(store)):
         with pytest.raises(InputFileError, match="is being written by"):
             rasterize(config(boston_world, boston_align, store, shard_size=4, resume=True))
     done = rasterize(config(boston_world, boston_align, store, shard_size=4, resume=True))

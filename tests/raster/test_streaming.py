@@ -7,8 +7,8 @@ import weakref
 
 import numpy as np
 
+from sdprep.core.samples import Sample, SampleDigest
 from sdprep.datasets import get_adapter
-from sdprep.datasets.samples import Sample, SampleDigest
 from sdprep.raster import RasterConfig, rasterize
 from sdprep.store import open_store
 

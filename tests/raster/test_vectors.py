@@ -13,9 +13,10 @@ from sdprep.align.io import read_alignments
 from sdprep.align.skeleton import read_skeleton
 from sdprep.datasets import get_adapter
 from sdprep.raster import RasterConfig, rasterize
+from sdprep.raster.manifest import AXIS_CONVENTION_V1, build_manifest
 from sdprep.raster.vectors import VECTOR_CLASSES, read_shard, resample
 from sdprep.store import open_store, read_done
-from sdprep.store.manifest import AXIS_CONVENTION_V1, build_manifest
+from sdprep.store.location import StoreLocation
 from sdprep.store.zarr_store import create_store
 
 MARGIN_PX = 6
@@ -135,7 +136,14 @@ def test_a_store_of_schema_version_1_opens_and_resumes_as_written(boston_world, 
     legacy = build_manifest(cfg, samples, alignments, missing, legacy=True)
     assert legacy.schema_version == 1 and legacy.axis_convention == AXIS_CONVENTION_V1
     assert legacy.sd_vectors is None
-    create_store(cfg.store, legacy, samples, (1, *legacy.sd_tile.shape), (4, *legacy.tile.shape), 4)
+    create_store(
+        StoreLocation.parse(cfg.store),
+        legacy,
+        samples,
+        (1, *legacy.sd_tile.shape),
+        (4, *legacy.tile.shape),
+        4,
+    )
     assert open_store(cfg.store).manifest.schema_version == 1
     summary = rasterize(RasterConfig(**{**cfg.__dict__, "resume": True}))
     root, m = open_store(cfg.store)

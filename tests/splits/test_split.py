@@ -11,10 +11,10 @@ import pytest
 from click.testing import CliRunner
 from scipy.spatial import cKDTree
 
+from sdprep.core.samples import KeyframeTable
 from sdprep.datasets import get_adapter
-from sdprep.datasets.samples import KeyframeTable
+from sdprep.datasets.split_files import read_lilja, read_split_file
 from sdprep.errors import InputFileError
-from sdprep.splits.files import read_lilja, read_split_file
 from sdprep.splits.leakage import disjoint_split, leakage
 from sdprep.splits.run import SplitConfig, run_split
 

@@ -17,16 +17,16 @@ import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final
+from typing import Any, Final
 
 from sdprep import __version__
+from sdprep.core.samples import Sample, SampleDigest
 from sdprep.datasets.base import get_adapter
-from sdprep.datasets.samples import Sample, SampleDigest
 from sdprep.osm.classes import ROAD_CLASSES
+from sdprep.raster.cameras import CAMERA_INPUT_HW, CAMERA_INTERPOLATION
+from sdprep.raster.config import RasterConfig
+from sdprep.raster.vectors import SHARD_FIELDS, VECTOR_CLASSES
 from sdprep.records import AlignmentRecord, CameraCache, SdVectors, SplitFile, StoreManifest, StoreSources
-
-if TYPE_CHECKING:
-    from sdprep.raster.config import RasterConfig
 
 #: The store schema version this code writes (2: the axis convention names docs/contract.md, and
 #: the per-sample SD polylines ``sd_vectors``; 1: the stores before, still opened and resumed).
@@ -112,8 +112,6 @@ def _camera_cache(cfg: RasterConfig, first: Sample) -> CameraCache | None:
     By default (``camera_cache`` None) only when the first sample's camera images exist: a dataset
     root without its images (an av2 root of maps and poses only) gets a store without a cache.
     """
-    from sdprep.raster.cameras import CAMERA_INPUT_HW, CAMERA_INTERPOLATION
-
     if cfg.camera_cache is False:
         return None
     if cfg.camera_cache is None and missing_camera_image(cfg.dataroot, first) is not None:
@@ -124,8 +122,6 @@ def _camera_cache(cfg: RasterConfig, first: Sample) -> CameraCache | None:
 
 def _sd_vectors(cfg: RasterConfig) -> SdVectors:
     """The ``sd_vectors`` entry of a store with polylines: clipped to the SD tile (margin included)."""
-    from sdprep.raster.vectors import SHARD_FIELDS, VECTOR_CLASSES
-
     t = cfg.tile.with_margin(cfg.sd_margin_px)
     clip = {"x_min": t.x_min_m, "x_max": t.x_max_m, "y_min": t.y_min_m, "y_max": t.y_max_m}
     return SdVectors(classes=VECTOR_CLASSES, clip_range_m=clip, fields=SHARD_FIELDS)
