@@ -62,6 +62,10 @@ figures: install
 lint: install
 	$(BIN)/ruff check sdprep cli tests docs bench
 	$(BIN)/mypy
+	# cli/ is installed as sdprep_cli: mypy finds it under that name through a link in build/
+	mkdir -p build/mypy-path && ln -sfn ../../cli build/mypy-path/sdprep_cli
+	MYPYPATH=build/mypy-path $(BIN)/mypy -p sdprep_cli
+	$(BIN)/mypy bench
 
 constraints: install
 	{ sed -n '1,3p' constraints.txt; $(PIP) freeze --exclude-editable | sed 's/^torch==\([0-9.]*\)+cpu$$/torch==\1/'; } > constraints.new

@@ -75,7 +75,8 @@ print(json.dumps({"rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss /
 def run(code: str, path: Path) -> dict[str, float]:
     """Run ``code`` on ``path`` in a fresh interpreter; its last stdout line is JSON."""
     out = subprocess.run([sys.executable, "-c", code, str(path)], check=True, capture_output=True, text=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    doc: dict[str, float] = json.loads(out.stdout.strip().splitlines()[-1])
+    return doc
 
 
 def main() -> None:

@@ -235,7 +235,7 @@ def breakdown(world: World, align: AlignConfig, tmp: Path) -> None:
         t2 = time.process_time()
         gt_a = render_by_city(ctx.gt, poses, cities)
         t3 = time.process_time()
-        empty = ~gt_a.reshape(len(gt_a), -1).any(axis=1)
+        empty = np.asarray(~gt_a.reshape(len(gt_a), -1).any(axis=1), dtype=bool)
         t4 = time.process_time()
         ctx.writer.write(s0, sd_a, gt_a, empty)
         t5 = time.process_time()

@@ -11,6 +11,7 @@ and tables of docs/model.md are listed there).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import tempfile
 from pathlib import Path
@@ -63,6 +64,10 @@ def main() -> None:
             run(args, Path(tmp))
 
 
+def _log(variant: str, line: str) -> None:
+    print(f"  {variant}: {line}", flush=True)
+
+
 def run(args: argparse.Namespace, t: Path) -> None:
     """Build (or reuse) the world and stores under ``t``, train and evaluate each variant."""
     from sdprep.bev.config import TrainConfig
@@ -96,7 +101,7 @@ def run(args: argparse.Namespace, t: Path) -> None:
                 workers=2,
                 max_minutes=minutes if args.epochs is None else None,
             ),
-            log=lambda s, v=variant: print(f"  {v}: {s}", flush=True),
+            log=functools.partial(_log, variant),
         )
         result = evaluate(t / "mini_val.zarr", out / "checkpoint.pt", out=out / "eval.json")
         noisy = evaluate(t / "mini_val.zarr", out / "checkpoint.pt", out=out / "eval-noise.json", noise=True)
