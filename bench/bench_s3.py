@@ -76,7 +76,7 @@ def main() -> None:
     proc, endpoint = start_server()
     os.environ["AWS_ENDPOINT_URL"] = endpoint
     try:
-        import boto3
+        import boto3  # type: ignore[import-untyped]  # no stubs installed
 
         boto3.client("s3").create_bucket(Bucket="bench")
         with tempfile.TemporaryDirectory() as tmp:

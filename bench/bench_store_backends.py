@@ -28,7 +28,7 @@ def main() -> None:
     os.environ.setdefault("AWS_DEFAULT_REGION", "us-east-1")
     import logging
 
-    import boto3
+    import boto3  # type: ignore[import-untyped]  # no stubs installed
     from moto.server import ThreadedMotoServer
 
     logging.getLogger("werkzeug").setLevel(logging.WARNING)  # a line per request otherwise
