@@ -11,6 +11,7 @@ from __future__ import annotations
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch.utils.data import DataLoader
@@ -27,7 +28,9 @@ def dataset_rates(store: Path) -> None:
 
     class Naive(torch.utils.data.Dataset):  # type: ignore[type-arg]
         def __init__(self, path: Path) -> None:
-            self.path, self.root = path, None
+            self.path = path
+            # the root group as open_store types it; opened on first use, in each loader worker
+            self.root: Any | None = None
             self.n = open_store(path).manifest.n_samples
 
         def __len__(self) -> int:

@@ -160,7 +160,10 @@ def _upscale(dataroot: Path, width_px: int, seed: int = 0) -> int:
     rng = np.random.default_rng(seed)
     paths = sorted(dataroot.glob("samples/CAM_*/*.jpg"))
     for p in paths:
-        img = cv2.resize(cv2.imread(str(p)), (width_px, width_px * 9 // 16), interpolation=cv2.INTER_CUBIC)
+        src = cv2.imread(str(p))
+        if src is None:
+            raise SystemExit(f"{p}: OpenCV cannot read this camera image of the generated world")
+        img = cv2.resize(src, (width_px, width_px * 9 // 16), interpolation=cv2.INTER_CUBIC)
         grain = rng.normal(0.0, 3.0, img.shape)
         cv2.imwrite(str(p), np.clip(img + grain, 0, 255).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 90])
     return len(paths)
@@ -212,7 +215,8 @@ def main(keyframes: int, width_px: int, cameras: Path | None) -> None:
         for mode, (ms, mean, mx, scale) in table.items():
             print(f"   {mode:9s} | {scale:5s} | {ms:6.1f} | {ref_ms / ms:4.1f}x | {mean:.2f} / {mx:.0f}")
 
-        configs = {
+        # RasterConfig's camera options of each store
+        configs: dict[str, dict[str, bool | str]] = {
             "none": dict(camera_cache=False),
             "scaled + jpeg95 (default)": dict(camera_decode="scaled", camera_storage="jpeg95"),
             "scaled + zstd": dict(camera_decode="scaled", camera_storage="zstd"),

@@ -155,7 +155,7 @@ def start_dask(env: dict[str, str], log: Path) -> tuple[list[subprocess.Popen[by
     )
     from distributed import Client
 
-    with Client(address, timeout=60) as client:
+    with Client(address, timeout=60) as client:  # type: ignore[no-untyped-call]
         client.wait_for_workers(2, timeout=120)
     return procs, address
 
@@ -175,8 +175,8 @@ def main() -> None:
     port = free_port()
     endpoint = {"AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}", "AWS_MAX_ATTEMPTS": args.attempts}
     env = {**os.environ, **KEYS, **endpoint}
-    for k in ("AWS_PROFILE", "AWS_SESSION_TOKEN", "AWS_ENDPOINT_URL_S3"):
-        env.pop(k, None)
+    for var in ("AWS_PROFILE", "AWS_SESSION_TOKEN", "AWS_ENDPOINT_URL_S3"):
+        env.pop(var, None)
     os.environ.clear()
     os.environ.update(env)
 
@@ -186,7 +186,7 @@ def main() -> None:
 
     server = OutageServer(port)
     server.start()
-    import boto3
+    import boto3  # type: ignore[import-untyped]  # no stubs installed
 
     boto3.client("s3").create_bucket(Bucket=BUCKET)
     executors: list[tuple[str, list[str]]] = [("serial", ["--workers", "1"]), ("pool", ["--workers", "2"])]

@@ -417,7 +417,10 @@ def run_stage(name: str, **args: Any) -> dict[str, Any]:
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"stage {name} failed:\n{proc.stderr[-3000:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    if not isinstance(result, dict):
+        raise RuntimeError(f"stage {name}: its last stdout line is not a JSON object: {result!r}")
+    return result
 
 
 def _row(label: str, r: dict[str, Any], n: int | None = None) -> str:

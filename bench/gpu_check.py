@@ -26,12 +26,15 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from sdprep.bev.config import ImageTrunkName, Variant
 
 # The paper's single-V100 inference speeds (BLOS-BEV, Wu et al., its speed table): LSS and the
 # concat fusion, batch 1.
 PAPER_V100_FPS = {"lss": 14.3, "concat": 12.8}
-PAPER_TRUNK = "efficientnet-b0"
+PAPER_TRUNK: ImageTrunkName = "efficientnet-b0"
 TRAIN_BATCH = 4  # LSS's batch, the paper's recipe
 
 
@@ -44,7 +47,7 @@ class Sizes:
     train_minutes: float
     train_epochs: int  # the one-process run stops at train_minutes or after these epochs
     width: int  # model width (64: the paper's)
-    image_trunk: str  # efficientnet-b0: the paper's; small: the CPU test trunk
+    image_trunk: ImageTrunkName  # efficientnet-b0: the paper's; small: the CPU test trunk
     latency_iters: int
     warmup_iters: int
     throughput_s: float  # seconds of timed AMP training steps (after warm-up)
@@ -76,7 +79,9 @@ def _run(name: str, cmd: list[str], timeout_s: float) -> dict[str, Any]:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
         rc, text = proc.returncode, proc.stdout + proc.stderr
     except subprocess.TimeoutExpired as exc:
-        rc, text = 124, f"{name}: timed out after {timeout_s:.0f} s; {exc.stdout or ''}"
+        # on POSIX the partial output comes back as bytes even with text=True
+        partial = exc.stdout.decode(errors="replace") if isinstance(exc.stdout, bytes) else exc.stdout or ""
+        rc, text = 124, f"{name}: timed out after {timeout_s:.0f} s; {partial}"
     seconds = time.perf_counter() - t
     print(f"{name}: exit {rc} in {seconds:.0f} s", flush=True)
     return {"command": cmd, "rc": rc, "seconds": round(seconds, 1), "output_tail": text[-3000:]}
@@ -147,7 +152,7 @@ def pipeline_steps(work: Path, device: str, sizes: Sizes) -> dict[str, Any]:
     return steps
 
 
-def _config(ds: Any, variant: str, sizes: Sizes) -> Any:
+def _config(ds: Any, variant: Variant, sizes: Sizes) -> Any:
     from sdprep.bev.train import model_config_for
 
     return dataclasses.replace(model_config_for(ds, variant, sizes.width), image_trunk=sizes.image_trunk)
@@ -209,7 +214,7 @@ def latency(store: Path, device: str, sizes: Sizes) -> dict[str, Any]:
     return out
 
 
-def train_throughput(store: Path, device: str, sizes: Sizes, variant: str = "concat") -> dict[str, Any]:
+def train_throughput(store: Path, device: str, sizes: Sizes, variant: Variant = "concat") -> dict[str, Any]:
     """AMP training samples/s of one model in this process (batch 4, Adam; data loading excluded)."""
     import torch
 
@@ -226,7 +231,7 @@ def train_throughput(store: Path, device: str, sizes: Sizes, variant: str = "con
         with torch.autocast("cuda", enabled=device == "cuda"):
             loss = model.loss(model(batch), batch["gt"])
         opt.zero_grad(set_to_none=True)
-        scaler.scale(loss).backward()
+        scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
         scaler.step(opt)
         scaler.update()
 

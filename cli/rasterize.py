@@ -272,6 +272,10 @@ def rasterize(
         camera_storage=camera_storage,
     )
     with tqdm(unit="sample", desc="rasterize", disable=not sys.stderr.isatty(), file=sys.stderr) as bar:
-        summary = run(cfg, progress=bar.update)
+
+        def _progress(n: int) -> None:
+            bar.update(n)
+
+        summary = run(cfg, progress=_progress)
     for line in summary.lines():
         click.echo(line)

@@ -188,7 +188,8 @@ def train(store: str, val_store: str | None, out_dir: Path, recipe: str, **optio
       sdprep train --store sdprep-demo/mini_train.zarr --val-store sdprep-demo/mini_val.zarr \\
         --recipe cpu-miniature --model concat --max-minutes 5 --out runs/concat
     """
-    from sdprep.bev.train import CHECKPOINT_NAME, LOG_NAME
+    from sdprep.bev.checkpoint import CHECKPOINT_NAME
+    from sdprep.bev.train import LOG_NAME
     from sdprep.bev.train import train as run
     from sdprep.store import open_store
 
