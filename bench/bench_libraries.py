@@ -41,6 +41,10 @@ from typing import Any
 
 import numpy as np
 
+# msgspec and tensorstore are typed and ijson has no stubs; each comes with the bench extra and is
+# imported where it is measured, its ignore covering the checkout without the extra (unused-ignore:
+# with the extra installed a code there matches nothing).
+
 CHANNELS = (
     "LIDAR_TOP",
     "CAM_FRONT_LEFT",
@@ -98,32 +102,14 @@ def read_ours(root: Path) -> Rows:
     return kf, poses
 
 
-def _structs() -> tuple[Any, Any]:
-    import msgspec
-
-    class SampleDataRow(msgspec.Struct):
-        sample_token: str
-        ego_pose_token: str
-        calibrated_sensor_token: str
-        filename: str
-        is_key_frame: bool
-
-    class EgoPoseRow(msgspec.Struct):
-        token: str
-        translation: list[float]
-        rotation: list[float]
-
-    return SampleDataRow, EgoPoseRow
-
-
 def read_msgspec(root: Path) -> Rows:
     """msgspec: the whole file decoded into Structs of only the fields needed."""
-    import msgspec
+    import msgspec  # type: ignore[import-not-found, unused-ignore]
+    from _msgspec_rows import EgoPoseRow, SampleDataRow
 
-    sd_row, pose_row = _structs()
     chan = _channel_of_calib(root)
     kf: dict[str, dict[str, tuple[str, str, str]]] = {}
-    rows = msgspec.json.decode((root / "sample_data.json").read_bytes(), type=list[sd_row])
+    rows = msgspec.json.decode((root / "sample_data.json").read_bytes(), type=list[SampleDataRow])
     for r in rows:
         ch = chan[r.calibrated_sensor_token]
         if r.is_key_frame and ch in CHANNELS:
@@ -132,7 +118,7 @@ def read_msgspec(root: Path) -> Rows:
     want = _lidar_poses(kf)
     poses = {
         p.token: (p.translation, p.rotation)
-        for p in msgspec.json.decode((root / "ego_pose.json").read_bytes(), type=list[pose_row])
+        for p in msgspec.json.decode((root / "ego_pose.json").read_bytes(), type=list[EgoPoseRow])
         if p.token in want
     }
     return kf, poses
@@ -140,12 +126,12 @@ def read_msgspec(root: Path) -> Rows:
 
 def read_ours_msgspec(root: Path) -> Rows:
     """Sdprep's splitter and filters, msgspec decoding each kept row (typed) instead of json.loads."""
-    import msgspec
+    import msgspec  # type: ignore[import-not-found, unused-ignore]
+    from _msgspec_rows import EgoPoseRow, SampleDataRow
 
     from sdprep.datasets import nuscenes
 
-    sd_row, pose_row = _structs()
-    sd_dec, pose_dec = msgspec.json.Decoder(sd_row), msgspec.json.Decoder(pose_row)
+    sd_dec, pose_dec = msgspec.json.Decoder(SampleDataRow), msgspec.json.Decoder(EgoPoseRow)
     chan = _channel_of_calib(root)
     kf: dict[str, dict[str, tuple[str, str, str]]] = {}
     kept: list[str] = []
@@ -179,7 +165,7 @@ def read_ours_msgspec(root: Path) -> Rows:
 
 def read_ijson(root: Path) -> Rows:
     """Ijson (the yajl2_c backend), streaming: every row decoded into a dict."""
-    import ijson
+    import ijson  # type: ignore[import-untyped, import-not-found, unused-ignore]
 
     backend = ijson.get_backend("yajl2_c")
     chan = _channel_of_calib(root)
@@ -224,8 +210,8 @@ def reader_child(name: str, root: Path) -> None:
     The modules are imported before the clock starts (sdprep's table reader sits in the nuScenes
     adapter, which imports shapely and the devkit's helpers); the peak RSS includes them for all.
     """
-    import ijson  # noqa: F401
-    import msgspec  # noqa: F401
+    import ijson  # noqa: F401  # type: ignore[import-untyped, import-not-found, unused-ignore]
+    import msgspec  # noqa: F401  # type: ignore[import-not-found, unused-ignore]
 
     import sdprep.datasets.nuscenes  # noqa: F401
 
@@ -362,10 +348,10 @@ def bench_shards(repeats: int, n_shards: int) -> None:
     # tiles like GT masks: blobs and lines of 0/1 (random bits would not compress as tiles do)
     base = np.zeros((shard, *shape), np.uint8)
     for s in range(shard):
-        for c in range(4):
-            r0, c0 = rng.integers(0, shape[1] - 40), rng.integers(0, shape[2] - 200)
-            base[s, c, r0 : r0 + 40, c0 : c0 + 200] = 1
-            base[s, c, :, (s * 7 + c * 13) % shape[2]] = 1
+        for ch in range(4):
+            row0, col0 = rng.integers(0, shape[1] - 40), rng.integers(0, shape[2] - 200)
+            base[s, ch, row0 : row0 + 40, col0 : col0 + 200] = 1
+            base[s, ch, :, (s * 7 + ch * 13) % shape[2]] = 1
     blocks = [np.roll(base, k, axis=3) for k in range(n_shards)]
     raw_mb = base.nbytes * n_shards / 1e6
 
@@ -417,7 +403,7 @@ def bench_shards(repeats: int, n_shards: int) -> None:
             return {"driver": "zarr3", "kvstore": {"driver": "file", "path": str(path / "gt")}}
 
         def write_ts(path: Path) -> None:
-            import tensorstore as ts
+            import tensorstore as ts  # type: ignore[import-not-found, unused-ignore]
 
             create(path)  # the same metadata, written by zarr
             t = ts.open(ts_spec(path), open=True).result()
@@ -425,7 +411,7 @@ def bench_shards(repeats: int, n_shards: int) -> None:
                 t[k * shard : (k + 1) * shard].write(b).result()
 
         def read_ts(path: Path) -> list[np.ndarray]:
-            import tensorstore as ts
+            import tensorstore as ts  # type: ignore[import-not-found, unused-ignore]
 
             t = ts.open(ts_spec(path), open=True).result()
             return [t[k * shard : (k + 1) * shard].read().result() for k in range(n_shards)]
