@@ -14,13 +14,12 @@ from typing import TYPE_CHECKING
 import click
 from sdprep_cli.options import city_option, config_option, handle_errors
 
-from sdprep.pipeline import PreparedStores
 from sdprep.synthetic.demo import DEMO_MISALIGNMENT, DEMO_SPLITS, DemoConfig, train_and_evaluate
-from sdprep.synthetic.prepare import prepare_world
 from sdprep.synthetic.world import WORLD_FILE, Misalignment, World, WorldConfig, build_world
 
 if TYPE_CHECKING:
     from sdprep.align.pipeline import AlignResult
+    from sdprep.pipeline import PreparedStores
     from sdprep.records import ResidualStats
 
 INDENT = "      "
@@ -120,6 +119,9 @@ def _build(cfg: DemoConfig) -> World:
 
 def _align_and_rasterize(cfg: DemoConfig, world: World) -> PreparedStores:
     """[2/5] and [3/5]: align --refine, then the stores (the alignment printed in between)."""
+    # the stages' driver loads zarr: imported when the demo runs, so `sdprep --help` stays quick
+    from sdprep.synthetic.prepare import prepare_world
+
     click.echo(f"[2/5] sdprep align --refine: OSM extract -> {cfg.city_name} map frame ...")
 
     def aligned(result: AlignResult) -> None:

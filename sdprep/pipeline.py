@@ -14,13 +14,12 @@ import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from sdprep.align.pipeline import AlignConfig, AlignResult, align_city
 from sdprep.errors import InputFileError
-
-if TYPE_CHECKING:
-    from sdprep.raster import RasterSummary
+from sdprep.raster.config import RasterConfig
+from sdprep.raster.job import RasterSummary, rasterize
 
 
 @dataclass(frozen=True)
@@ -59,9 +58,6 @@ def rasterize_splits(
     has one) when given. With ``overwrite``, stores of the same name are replaced; otherwise an existing
     store is an error.
     """
-    # deferred: the rasterize driver loads zarr; `sdprep --help` imports this module (cli/demo.py)
-    from sdprep.raster import RasterConfig, rasterize
-
     if version is not None:
         raster_options["version"] = version
     summaries: dict[str, RasterSummary] = {}

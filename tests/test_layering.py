@@ -19,8 +19,9 @@ FLOORS: list[set[str]] = [
     {"sdprep.schema", "sdprep.frames", "sdprep.osm"},
     {"sdprep.records", "sdprep.datasets"},
     {"sdprep.align", "sdprep.store", "sdprep.splits"},
-    {"sdprep.raster", "sdprep.verify"},
+    {"sdprep.raster"},
     {"sdprep.bev"},
+    {"sdprep.verify"},
     {"sdprep.pipeline"},
     {"sdprep.synthetic"},
 ]

@@ -34,7 +34,7 @@ from sdprep.errors import SdprepError
 from sdprep.raster.cameras import CAMERA_INPUT_HW, image_size
 from sdprep.records import StoreManifest
 from sdprep.verify.checks import Check
-from sdprep.verify.run import road_channel_indices
+from sdprep.verify.metrics import road_channel_indices
 
 #: Camera images with the overlay are drawn at this multiple of the model's input size.
 DISPLAY_SCALE: Final[int] = 2

@@ -38,7 +38,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from sdprep.datasets.base import get_adapter
 from sdprep.frames.tile import DISTANCE_BANDS_M, TileSpec
+from sdprep.records import StoreManifest
 
 B = NDArray[np.bool_]
 # A GT road-centre pixel is covered within NEAR_M of an SD road pixel; the centre offset counts the SD
@@ -347,3 +349,9 @@ def accumulate(
         if d.size:
             band.offsets.append(d.astype(np.float32))
         band.sections.append(terms.subset(cols[term_cols]))
+
+
+def road_channel_indices(manifest: StoreManifest) -> list[int]:
+    """Indices in ``gt`` of the channels that are road surface (the dataset adapter's road_channels)."""
+    indices = (manifest.gt_channel_index(c) for c in get_adapter(manifest.dataset).road_channels)
+    return [i for i in indices if i is not None]

@@ -24,17 +24,15 @@ from sdprep import __version__
 from sdprep.align.pipeline import divider_line
 from sdprep.atomic import write_json_atomic
 from sdprep.core.arrays import CITY, DONE, EMPTY_GT, GT, POSE, SAMPLE_TOKEN, SD, TIMESTAMP_US
-from sdprep.datasets.base import get_adapter
 from sdprep.errors import SchemaError
 from sdprep.frames.tile import DISTANCE_BANDS_M
 from sdprep.records import AlignmentRecord, DividerOffsets, StoreManifest
 from sdprep.schema import validate
 from sdprep.store.location import StoreLocation
 from sdprep.store.zarr_store import open_store, read_done
-from sdprep.verify.camera import camera_checks, camera_sheets
 from sdprep.verify.checks import Check, Thresholds, city_checks
 from sdprep.verify.figures import draw_all
-from sdprep.verify.metrics import BandAccumulator, accumulate, band_accumulators
+from sdprep.verify.metrics import BandAccumulator, accumulate, band_accumulators, road_channel_indices
 
 STORE_SCHEMA = "schemas/store.schema.json"
 #: Samples whose cameras ``verify`` draws (``cameras/cameras_<index>.png``), at most ``--samples``.
@@ -170,12 +168,6 @@ def metric_picks(done: NDArray[np.bool_], metric_samples: int, seed: int) -> NDA
         return np.zeros(0, np.int64)
     rng = np.random.default_rng(seed)
     return np.sort(rng.choice(candidates, min(metric_samples, len(candidates)), replace=False))
-
-
-def road_channel_indices(manifest: StoreManifest) -> list[int]:
-    """Indices in ``gt`` of the channels that are road surface (the dataset adapter's road_channels)."""
-    indices = (manifest.gt_channel_index(c) for c in get_adapter(manifest.dataset).road_channels)
-    return [i for i in indices if i is not None]
 
 
 def measure(root: Any, manifest: StoreManifest, picks: NDArray[np.int64]) -> Measurements:
@@ -320,7 +312,14 @@ def verify_store(
     found = measure(root, manifest, picks)
     per_city, per_city_checks = city_reports(found, manifest, th)
 
-    cameras, cam_checks = camera_checks(store, manifest, picks)
+    cameras: dict[str, Any] | None = None
+    cam_checks: list[Check] = []
+    if manifest.camera_channels:
+        # deferred: the camera view reads the store through the torch Dataset (bev/dataset.py); torch is
+        # an optional extra, and a store without cameras verifies without it
+        from sdprep.verify import camera
+
+        cameras, cam_checks = camera.camera_checks(store, manifest, picks)
     checks = [
         Check("manifest schema", True, "valid", STORE_SCHEMA),
         *integrity_checks,
@@ -351,6 +350,6 @@ def verify_store(
         report.figures = draw_all(root, manifest, out, samples, done, seed)
         if cameras is not None and cameras["checked"]:
             cam_picks = metric_picks(done, min(samples, CAMERA_SHEETS), seed).tolist()
-            report.figures += camera_sheets(store, manifest, cam_picks, out / "cameras")
+            report.figures += camera.camera_sheets(store, manifest, cam_picks, out / "cameras")
         document["figures"] = [str(p.relative_to(out)) for p in report.figures]
     return write_report(out, report)
