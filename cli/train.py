@@ -178,10 +178,11 @@ def _by_recipe(name: str, text: str = "") -> str:
 def train(store: str, val_store: str | None, out_dir: Path, recipe: str, **options: Any) -> None:
     """Train a BLOS-BEV variant on a store (checkpoint and log every epoch).
 
+    The recipe sets the model and the optimizer; every option given explicitly overrides it, and the
+    first log line records the resolved settings.
+
     \b
-    The recipe sets the model and the optimizer; every option given explicitly
-    overrides it, and the first log line records the resolved settings.
-    The paper's model (the default, --recipe paper) on a GPU:
+    Example, the paper's model (the default, --recipe paper) on a GPU:
       sdprep train --store train.zarr --val-store val.zarr --model concat \\
         --device cuda --image-weights efficientnet-b0-355c32eb.pth --out runs/concat
     A few minutes of CPU, on the stores `sdprep demo` writes:
