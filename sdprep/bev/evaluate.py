@@ -29,6 +29,7 @@ from sdprep.bev.model import BlosBev
 from sdprep.bev.noise import SdNoise
 from sdprep.errors import ConfigError, InputFileError
 from sdprep.schema import validate
+from sdprep.store import open_store
 
 SCHEMA: Final = "evaluate"
 SCHEMA_VERSION: Final = 1
@@ -133,9 +134,11 @@ def evaluate(
     EvalOptions(batch_size, workers, device)  # validated: one line naming the option
     ranks = Ranks.start(device)
     try:
+        # the part is checked against the store before the checkpoint is read (and its load line printed)
+        n_samples = open_store(store).manifest.n_samples
+        start, stop = (samples or SampleRange()).resolve(n_samples, str(store))
         model = load_checkpoint(checkpoint, "evaluate --checkpoint").to(ranks.device)
         ds = StoreDataset(store, cameras=model.cfg.uses_cameras, noise=SdNoise(seed=seed) if noise else None)
-        start, stop = (samples or SampleRange()).resolve(ds.manifest.n_samples, str(store))
         ds.indices = rank_share(list(range(start, stop)), ds.shard, ranks.rank, ranks.world_size)
         counts = _sum_over_ranks(count_model(model, ds, batch_size, workers, ranks.device), ranks)
     finally:

@@ -140,11 +140,12 @@ def test_record_round_trips_and_old_records_stay_byte_identical(deformed):
     _, result = deformed
     rec = result.record
     doc = json.loads(result.record_path.read_text())
-    assert list(doc)[-2:] == ["coverage", "local"]
+    newer = ["coverage", "local", "divider_offset_m"]  # optional keys, added in this order
+    assert list(doc)[-3:] == newer
     assert AlignmentRecord.from_dict(doc) == rec and rec.to_dict() == doc
-    old = {k: v for k, v in doc.items() if k not in ("coverage", "local")}
+    old = {k: v for k, v in doc.items() if k not in newer}
     parsed = AlignmentRecord.from_dict(old)
-    assert parsed.local is None and parsed.coverage is None
+    assert parsed.local is None and parsed.coverage is None and parsed.divider_offset_m is None
     assert json.dumps(parsed.to_dict(), indent=2) == json.dumps(old, indent=2)
     grid = doc["local"]["grid"]
     assert all(round(v, 3) == v for row in grid["dx_m"] + grid["dy_m"] for v in row)  # mm

@@ -152,7 +152,9 @@ def test_a_torch_file_that_is_no_checkpoint_is_named(bev_stores, tmp_path):
 def test_evaluate_reads_a_good_checkpoint(sd_checkpoint, bev_stores):
     result = invoke("evaluate", "--store", bev_stores["mini_val"], "--checkpoint", sd_checkpoint)
     assert result.exit_code == 0, result.output
-    assert result.output.startswith("sd_only on ")
+    loaded, table = result.output.split("\n", 1)
+    assert loaded.endswith("copied 62 of the model's 62 tensors")  # every loader says what it copied
+    assert table.startswith("sd_only on ")
 
 
 # --- stores -------------------------------------------------------------------------------------
