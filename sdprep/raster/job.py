@@ -188,7 +188,7 @@ def _check_resumable(
     found = open_store(store).manifest
     old = found.config_hash
     if found.schema_version == 1:
-        manifest = build_manifest(cfg, digest, alignments, sd_missing, legacy=True)
+        manifest = build_manifest(cfg, digest, alignments, sd_missing, like=found)
     if old != manifest.config_hash:
         raise InputFileError(
             f"store {store} was written by another configuration (config hash {old[:12]} vs "

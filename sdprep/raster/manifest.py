@@ -36,11 +36,10 @@ _AXES: Final[str] = (
     "(columns grow forward), row i covers y in [y_min + i res, y_min + (i+1) res) (rows grow "
     "to the left); pixel centres at half-integers"
 )
-# Written into every manifest verbatim and covered by the config hash: a store of schema version 1
-# holds the first wording (a pointer to a contract file outside the repository), version 2 the
-# second; --resume of a version-1 store rebuilds its manifest with the first (build_manifest(legacy)).
+# Written into every manifest verbatim and covered by the config hash. A store of schema version 1
+# holds an earlier wording (it named a contract file outside the repository); --resume of such a
+# store takes the wording from the store itself (build_manifest(like=...)).
 AXIS_CONVENTION: Final[str] = f"{_AXES} (docs/contract.md section 3)"
-AXIS_CONVENTION_V1: Final[str] = f"{_AXES} (SPEC section 3)"
 # Manifest keys that say when, by which version and from where a store was made, not what it holds.
 UNHASHED_KEYS: Final[tuple[str, ...]] = ("created", "sdprep_version", "config_hash", "sources")
 _PLACEHOLDER_HASH: Final[str] = "0" * 64
@@ -51,14 +50,14 @@ def build_manifest(
     samples: SampleDigest | Iterable[Sample],
     alignments: Mapping[str, AlignmentRecord],
     sd_missing: Sequence[str],
-    legacy: bool = False,
+    like: StoreManifest | None = None,
 ) -> StoreManifest:
     """The manifest of a run of ``cfg`` over ``samples`` (store order), with its config hash.
 
     ``samples``: their :class:`SampleDigest` (or the samples, digested here); ``alignments``: the
     record of each city with one (city order); ``sd_missing``: the cities without.
-    ``legacy``: the manifest a store of schema version 1 holds for the same run (no polylines, the
-    first axis wording), to resume such a store as it was written.
+    ``like``: the manifest of an existing store of schema version 1, to resume it as it was written:
+    its schema version and axis wording, no polylines.
     """
     adapter = get_adapter(cfg.dataset)
     digest = samples if isinstance(samples, SampleDigest) else SampleDigest.of(samples)
@@ -69,7 +68,7 @@ def build_manifest(
         split=cfg.split,
         n_samples=digest.n,
         tile=cfg.tile,
-        axis_convention=AXIS_CONVENTION_V1 if legacy else AXIS_CONVENTION,
+        axis_convention=AXIS_CONVENTION if like is None else like.axis_convention,
         sd_channels=tuple(cfg.sd_channels),
         gt_channels=tuple(adapter.gt_channels),
         sd_margin_px=cfg.sd_margin_px,
@@ -89,8 +88,8 @@ def build_manifest(
         created=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         sdprep_version=__version__,
         camera_cache=_camera_cache(cfg, digest.first) if channels and digest.first else None,
-        schema_version=1 if legacy else STORE_SCHEMA_VERSION,
-        sd_vectors=_sd_vectors(cfg) if cfg.sd_vectors and not legacy else None,
+        schema_version=STORE_SCHEMA_VERSION if like is None else like.schema_version,
+        sd_vectors=_sd_vectors(cfg) if cfg.sd_vectors and like is None else None,
     )
     return replace(draft, config_hash=config_hash(draft, digest.tokens_sha256))
 
@@ -142,7 +141,6 @@ def _split_file(path: Path) -> SplitFile:
 
 __all__ = [
     "AXIS_CONVENTION",
-    "AXIS_CONVENTION_V1",
     "STORE_SCHEMA_VERSION",
     "UNHASHED_KEYS",
     "build_manifest",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -13,7 +14,7 @@ from sdprep.align.io import read_alignments
 from sdprep.align.skeleton import read_skeleton
 from sdprep.datasets import get_adapter
 from sdprep.raster import RasterConfig, rasterize
-from sdprep.raster.manifest import AXIS_CONVENTION_V1, build_manifest
+from sdprep.raster.manifest import AXIS_CONVENTION, build_manifest
 from sdprep.raster.vectors import VECTOR_CLASSES, read_shard, resample
 from sdprep.store import open_store, read_done
 from sdprep.store.location import StoreLocation
@@ -133,8 +134,12 @@ def test_a_store_of_schema_version_1_opens_and_resumes_as_written(boston_world, 
     cfg = config(boston_world, boston_align, tmp_path / "v1.zarr")
     samples = get_adapter("nuscenes").load_samples(cfg.dataroot, cfg.split, cfg.version, None, 1)
     alignments, missing = read_alignments(cfg.align_dir, (s.city for s in samples), False)
-    legacy = build_manifest(cfg, samples, alignments, missing, legacy=True)
-    assert legacy.schema_version == 1 and legacy.axis_convention == AXIS_CONVENTION_V1
+    # version 1 named a contract file outside the repository in its axis wording
+    v1_wording = AXIS_CONVENTION.replace("docs/contract.md section 3", "SPEC section 3")
+    fresh = build_manifest(cfg, samples, alignments, missing)
+    v1 = replace(fresh, schema_version=1, axis_convention=v1_wording)
+    legacy = build_manifest(cfg, samples, alignments, missing, like=v1)
+    assert legacy.schema_version == 1 and legacy.axis_convention == v1_wording
     assert legacy.sd_vectors is None
     create_store(
         StoreLocation.parse(cfg.store),
