@@ -1,7 +1,8 @@
-"""Writing files so that a crash never leaves a half-written file that looks complete."""
+"""Files: written so that a crash never leaves a half-written file that looks complete; their digests."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Iterator
@@ -28,3 +29,12 @@ def write_json_atomic(path: Path, document: Any) -> None:
     """JSON (indented, no NaN) to ``path`` atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(document, indent=2, allow_nan=False) + "\n")
+
+
+def sha256_of(path: Path) -> str:
+    """Hex sha256 of a file, streamed (an OSM extract, a checkpoint, a weights file)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()

@@ -36,14 +36,14 @@ from sdprep.align.register import (
 )
 from sdprep.align.skeleton import write_skeleton
 from sdprep.align.surface import CentreField
-from sdprep.atomic import write_json_atomic
+from sdprep.atomic import sha256_of, write_json_atomic
 from sdprep.core.surface import RoadSurface
 from sdprep.datasets import get_adapter
 from sdprep.errors import AlignmentError, ConfigError
 from sdprep.frames.cities import City
 from sdprep.frames.projection import METHODS, CityProjection, Method, projection_for
 from sdprep.frames.similarity import Similarity
-from sdprep.osm.reader import ImportStats, RoadWays, read_road_ways, sha256_of
+from sdprep.osm.reader import ImportStats, RoadWays, read_road_ways
 from sdprep.records import (
     AlignmentRecord,
     Coverage,

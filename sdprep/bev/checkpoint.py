@@ -16,7 +16,6 @@ model needs is missing.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +23,7 @@ from typing import Any
 
 import torch
 
-from sdprep.atomic import atomic_path
+from sdprep.atomic import atomic_path, sha256_of
 from sdprep.bev.config import ModelConfig, TrainConfig
 from sdprep.bev.model import B0_UNUSED, BlosBev, load_weights_into
 from sdprep.bev.weights import read_state
@@ -223,13 +222,6 @@ def init_from(model: BlosBev, path: Path, log: Log | None = None) -> tuple[int, 
     return copied, total
 
 
-def sha256_of(path: Path) -> str:
-    """The file's sha256 (hex)."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def load_image_weights(model: BlosBev, path: Path, log: Log | None = None) -> tuple[int, int]:
@@ -320,5 +312,4 @@ __all__ = [
     "resume_into",
     "rng_state",
     "save_checkpoint",
-    "sha256_of",
 ]

@@ -10,7 +10,6 @@ the IoU from them, so the merge of the parts equals one evaluation of the whole.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +18,7 @@ from typing import Any, Final
 import torch
 
 from sdprep import __version__
-from sdprep.atomic import write_json_atomic
+from sdprep.atomic import sha256_of, write_json_atomic
 from sdprep.bev.checkpoint import load_checkpoint
 from sdprep.bev.config import EvalOptions
 from sdprep.bev.dataset import StoreDataset, make_loader
@@ -71,13 +70,6 @@ class SampleRange:
         return start, stop
 
 
-def file_sha256(path: Path) -> str:
-    """The hex sha256 of a file (evaluations of the same checkpoint merge; of others, never)."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _to(batch: dict[str, torch.Tensor], device: str) -> dict[str, torch.Tensor]:
@@ -148,7 +140,7 @@ def evaluate(
         "sdprep_version": __version__,
         "store": str(store),
         "checkpoint": str(checkpoint),
-        "checkpoint_sha256": file_sha256(Path(checkpoint)),
+        "checkpoint_sha256": sha256_of(Path(checkpoint)),
         "variant": model.cfg.variant,
         "noise": noise,
         "seed": seed,
@@ -248,7 +240,6 @@ __all__ = [
     "count_model",
     "evaluate",
     "evaluate_model",
-    "file_sha256",
     "merge_evaluations",
     "merge_files",
     "read_evaluation",
