@@ -10,7 +10,7 @@ scores about 0, unlike the distance to the nearest *lane* centreline (half a lan
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -34,6 +34,16 @@ class CrossSections:
     width_m: F64
     valid: NDArray[np.bool_]
     reached: NDArray[np.bool_]
+
+
+class _Walk(NamedTuple):
+    """One walk of :meth:`CentreField._walk` (per point)."""
+
+    found: NDArray[np.bool_]  # some surface along the walk
+    t_start: F64  # the raster's guess of the nearest section's edges (m along the normal)
+    t_end: F64
+    edges: NDArray[np.bool_]  # both edges inside the walk
+    settled: NDArray[np.bool_]  # the walk's answer is the whole walk's
 
 
 class CentreField:
@@ -96,6 +106,10 @@ class CentreField:
         return mask
 
     def _sample(self, image: NDArray[Any], points: F64, res_m: float) -> NDArray[np.float32]:
+        return self._sample_raw(image, points, res_m).astype(np.float32)
+
+    def _sample_raw(self, image: NDArray[Any], points: F64, res_m: float) -> NDArray[Any]:
+        """Bilinear samples of ``image`` at ``points`` (..., 2), in the image's own dtype."""
         uv = ((points - self.origin) / res_m - 0.5).astype(np.float32).reshape(-1, 2)
         n = uv.shape[0]
         width = 4096  # cv2.remap wants maps under 32767 rows and columns
@@ -112,9 +126,7 @@ class CentreField:
                     cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_CONSTANT,
                     borderValue=0,
-                )
-                .astype(np.float32)
-                .reshape(-1)
+                ).reshape(-1)
                 for i in range(0, maps.shape[0], rows_per_call)
             ]
         )
@@ -156,32 +168,94 @@ class CentreField:
         return CrossSections(offset, width, valid, reached)
 
     def _sections(self, points: F64, normals: F64, search_m: float, max_width_m: float) -> CrossSections:
+        """The sections of :meth:`cross_sections`, walked first over the window near each point.
+
+        The walk samples the coverage every half pixel from -search_m to +search_m. Most sections lie
+        within a few metres of their point, so each point is first walked over the middle
+        ``WINDOW_M`` of that grid (the same sample positions); a point whose section is found there
+        with an outside sample on both sides has exactly the answer of the whole walk (the nearest
+        surface in a symmetric window is the nearest of all), and only the others are walked in full.
+        """
         dt = 0.5 * self.res_m
         t = np.arange(-search_m, search_m + dt / 2, dt)
-        k = t.shape[0]
-        k0 = k // 2
-        samples = points[:, None, :] + t[None, :, None] * normals[:, None, :]
-        cov = self._sample(self.coverage, samples, self.res_m) / 255.0
-        inside = cov >= 0.5
-        idx = np.arange(k)[None, :]
-        left = np.where(inside & (idx < k0), idx, -1).max(axis=1)
-        right = np.where(inside & (idx > k0), idx, k).min(axis=1)
-        anchor = np.where(inside[:, k0], k0, np.where((k0 - left) <= (right - k0), left, right))
-        found = inside[:, k0] | (left >= 0) | (right < k)
-        anchor = np.clip(anchor, 0, k - 1)
-        before = np.concatenate([np.zeros((len(points), 1), bool), inside[:, :-1]], axis=1)
-        after = np.concatenate([inside[:, 1:], np.zeros((len(points), 1), bool)], axis=1)
-        starts = inside & ~before
-        ends = inside & ~after
-        start = np.where(starts & (idx <= anchor[:, None]), idx, -1).max(axis=1)
-        end = np.where(ends & (idx >= anchor[:, None]), idx, k).min(axis=1)
-        ok = found & (start > 0) & (end < k - 1)
-        rows = np.arange(len(points))
+        k0 = t.shape[0] // 2
+        half = min(k0, int(round(self.WINDOW_M / dt)))
+        walk = self._walk_chunked(points, normals, t[k0 - half : k0 + half + 1], k0 - half, t)
+        rest = ~walk.settled
+        if rest.any():
+            full = self._walk_chunked(points[rest], normals[rest], t, 0, t)
+            for mine, whole in zip(walk, full, strict=True):
+                mine[rest] = whole
+        return self._finish(points, normals, walk, max_width_m)
+
+    #: Half the length (m) of the first walk of :meth:`_sections` around each point.
+    WINDOW_M = 10.0
+
+    def _walk_chunked(self, points: F64, normals: F64, tw: F64, offset: int, t: F64) -> _Walk:
+        """:meth:`_walk` over blocks of points whose samples stay in the CPU's cache."""
+        step = max(1, self.WALK_SAMPLES // max(1, tw.shape[0]))
+        parts = [
+            self._walk(points[i : i + step], normals[i : i + step], tw, offset, t)
+            for i in range(0, len(points), step)
+        ]
+        if not parts:
+            return self._walk(points, normals, tw, offset, t)
+        return _Walk(*(np.concatenate(column) for column in zip(*parts, strict=True)))
+
+    #: Samples per block of :meth:`_walk_chunked`.
+    WALK_SAMPLES = 1 << 19
+
+    def _walk(self, points: F64, normals: F64, tw: F64, offset: int, t: F64) -> _Walk:
+        """One walk over the sample positions ``tw`` = ``t[offset : offset + len(tw)]``.
+
+        Returns (found, t_start, t_end, edges inside the walk, settled): the raster's edge guesses
+        of the section nearest each point, and whether the walk settles the point (found, with an
+        outside sample before its start and after its end; a walk over all of ``t`` settles every
+        point, found or not).
+        """
+        n, k = len(points), tw.shape[0]
+        kc = t.shape[0] // 2 - offset  # the point's own index in this walk
+        dt = 0.5 * self.res_m  # the step of t, as t was made
+        samples = points[:, None, :] + tw[None, :, None] * normals[:, None, :]
+        # coverage 0..255; as a fraction c / 255 (float32) it is >= 0.5 exactly where c >= 128
+        raw = self._sample_raw(self.coverage, samples, self.res_m)
+        inside = raw >= 128
+        idx = np.arange(k, dtype=np.int16)[None, :]  # k < 2**15: int16 rows move a quarter of int64's bytes
+        none, past = np.int16(-1), np.int16(k)
+        left = np.where(inside & (idx < kc), idx, none).max(axis=1).astype(np.int64)
+        right = np.where(inside & (idx > kc), idx, past).min(axis=1).astype(np.int64)
+        anchor = np.where(inside[:, kc], kc, np.where((kc - left) <= (right - kc), left, right))
+        found = inside[:, kc] | (left >= 0) | (right < k)
+        anchor = np.clip(anchor, 0, k - 1).astype(np.int16)
+        starts = inside.copy()
+        starts[:, 1:] &= ~inside[:, :-1]
+        ends = inside.copy()
+        ends[:, :-1] &= ~inside[:, 1:]
+        start = np.where(starts & (idx <= anchor[:, None]), idx, none).max(axis=1).astype(np.int64)
+        end = np.where(ends & (idx >= anchor[:, None]), idx, past).min(axis=1).astype(np.int64)
+        edges = found & (start > 0) & (end < k - 1)
+        rows = np.arange(n)
         s0, e0 = np.clip(start, 1, k - 1), np.clip(end, 0, k - 2)
-        c_out, c_in = cov[rows, s0 - 1], cov[rows, s0]
-        t_start = t[s0 - 1] + (0.5 - c_out) / np.maximum(c_in - c_out, 1e-6) * dt
-        c_in2, c_out2 = cov[rows, e0], cov[rows, e0 + 1]
-        t_end = t[e0] + (c_in2 - 0.5) / np.maximum(c_in2 - c_out2, 1e-6) * dt
+
+        def cov(col: NDArray[np.int64]) -> NDArray[np.float32]:
+            return raw[rows, col].astype(np.float32) / 255.0
+
+        c_out, c_in = cov(s0 - 1), cov(s0)
+        t_start = tw[s0 - 1] + (0.5 - c_out) / np.maximum(c_in - c_out, 1e-6) * dt
+        c_in2, c_out2 = cov(e0), cov(e0 + 1)
+        t_end = tw[e0] + (c_in2 - 0.5) / np.maximum(c_in2 - c_out2, 1e-6) * dt
+        settled = np.ones(n, bool) if k == t.shape[0] else edges
+        return _Walk(found, t_start, t_end, edges, settled)
+
+    def _finish(
+        self,
+        points: F64,
+        normals: F64,
+        walk: _Walk,
+        max_width_m: float,
+    ) -> CrossSections:
+        """Edges bisected on the exact surface, then width, midpoint and validity."""
+        found, t_start, t_end, ok = walk.found, walk.t_start, walk.t_end, walk.edges.copy()
         t_start = self._bisect(points, normals, t_start, entering=True)
         t_end = self._bisect(points, normals, t_end, entering=False)
         width = t_end - t_start

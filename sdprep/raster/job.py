@@ -29,6 +29,7 @@ from sdprep.align.io import read_alignments, skeleton_path
 from sdprep.align.skeleton import read_skeleton
 from sdprep.core.arrays import EMPTY_GT
 from sdprep.core.layers import sd_layers
+from sdprep.core.memory import release_freed_memory
 from sdprep.core.samples import Sample, SampleDigest, SampleSource
 from sdprep.datasets.base import get_adapter
 from sdprep.errors import InputFileError, StoreAccessError
@@ -99,6 +100,7 @@ def build_payload(job: RenderJob, manifest: StoreManifest) -> tuple[Payload, dic
                 ways = WayTable.from_skeleton(geometry, classes, w.osm_id, w.oneway, w.lanes)
         sd = sd_layers(geometry, classes, job.sd_channels, job.sd_width_m)
         payload[city] = (gt.layers, sd.layers, ways)
+        release_freed_memory()  # the parse of this city's map, before the next one's (sdprep.core.memory)
     return payload, repaired
 
 
