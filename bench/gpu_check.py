@@ -1,7 +1,8 @@
 """One-command GPU check (make gpu-check) of the paper's model: train, torchrun, evaluate, speed.
 
 On a machine with CUDA, with the paper's model (EfficientNet-B0 image trunk, ``--width 64``): a
-generated world rasterized with the defaults (camera cache on); one minute of ``sdprep train --device
+generated world (its OSM extract aligned without ``--refine``: the check times the model, not the
+alignment) rasterized with the defaults (camera cache on); one minute of ``sdprep train --device
 cuda`` (AMP: autocast + GradScaler); one epoch under ``torchrun --nproc_per_node <every GPU> -m
 sdprep_cli train`` (NCCL); ``sdprep evaluate`` of the checkpoint in one process and under torchrun
 (the ranks' summed counts against the one process's); AMP training samples/s of ``concat`` for a
@@ -116,7 +117,9 @@ def pipeline_steps(work: Path, device: str, sizes: Sizes) -> dict[str, Any]:
 
     t = time.perf_counter()
     cfg = WorldConfig(keyframes_per_scene=sizes.keyframes, image_width_px=sizes.image_width_px)
-    _, prepared = build_and_prepare(cfg, work / "world", ("mini_train", "mini_val"), shard_size=8)
+    # without --refine: the model's inputs have the same sizes, and the check is the model's
+    stores = ("mini_train", "mini_val")
+    _, prepared = build_and_prepare(cfg, work / "world", stores, shard_size=8, refine=False)
     train, val = prepared.stores["mini_train"], prepared.stores["mini_val"]
     steps: dict[str, Any] = {"prepare": {"rc": 0, "seconds": round(time.perf_counter() - t, 1)}}
     workers = 4 if device == "cuda" else 0

@@ -86,6 +86,13 @@ class CentreField:
         # walked as before.
         hb, wb = self.shape[0] // step, self.shape[1] // step
         blocks = self.coverage[: hb * step, : wb * step].reshape(hb, step, wb, step).max(axis=(1, 3))
+        # Any surface pixel in or next to each block (the blocks padded to cover every pixel, grown by
+        # 2 blocks): a line whose samples at half a block never meet one has no coverage along it.
+        hp, wp = -(-self.shape[0] // step), -(-self.shape[1] // step)
+        padded = np.zeros((hp * step, wp * step), np.uint8)
+        padded[: self.shape[0], : self.shape[1]] = self.coverage
+        any_surface = (padded.reshape(hp, step, wp, step).max(axis=(1, 3)) > 0).astype(np.uint8)
+        self.surface_blocks = cv2.dilate(any_surface, np.ones((5, 5), np.uint8))
         self.outside_m = (
             cv2.distanceTransform((blocks == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
             * self.depth_res_m
@@ -108,8 +115,10 @@ class CentreField:
     def _sample(self, image: NDArray[Any], points: F64, res_m: float) -> NDArray[np.float32]:
         return self._sample_raw(image, points, res_m).astype(np.float32)
 
-    def _sample_raw(self, image: NDArray[Any], points: F64, res_m: float) -> NDArray[Any]:
-        """Bilinear samples of ``image`` at ``points`` (..., 2), in the image's own dtype."""
+    def _sample_raw(
+        self, image: NDArray[Any], points: F64, res_m: float, interpolation: int = cv2.INTER_LINEAR
+    ) -> NDArray[Any]:
+        """Bilinear (or ``interpolation``) samples of ``image`` at ``points`` (..., 2), in its dtype."""
         uv = ((points - self.origin) / res_m - 0.5).astype(np.float32).reshape(-1, 2)
         n = uv.shape[0]
         width = 4096  # cv2.remap wants maps under 32767 rows and columns
@@ -123,7 +132,7 @@ class CentreField:
                     image,
                     maps[i : i + rows_per_call, :, 0],
                     maps[i : i + rows_per_call, :, 1],
-                    cv2.INTER_LINEAR,
+                    interpolation,
                     borderMode=cv2.BORDER_CONSTANT,
                     borderValue=0,
                 ).reshape(-1)
@@ -181,12 +190,38 @@ class CentreField:
         k0 = t.shape[0] // 2
         half = min(k0, int(round(self.WINDOW_M / dt)))
         walk = self._walk_chunked(points, normals, t[k0 - half : k0 + half + 1], k0 - half, t)
-        rest = ~walk.settled
-        if rest.any():
+        rest = np.flatnonzero(~walk.settled)
+        if rest.size:
+            # a line that meets no surface block samples coverage 0 all along: the whole walk's
+            # answer for it is that of an all-zero row, computed once
+            meets = self._line_meets_surface(points[rest], normals[rest], search_m)
+            empty = self._walk_coverage(np.zeros((1, t.shape[0]), np.uint8), t, 0, t)
+            for mine, nothing in zip(walk, empty, strict=True):
+                mine[rest[~meets]] = nothing[0]
+            rest = rest[meets]
+        if rest.size:
             full = self._walk_chunked(points[rest], normals[rest], t, 0, t)
             for mine, whole in zip(walk, full, strict=True):
                 mine[rest] = whole
         return self._finish(points, normals, walk, max_width_m)
+
+    def _line_meets_surface(self, points: F64, normals: F64, search_m: float) -> NDArray[np.bool_]:
+        """Whether the normal of each point, -search_m .. +search_m, passes a (grown) surface block.
+
+        Sampled every half block (nearest block): a walk sample with any coverage has a surface
+        pixel among its bilinear neighbours, within half a pixel plus a quarter block of the nearest
+        of these samples, so inside the 2 blocks the map is grown by. False: no coverage anywhere on
+        the line.
+        """
+        half_block = 0.5 * self.depth_res_m
+        ts = np.arange(-search_m - half_block, search_m + 1.5 * half_block, half_block)
+        hit = np.zeros(len(points), bool)
+        step = max(1, self.WALK_SAMPLES // ts.shape[0])
+        for i in range(0, len(points), step):
+            q = points[i : i + step, None, :] + ts[None, :, None] * normals[i : i + step, None, :]
+            blocks = self._sample_raw(self.surface_blocks, q, self.depth_res_m, cv2.INTER_NEAREST)
+            hit[i : i + step] = blocks.any(axis=1)
+        return hit
 
     #: Half the length (m) of the first walk of :meth:`_sections` around each point.
     WINDOW_M = 10.0
@@ -213,12 +248,15 @@ class CentreField:
         outside sample before its start and after its end; a walk over all of ``t`` settles every
         point, found or not).
         """
-        n, k = len(points), tw.shape[0]
+        samples = points[:, None, :] + tw[None, :, None] * normals[:, None, :]
+        return self._walk_coverage(self._sample_raw(self.coverage, samples, self.res_m), tw, offset, t)
+
+    def _walk_coverage(self, raw: NDArray[np.uint8], tw: F64, offset: int, t: F64) -> _Walk:
+        """:meth:`_walk` from the coverage ``raw`` (n, len(tw)) sampled at its positions."""
+        n, k = raw.shape
         kc = t.shape[0] // 2 - offset  # the point's own index in this walk
         dt = 0.5 * self.res_m  # the step of t, as t was made
-        samples = points[:, None, :] + tw[None, :, None] * normals[:, None, :]
         # coverage 0..255; as a fraction c / 255 (float32) it is >= 0.5 exactly where c >= 128
-        raw = self._sample_raw(self.coverage, samples, self.res_m)
         inside = raw >= 128
         idx = np.arange(k, dtype=np.int16)[None, :]  # k < 2**15: int16 rows move a quarter of int64's bytes
         none, past = np.int16(-1), np.int16(k)

@@ -10,6 +10,7 @@ from sdprep_cli.main import cli
 
 from sdprep import __version__
 from sdprep.records import AlignmentRecord
+from sdprep.synthetic.demo import DemoConfig
 
 
 @pytest.fixture()
@@ -49,7 +50,7 @@ def _after(text, marker):
 
 
 def test_demo_builds_a_world_prints_each_stage_and_reruns(runner, tmp_path):
-    # one demo run (a minute of CPU) checked for its files and for its printout, then run again
+    # one demo run (a minute of CPU) checked for its files and for its printout
     out = tmp_path / "demo"
     args = ["demo", "--out", str(out), "--scenes", "2", "--city", "onenorth", "--offset", "5", "2"]
     args += ["--train-minutes", "0.05"]
@@ -92,8 +93,16 @@ def test_demo_builds_a_world_prints_each_stage_and_reruns(runner, tmp_path):
     text = _after(text, "Written:")
     text = _after(text, f"alignment record    {record_path}")
     assert f"store mini_val      {out / 'mini_val.zarr'}" in text
-    again = runner.invoke(cli, args)  # a demo folder is run into again
-    assert again.exit_code == 0, again.output
+    # an earlier demo's folder may be run into again (each stage overwrites its own outputs) ...
+    DemoConfig(out=out).check_out()
+    # ... a folder of other files is refused before anything is written into it
+    other = tmp_path / "papers"
+    other.mkdir()
+    (other / "draft.tex").write_text("%")
+    refused = runner.invoke(cli, ["demo", "--out", str(other), "--scenes", "2"])
+    assert refused.exit_code == 2
+    assert "holds files that are not an sdprep demo" in refused.output
+    assert sorted(p.name for p in other.iterdir()) == ["draft.tex"]
 
 
 def test_demo_help_shows_its_defaults(help_defaults):

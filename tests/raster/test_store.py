@@ -235,9 +235,11 @@ def _cli(*args):
 
 
 def test_kill_9_half_way_then_resume_equals_a_clean_run(long_world, tmp_path):
-    # the clean store through the library (align --refine, then rasterize), the victim through the CLI
+    # the clean store through the library (align, then rasterize), the victim through the CLI; no
+    # --refine: what is compared is the store of one alignment, killed and resumed or not
     tile = TileSpec(res_m_per_px=0.25)
-    clean = prepare_world(long_world, tmp_path, ["mini_train"], tile=tile, shard_size=8).stores["mini_train"]
+    clean = prepare_world(long_world, tmp_path, ["mini_train"], refine=False, tile=tile, shard_size=8)
+    clean = clean.stores["mini_train"]
     args = [
         "rasterize",
         "--dataroot",

@@ -200,6 +200,11 @@ def test_world_is_reproducible_and_schema_checked(tmp_path):
         World.load(a.root)
     with pytest.raises(InputFileError, match="not empty"):
         build_world(cfg, b.root)
+    # over an earlier world (as sdprep demo rebuilds its own): the same files again
+    (b.root / "stale.txt").write_text("from before")
+    again = build_world(cfg, b.root, overwrite=True)
+    assert not (b.root / "stale.txt").exists()
+    assert (again.root / exp).read_bytes() == (a.root / exp).read_bytes()
     with pytest.raises(InputFileError, match="not a complete sdprep world"):
         World.load(tmp_path)
 
