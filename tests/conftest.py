@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -9,6 +10,17 @@ import pytest
 from sdprep.synthetic import Misalignment, World, WorldConfig, build_world
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Under pytest-xdist (``make test``: one process per core) torch runs one thread per process.
+
+    Two processes of two OpenMP threads each on two cores spend their time waiting for each other;
+    the variable is set before torch is imported and is inherited by the commands the tests run
+    (``sdprep train``, ``torchrun``).
+    """
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 @pytest.fixture(scope="session")

@@ -292,12 +292,12 @@ def iter_table_rows(path: Path, keep: Callable[[str], bool] | None = None) -> It
     ``keep`` sees each row's JSON text and decides whether it is decoded at all: a table of
     millions of rows streams through in one pass without its rows ever being held together.
 
-    Kept rather than msgspec or ijson (``python bench/bench_libraries.py --parts tables``;
-    bench/RESULTS.md): msgspec decodes only whole documents, so it holds the whole 1.26 GB
-    ``sample_data.json`` of v1.0-trainval as bytes plus a Struct per row, against the 262 MB peak
-    of loading every sample this way (12 s; the devkit's ``NuScenes`` 52 s, 6.5 GB); ijson streams
-    but decodes all 2.6 M rows, where this skips the sweeps undecoded. The timed full-size
-    comparison is still to be run (bench/RESULTS.md).
+    Kept rather than msgspec or ijson (``python bench/bench_libraries.py --parts tables`` on the
+    full-size v1.0-trainval tables, 2.6 M ``sample_data`` rows, 1.26 GB; bench/RESULTS.md): this
+    reader 15.9 s and 273 MB; msgspec 15.2 s but 2,668 MB (it decodes only whole documents, so it
+    holds the file as bytes plus a Struct per row); this splitter with msgspec decoding the kept
+    rows 13.7 s and 317 MB (+16 % memory); ijson 25.9 s and 166 MB (it decodes every row, where this
+    skips the sweeps undecoded). None is within 10 % on both time and memory.
     """
     decoder = json.JSONDecoder()
     with open(path, encoding="utf-8") as fh:

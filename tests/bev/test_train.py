@@ -149,6 +149,7 @@ def test_width_and_local_initial_weights(stores, tmp_path):
             out=tmp_path / out,
             variant=variant,
             epochs=1,
+            steps=2,  # two batches: the checkpoints are what is compared
             batch_size=4,
             workers=0,
             width=8,
