@@ -23,6 +23,16 @@ def pytest_configure(config: pytest.Config) -> None:
         os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The modules marked ``slow`` (a minute or more each) first, the rest in their order.
+
+    ``make test`` hands whole files to the two processes in collection order (``--dist loadfile``):
+    the long files started first leave the many short ones to fill in behind them, so that both
+    processes finish at about the same time instead of one running a long file alone at the end.
+    """
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable: order kept within
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     """../shared/data, or a clean skip where a user's clone has none."""

@@ -19,6 +19,8 @@ from sdprep.records import AlignmentRecord, RefineState
 from sdprep.schema import validate
 from sdprep.synthetic import Misalignment, WorldConfig, build_world
 
+pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
+
 
 def small_world(tmp_path, city, mis=None, seed=0):
     mis = mis or Misalignment()

@@ -12,6 +12,7 @@ import torch
 
 from sdprep.bev.config import VARIANTS
 
+pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
 SCRIPT = Path(__file__).resolve().parents[2] / "bench" / "gpu_check.py"
 NO_CUDA = "no CUDA device here: the GPU check (make gpu-check) did not run; the CPU path below did"
 

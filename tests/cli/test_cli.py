@@ -12,6 +12,8 @@ from sdprep import __version__
 from sdprep.records import AlignmentRecord
 from sdprep.synthetic.demo import DemoConfig
 
+pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
+
 
 @pytest.fixture()
 def runner() -> CliRunner:

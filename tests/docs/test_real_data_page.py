@@ -14,6 +14,7 @@ import pytest
 from click.testing import CliRunner
 from sdprep_cli.main import cli
 
+pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
 PAGE = Path(__file__).resolve().parents[2] / "docs" / "real-data.md"
 MARKER = "*Runs on the demo world.*"
 

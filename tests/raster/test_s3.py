@@ -36,6 +36,7 @@ from sdprep.store.location import StoreLocation  # noqa: E402
 from sdprep.store.shard_codec import ShardReader  # noqa: E402
 from sdprep.store.zarr_store import writer_lock  # noqa: E402
 
+pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
 BUCKET = "sdprep-test"
 KEYS = {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing", "AWS_DEFAULT_REGION": "us-east-1"}
 

@@ -13,6 +13,7 @@ from real_shifts import SHIFT_IDS, SHIFTS, assert_shift_measured, shifted, verif
 from sdprep.align import AlignConfig, align_city
 from sdprep.raster import RasterConfig, rasterize
 
+pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
 CITIES = ("PIT", "MIA")
 
 

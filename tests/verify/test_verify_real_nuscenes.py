@@ -16,6 +16,7 @@ from real_shifts import SHIFT_IDS, SHIFTS, assert_shift_measured, shifted, verif
 from sdprep.align import AlignConfig, align_city
 from sdprep.raster import RasterConfig, rasterize
 
+pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
 NUSCENES_MAPS = ("boston-seaport", "singapore-onenorth")
 NUSCENES_SCENES = ("scene-0061", "scene-0103", "scene-0553", "scene-0655", "scene-0757")
 
