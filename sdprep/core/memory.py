@@ -3,9 +3,9 @@
 Reading a city's HD map through the dataset's API parses its JSON into millions of small Python
 objects; the layers keep a small part of them (shapely geometry, numpy arrays). Freed, the rest stays
 in the process as heap that the next city's parse does not reuse in full, so the driver's peak RSS
-grew with how the cities' parses happened to interleave: 452 to 605 MB for the same four full-size
+grew with how the cities' parses happened to interleave: 497 to 605 MB for the same four full-size
 maps (docs/scale.md). :func:`release_freed_memory` after each city collects the parse's reference
-cycles and asks glibc to return the freed heap (``malloc_trim``), which holds the peak at ~408 MB
+cycles and asks glibc to return the freed heap (``malloc_trim``), which holds the peak at 408-410 MB
 for every run of those maps.
 """
 
