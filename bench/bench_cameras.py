@@ -5,7 +5,8 @@ of this process, ``time.process_time``, so other processes sharing the cores do 
 and Blosc are held to one thread: one core):
 
 1. **decode**: each decode mode of ``sdprep.raster.cameras.read_camera`` (libjpeg-turbo's scaled
-   decode through OpenCV, then INTER_AREA to 128 x 352) on the real nuScenes keyframe of
+   decode through OpenCV, then INTER_AREA to 128 x 352, or for ``scaled`` INTER_LINEAR to twice
+   that and a 2 x 2 INTER_AREA) on the real nuScenes keyframe of
    ``../shared/data/nuscenes-cameras`` (six 1600 x 900 JPEGs; ``--cameras DIR`` for another folder
    of JPEGs): ms per sample of six images (median of interleaved rounds), mean / max absolute
    grey-level difference to the reference (full decode + INTER_AREA). Without that folder it says
@@ -16,7 +17,8 @@ and Blosc are held to one thread: one core):
    samples/s (second epoch), and the stored images' difference to the reference; the choice is the
    fewest bytes that keeps >= 250 samples/s. The real keyframe's six images are encoded both ways too.
 3. **rasterize**: what the cache costs per sample on one worker (rasterize with it minus without
-   it) for each decode / storage pair, against the reference decode of the same JPEGs timed here.
+   it, best of interleaved runs) for each decode / storage pair, against the reference decode of
+   the same JPEGs timed here.
 
 docs/model.md holds a run of it.
 """
@@ -84,8 +86,13 @@ def _reference(paths: list[Path]) -> dict[Path, np.ndarray]:
     return {p: read_camera(p, "full")[0].astype(np.int16) for p in paths}
 
 
-def decode_table(paths: list[Path], rounds: int = 7) -> dict[str, tuple[float, float, float, str]]:
-    """Per decode mode: (CPU ms per 6 images, mean / max abs grey-level diff to the reference, scale)."""
+def decode_table(
+    paths: list[Path], rounds: int = 7, best: bool = False
+) -> dict[str, tuple[float, float, float, str]]:
+    """Per decode mode: (CPU ms per 6 images, mean / max abs grey-level diff to the reference, scale).
+
+    The time is the median of the rounds, or with ``best`` their minimum (as the rasterize runs).
+    """
     from sdprep.raster.cameras import DECODE_FLAGS, decode_factor, image_size, read_camera
 
     ref = _reference(paths)
@@ -102,7 +109,7 @@ def decode_table(paths: list[Path], rounds: int = 7) -> dict[str, tuple[float, f
         diff = np.stack([np.abs(read_camera(p, mode)[0].astype(np.int16) - ref[p]) for p in paths])
         scales = sorted({decode_factor(image_size(p), mode) for p in paths})
         out[mode] = (
-            float(np.median(times[mode])),
+            float(np.min(times[mode]) if best else np.median(times[mode])),
             float(diff.mean()),
             float(diff.max()),
             "/".join(f"1/{f}" if f > 1 else "1" for f in scales),
@@ -179,13 +186,71 @@ def _rasterize(world: Any, align: Path, store: Path, **kw: Any) -> float:
     return (time.process_time() - t) / summary.n_samples
 
 
+#: RasterConfig's camera options of each store of the rasterize table
+COST_CONFIGS: dict[str, dict[str, bool | str]] = {
+    "none": dict(camera_cache=False),
+    "scaled + jpeg95 (default)": dict(camera_decode="scaled", camera_storage="jpeg95"),
+    "reduced_2 + jpeg95": dict(camera_decode="reduced_2", camera_storage="jpeg95"),
+    "scaled + zstd": dict(camera_decode="scaled", camera_storage="zstd"),
+    "full + zstd (before)": dict(camera_decode="full", camera_storage="zstd"),
+}
+
+
+def _cost_table(
+    world: Any, align: Path, folder: Path, rounds: int
+) -> tuple[dict[str, Path], dict[str, float], float]:
+    """The stores of each COST_CONFIGS entry, their rasterize costs and the reference decode.
+
+    Stores: the first round's; costs: CPU s per sample, best of ``rounds`` interleaved runs; the
+    reference: full decode + INTER_AREA of the stores' JPEGs, CPU ms per sample (best of 3).
+    """
+    from sdprep.store import open_store
+
+    folder.mkdir(parents=True)
+    names = list(COST_CONFIGS)
+    stores = {name: folder / f"s{i}.zarr" for i, name in enumerate(names)}
+    cost = dict.fromkeys(names, float("inf"))
+    for r in range(rounds):  # interleaved: a burst of load hits every store alike
+        for i, (name, kw) in enumerate(COST_CONFIGS.items()):
+            store = stores[name] if r == 0 else folder / f"r{r}_{i}.zarr"
+            cost[name] = min(cost[name], _rasterize(world, align, store, **kw))
+    root, _ = open_store(stores["scaled + zstd"])
+    paths = [world.dataroot / str(p) for p in np.asarray(root["cam_path"][:24]).ravel()]
+    return stores, cost, decode_table(paths, rounds=3, best=True)["full"][0]
+
+
+def _print_costs(what: str, cost: dict[str, float], ref_ms: float) -> None:
+    print(f"   {what}; reference decode of the same JPEGs: {ref_ms:.1f} ms")
+    for name, c in cost.items():
+        extra = (c - cost["none"]) * 1e3
+        line = f"   {name:26s} {c * 1e3:6.1f}"
+        if name != "none":
+            line += f"   cache cost {extra:6.1f} ms = {extra / ref_ms:.2f} of the reference decode"
+        print(line)
+
+
+def _use_real_jpegs(dataroot: Path, real: list[Path]) -> int:
+    """Every camera JPEG of the world replaced by the real one of its channel (CAM_FRONT, ...); how many.
+
+    The pictures then match neither the world's poses nor its calibration: for timing the cache on
+    real JPEG statistics only. Without nuScenes file names the files are taken in turn.
+    """
+    import shutil
+
+    by_channel = {p.name.split("__")[1]: p for p in real if p.name.count("__") >= 2}  # nuScenes names
+    paths = sorted(dataroot.glob("samples/CAM_*/*.jpg"))
+    for i, p in enumerate(paths):  # another folder of JPEGs (--cameras): taken in turn
+        shutil.copyfile(by_channel.get(p.parent.name, real[i % len(real)]), p)
+    return len(paths)
+
+
 def _real_paths(folder: Path | None) -> list[Path]:
     if folder is None or not folder.is_dir():
         return []
     return sorted(folder.rglob("*.jpg"))
 
 
-def main(keyframes: int, width_px: int, cameras: Path | None) -> None:
+def main(keyframes: int, width_px: int, cameras: Path | None, rounds: int = 2) -> None:
     """Build the world and the stores, print the three tables."""
     from sdprep.store import open_store
     from sdprep.synthetic import WorldConfig, build_world
@@ -215,19 +280,9 @@ def main(keyframes: int, width_px: int, cameras: Path | None) -> None:
         for mode, (ms, mean, mx, scale) in table.items():
             print(f"   {mode:9s} | {scale:5s} | {ms:6.1f} | {ref_ms / ms:4.1f}x | {mean:.2f} / {mx:.0f}")
 
-        # RasterConfig's camera options of each store
-        configs: dict[str, dict[str, bool | str]] = {
-            "none": dict(camera_cache=False),
-            "scaled + jpeg95 (default)": dict(camera_decode="scaled", camera_storage="jpeg95"),
-            "scaled + zstd": dict(camera_decode="scaled", camera_storage="zstd"),
-            "full + zstd (before)": dict(camera_decode="full", camera_storage="zstd"),
-        }
-        stores = {name: out / f"s{i}.zarr" for i, name in enumerate(configs)}
-        cost = {name: _rasterize(world, align, stores[name], **kw) for name, kw in configs.items()}
+        stores, cost, world_ref = _cost_table(world, align, out / "gen", rounds)
         root, manifest = open_store(stores["scaled + zstd"])
         n, k = manifest.n_samples, len(manifest.camera_channels)
-        world_paths = [world.dataroot / str(p) for p in np.asarray(root["cam_path"][:24]).ravel()]
-        world_ref = decode_table(world_paths, rounds=3)["full"][0]
 
         print(f"\n2. storage: {n} samples x {k} cameras of the generated world ({width_px} px)")
         rows = {}
@@ -258,15 +313,12 @@ def main(keyframes: int, width_px: int, cameras: Path | None) -> None:
             + ("" if keep else " (none reached the target: the fastest)")
         )
 
-        print(
-            f"\n3. rasterize, one worker, CPU ms / sample; reference decode of the JPEGs: {world_ref:.1f} ms"
-        )
-        for name, c in cost.items():
-            extra = (c - cost["none"]) * 1e3
-            line = f"   {name:26s} {c * 1e3:6.1f}"
-            if name != "none":
-                line += f"   cache cost {extra:6.1f} ms = {extra / world_ref:.2f} of the reference decode"
-            print(line)
+        print(f"\n3. rasterize, one worker, CPU ms / sample (best of {rounds} interleaved runs)")
+        _print_costs("the generated world's images", cost, world_ref)
+        if real:
+            n_real = _use_real_jpegs(world.dataroot, real)
+            _, cost, world_ref = _cost_table(world, align, out / "real", rounds)
+            _print_costs(f"the real keyframe's JPEGs in all {n_real} camera files", cost, world_ref)
 
 
 if __name__ == "__main__":
@@ -274,5 +326,6 @@ if __name__ == "__main__":
     parser.add_argument("--keyframes", type=int, default=20, help="keyframes per scene (8 train scenes)")
     parser.add_argument("--width", type=int, default=1600, help="camera image width of the world, px")
     parser.add_argument("--cameras", type=Path, default=SHARED_CAMERAS, help="a folder of real camera JPEGs")
+    parser.add_argument("--rounds", type=int, default=2, help="interleaved rasterize runs per store (best)")
     args = parser.parse_args()
-    main(args.keyframes, args.width, args.cameras.resolve() if args.cameras else None)
+    main(args.keyframes, args.width, args.cameras.resolve() if args.cameras else None, args.rounds)

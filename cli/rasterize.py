@@ -182,10 +182,11 @@ _RUN_OPTIONS: list[Decorator] = [
         type=click.Choice(CAMERA_DECODES),
         default=default_of(RasterConfig, "camera_decode"),
         show_default=True,
-        help="How the camera cache decodes each JPEG: full (the reference resize), reduced_2/4/8 "
-        "(libjpeg's scaled decode at 1/2, 1/4, 1/8 where that still covers the input), or scaled "
-        "(the smallest scale still covering twice the input: within 1 grey level of the reference, "
-        "docs/model.md).",
+        help="How the camera cache decodes each JPEG: full (the reference: full decode, INTER_AREA), "
+        "reduced_2/4/8 (libjpeg's scaled decode at 1/2, 1/4, 1/8 where that still covers the input, "
+        "then INTER_AREA), or scaled (the smallest scale still covering twice the input, then "
+        "INTER_LINEAR to twice the input and a 2 x 2 INTER_AREA: within 1 grey level of the "
+        "reference and 2.8x faster on real nuScenes JPEGs, docs/model.md).",
     ),
     click.option(
         "--camera-storage",

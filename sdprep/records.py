@@ -450,10 +450,11 @@ class CameraCache:
     """The store's camera cache (``cam_image``, docs/rasterize.md): each camera resized once for the model.
 
     ``height_px`` x ``width_px``: the model's input size; ``interpolation``: the cv2 resize
-    (``INTER_AREA``); ``decode``: ``full`` (the reference), ``reduced_2`` / ``_4`` / ``_8`` or
-    ``scaled`` (libjpeg's scaled decode first, docs/model.md); ``storage``: ``zstd`` (raw pixels in
-    ``cam_image``) or ``jpeg95`` (one JPEG per image in ``cam_jpeg``). Stores written before
-    ``storage`` existed have no such key: they are ``zstd``.
+    (``INTER_AREA``; ``INTER_LINEAR+INTER_AREA`` for the two-step resize of ``scaled``,
+    ``sdprep.raster.cameras.resize_for_model``); ``decode``: ``full`` (the reference), ``reduced_2`` /
+    ``_4`` / ``_8`` or ``scaled`` (libjpeg's scaled decode first, docs/model.md); ``storage``:
+    ``zstd`` (raw pixels in ``cam_image``) or ``jpeg95`` (one JPEG per image in ``cam_jpeg``).
+    Stores written before ``storage`` existed have no such key: they are ``zstd``.
     """
 
     height_px: int

@@ -22,6 +22,11 @@ from sdprep.errors import InputFileError
 CAMERA_INPUT_HW: Final[tuple[int, int]] = (128, 352)
 #: The interpolation of the reference resize (recorded in the manifest's ``camera_cache``).
 CAMERA_INTERPOLATION: Final[str] = "INTER_AREA"
+#: The resize of the ``scaled`` decode (the manifest's ``camera_cache.interpolation`` for it):
+#: ``cv2.INTER_LINEAR`` to an integer multiple of the input (twice it where the decode is under four
+#: times the input in that axis), then ``cv2.INTER_AREA`` by that integer factor; a decode under
+#: twice the input in an axis takes ``INTER_AREA`` alone (:func:`resize_for_model`, docs/model.md).
+SCALED_INTERPOLATION: Final[str] = "INTER_LINEAR+INTER_AREA"
 #: JPEG decode modes and the libjpeg(-turbo) scaled decode each asks for: ``full`` (the reference),
 #: ``reduced_N`` (decode at 1/N of the size, where that still covers the input; else in full), and
 #: ``scaled``: the smallest of those whose decode still covers twice the input in both axes, so the
@@ -67,30 +72,51 @@ def read_camera(path: Path, decode: str = "full") -> tuple[NDArray[np.uint8], tu
     """The image at ``path`` resized to :data:`CAMERA_INPUT_HW`, BGR uint8 (H, W, 3), and its source (h, w).
 
     ``decode`` ``full`` is the reference; the others decode at a reduced size first
-    (:data:`DECODE_FLAGS`, :func:`decode_factor`; faster, within the tolerance of docs/model.md).
-    The source size is that of the full image in every mode (it scales the intrinsics). A missing
-    or undecodable file is an :class:`InputFileError` naming it.
+    (:data:`DECODE_FLAGS`, :func:`decode_factor`) and ``scaled`` also resizes in two cheap steps
+    (:func:`resize_for_model`): faster, within the tolerance of docs/model.md. The source size is
+    that of the full image in every mode (it scales the intrinsics). A missing or undecodable file
+    is an :class:`InputFileError` naming it.
     """
     # checked first: cv2 prints a warning line of its own for a missing file (a stat: a few us)
     if not path.is_file():
         raise InputFileError(f"camera image {path} not found: restore the file")
     if decode not in DECODE_FLAGS:
         raise ValueError(f"decode {decode!r} is unknown; use one of {', '.join(DECODE_FLAGS)}")
+    data = np.fromfile(path, np.uint8)  # read once: the header's size and the decode share it
     src_hw = None
     flag = cv2.IMREAD_COLOR
     if decode != "full":
-        src_hw = image_size(path)
+        src_hw = _header_size(data, path)
         flag = _REDUCED[decode_factor(src_hw, decode)]
-    img = cv2.imread(str(path), flag)
+    img = cv2.imdecode(data, flag) if data.size else None
     if img is None:
         raise InputFileError(
             f"camera image {path} cannot be decoded (damaged or not an image): restore the file"
         )
     if src_hw is None:
         src_hw = (int(img.shape[0]), int(img.shape[1]))
+    return resize_for_model(np.asarray(img, dtype=np.uint8), two_step=decode == "scaled"), src_hw
+
+
+def resize_for_model(img: NDArray[np.uint8], two_step: bool = False) -> NDArray[np.uint8]:
+    """A decoded BGR image resized to :data:`CAMERA_INPUT_HW`: ``cv2.INTER_AREA`` (the reference).
+
+    ``two_step`` (the ``scaled`` decode, :data:`SCALED_INTERPOLATION`): per axis an integer
+    m = 2 where the image is 2 to 4 times the input (4 and more: m = its integer ratio), so that
+    ``cv2.INTER_LINEAR`` to m times the input shrinks by less than 2 (every pixel still counts),
+    then ``INTER_AREA`` by the integer m x m, which OpenCV does without fractional weights (for 2 x 2
+    with SIMD). On 1/2-decoded nuScenes images that is a fifth of the fractional ``INTER_AREA``'s
+    time for 0.1 grey level more difference (docs/model.md). An image under twice the input in
+    either axis takes ``INTER_AREA`` alone.
+    """
     h, w = CAMERA_INPUT_HW
-    out = np.asarray(cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA), dtype=np.uint8)
-    return out, src_hw
+    src_h, src_w = int(img.shape[0]), int(img.shape[1])
+    if two_step and src_h >= 2 * h and src_w >= 2 * w:
+        my = 2 if src_h < 4 * h else src_h // h
+        mx = 2 if src_w < 4 * w else src_w // w
+        if (src_h, src_w) != (my * h, mx * w):
+            img = np.asarray(cv2.resize(img, (mx * w, my * h), interpolation=cv2.INTER_LINEAR), np.uint8)
+    return np.asarray(cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA), dtype=np.uint8)
 
 
 def encode_jpeg(image: NDArray[np.uint8]) -> bytes:
@@ -115,6 +141,21 @@ def image_size(path: Path) -> tuple[int, int]:
 
     with Image.open(path) as im:
         return int(im.size[1]), int(im.size[0])
+
+
+def _header_size(data: NDArray[np.uint8], path: Path) -> tuple[int, int]:
+    """(h, w) of the image in ``data`` (the bytes of ``path``) from its header; undecodable: an error."""
+    import io
+
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(io.BytesIO(data.tobytes())) as im:
+            return int(im.size[1]), int(im.size[0])
+    except (UnidentifiedImageError, OSError) as exc:
+        raise InputFileError(
+            f"camera image {path} cannot be decoded (damaged or not an image): restore the file"
+        ) from exc
 
 
 def resized_intrinsics(intrinsics: NDArray[np.float32], src_hw: NDArray[np.integer]) -> NDArray[np.float32]:
@@ -148,11 +189,13 @@ __all__ = [
     "CAMERA_JPEG_QUALITY",
     "CAMERA_STORAGES",
     "DECODE_FLAGS",
+    "SCALED_INTERPOLATION",
     "decode_factor",
     "decode_jpeg",
     "encode_jpeg",
     "image_size",
     "normalised_lut",
     "read_camera",
+    "resize_for_model",
     "resized_intrinsics",
 ]

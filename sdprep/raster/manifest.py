@@ -23,7 +23,7 @@ from sdprep import __version__
 from sdprep.core.samples import Sample, SampleDigest
 from sdprep.datasets.base import get_adapter
 from sdprep.osm.classes import ROAD_CLASSES
-from sdprep.raster.cameras import CAMERA_INPUT_HW, CAMERA_INTERPOLATION
+from sdprep.raster.cameras import CAMERA_INPUT_HW, CAMERA_INTERPOLATION, SCALED_INTERPOLATION
 from sdprep.raster.config import RasterConfig
 from sdprep.raster.vectors import SHARD_FIELDS, VECTOR_CLASSES
 from sdprep.records import AlignmentRecord, CameraCache, SdVectors, SplitFile, StoreManifest, StoreSources
@@ -116,7 +116,8 @@ def _camera_cache(cfg: RasterConfig, first: Sample) -> CameraCache | None:
     if cfg.camera_cache is None and missing_camera_image(cfg.dataroot, first) is not None:
         return None
     h, w = CAMERA_INPUT_HW
-    return CameraCache(h, w, CAMERA_INTERPOLATION, cfg.camera_decode, cfg.camera_storage)
+    resize = SCALED_INTERPOLATION if cfg.camera_decode == "scaled" else CAMERA_INTERPOLATION
+    return CameraCache(h, w, resize, cfg.camera_decode, cfg.camera_storage)
 
 
 def _sd_vectors(cfg: RasterConfig) -> SdVectors:

@@ -97,6 +97,7 @@ def test_default_cache_is_jpeg_in_the_store_close_to_the_reference(stores, bosto
     root, manifest = open_store(stores["default"])
     assert manifest.camera_cache is not None
     assert (manifest.camera_cache.decode, manifest.camera_cache.storage) == ("scaled", "jpeg95")
+    assert manifest.camera_cache.interpolation == "INTER_LINEAR+INTER_AREA"  # the two-step resize
     assert "cam_jpeg" in root and "cam_image" not in root
     ds = StoreDataset(stores["default"], cameras=True)
     exact = StoreDataset(stores["cached"], cameras=True)
@@ -180,9 +181,16 @@ def test_reduced_decode_is_within_the_documented_tolerance(tmp_path):
     np.testing.assert_array_equal(full, ref)
     reduced, reduced_hw = read_camera(path, "reduced_2")
     assert full_hw == reduced_hw == (900, 1600)  # the intrinsics scale by the full image's size
-    np.testing.assert_array_equal(read_camera(path, "scaled")[0], reduced)  # 1600 x 900: half size
     diff = np.abs(full.astype(int) - reduced.astype(int))
     assert diff.mean() < 1.0  # docs/model.md: reduced_2 within 1 grey level mean abs difference
+    # scaled: the half-size decode, INTER_LINEAR to twice the input, then 2 x 2 INTER_AREA
+    half = cv2.imread(str(path), cv2.IMREAD_REDUCED_COLOR_2)
+    assert half.shape[:2] == (450, 800)
+    twice = cv2.resize(half, (2 * W, 2 * H), interpolation=cv2.INTER_LINEAR)
+    scaled, scaled_hw = read_camera(path, "scaled")
+    assert scaled_hw == (900, 1600)
+    np.testing.assert_array_equal(scaled, cv2.resize(twice, (W, H), interpolation=cv2.INTER_AREA))
+    assert np.abs(full.astype(int) - scaled.astype(int)).mean() < 1.0  # the same tolerance
     k = np.array([[[1266.4, 0.0, 816.3], [0.0, 1266.4, 491.5], [0.0, 0.0, 1.0]]], np.float32)
     np.testing.assert_allclose(
         resized_intrinsics(k, np.array([full_hw]))[0], k[0] * [[sx], [sy], [1]], rtol=1e-6
@@ -191,6 +199,36 @@ def test_reduced_decode_is_within_the_documented_tolerance(tmp_path):
     small = tmp_path / "small.jpg"
     cv2.imwrite(str(small), img[:300, :600])
     np.testing.assert_array_equal(read_camera(small, "reduced_2")[0], reference(small)[0])
+
+
+@pytest.mark.parametrize(
+    ("src_hw", "mid_hw"),
+    [
+        ((450, 800), (256, 704)),  # nuScenes at 1/2: 2 x 2 (3.5 and 2.3 times the input)
+        ((775, 1024), (768, 704)),  # av2 ring at 1/2: 6 x 2 (6.05 and 2.9 times)
+        ((1024, 775), (1024, 704)),  # av2 front (portrait) at 1/2: 8 x 2, no shrink in y
+        ((256, 704), None),  # already twice the input: INTER_AREA 2 x 2 alone
+        ((200, 800), None),  # under twice the input in y: INTER_AREA alone, as the reference
+    ],
+)
+def test_two_step_resize_shrinks_by_under_two_then_by_an_integer(src_hw, mid_hw):
+    from sdprep.raster.cameras import resize_for_model
+
+    rng = np.random.default_rng(1)
+    # smooth content with an edge (a photo's statistics, not noise, which no resize can keep)
+    yy, xx = np.mgrid[0 : src_hw[0], 0 : src_hw[1]]
+    img = np.stack([xx * 255 // src_hw[1], yy * 255 // src_hw[0], (xx // 37 + yy // 23) % 2 * 200], -1)
+    img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
+    out = resize_for_model(img, two_step=True)
+    assert out.shape == (H, W, 3) and out.dtype == np.uint8
+    area = cv2.resize(img, (W, H), interpolation=cv2.INTER_AREA)
+    if mid_hw is None:
+        np.testing.assert_array_equal(out, area)
+    else:
+        mid = cv2.resize(img, mid_hw[::-1], interpolation=cv2.INTER_LINEAR)
+        np.testing.assert_array_equal(out, cv2.resize(mid, (W, H), interpolation=cv2.INTER_AREA))
+        assert np.abs(out.astype(int) - area.astype(int)).mean() < 1.0  # docs/model.md's tolerance
+    np.testing.assert_array_equal(resize_for_model(img), area)  # without two_step: the reference
 
 
 def test_no_camera_cache_leaves_the_store_as_before(stores):
