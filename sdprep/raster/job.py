@@ -35,7 +35,7 @@ from sdprep.datasets.base import get_adapter
 from sdprep.errors import InputFileError, StoreAccessError
 from sdprep.raster.config import RasterConfig, RenderJob
 from sdprep.raster.executors import Shard, execute
-from sdprep.raster.manifest import build_manifest, missing_camera_image
+from sdprep.raster.manifest import build_manifest, config_differences, missing_camera_image
 from sdprep.raster.vectors import WayTable
 from sdprep.raster.worker import Payload, install_context, release_context, render_shard
 from sdprep.records import StoreManifest
@@ -192,9 +192,11 @@ def _check_resumable(
     if found.schema_version == 1:
         manifest = build_manifest(cfg, digest, alignments, sd_missing, like=found)
     if old != manifest.config_hash:
+        differs = "; ".join(config_differences(found, manifest))
         raise InputFileError(
-            f"store {store} was written by another configuration (config hash {old[:12]} vs "
-            f"{manifest.config_hash[:12]}): a store is never mixed from two configs; choose a new --store"
+            f"store {store} was written by another configuration (the store's vs this run's: {differs}; "
+            f"config hash {old[:12]} vs {manifest.config_hash[:12]}): a store is never mixed from two "
+            "configs; rasterize again as it was written, or choose a new --store"
         )
     return manifest
 

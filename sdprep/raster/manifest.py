@@ -99,10 +99,50 @@ def config_hash(manifest: StoreManifest, tokens_sha256: str) -> str:
 
     ``tokens_sha256``: the sha256 of the sample tokens joined by newlines (:class:`SampleDigest`).
     """
-    hashed: dict[str, Any] = {k: v for k, v in manifest.to_dict().items() if k not in UNHASHED_KEYS}
-    hashed["alignments"] = {city: rec.content_key() for city, rec in manifest.alignments.items()}
+    hashed = _hashed(manifest)
     hashed["samples"] = tokens_sha256
     return hashlib.sha256(json.dumps(hashed, sort_keys=True).encode()).hexdigest()
+
+
+def _hashed(manifest: StoreManifest) -> dict[str, Any]:
+    """What :func:`config_hash` hashes of ``manifest``, the samples' digest aside."""
+    hashed: dict[str, Any] = {k: v for k, v in manifest.to_dict().items() if k not in UNHASHED_KEYS}
+    hashed["alignments"] = {city: rec.content_key() for city, rec in manifest.alignments.items()}
+    return hashed
+
+
+def config_differences(found: StoreManifest, new: StoreManifest, limit: int = 3) -> list[str]:
+    """What differs between the hashed content of a store's manifest and a run's, for one error line.
+
+    Entries like ``camera_cache.interpolation 'INTER_AREA' vs 'INTER_LINEAR+INTER_AREA'`` (nested
+    objects one level down; an alignment record as a whole), at most ``limit`` and then how many more;
+    none differing: the samples do (another split, split file, stride or dataset tables).
+    """
+    a, b = _hashed(found), _hashed(new)
+    out: list[str] = []
+    for key in sorted(set(a) | set(b)):
+        va, vb = a.get(key), b.get(key)
+        if va == vb:
+            continue
+        if key == "alignments" and isinstance(va, dict) and isinstance(vb, dict):
+            cities = sorted(c for c in set(va) | set(vb) if va.get(c) != vb.get(c))
+            out += [f"the alignment record of {c} (align was run again?)" for c in cities]
+        elif isinstance(va, dict) and isinstance(vb, dict):
+            out += [
+                f"{key}.{sub} {_brief(va.get(sub))} vs {_brief(vb.get(sub))}"
+                for sub in sorted(set(va) | set(vb))
+                if va.get(sub) != vb.get(sub)
+            ]
+        else:
+            out.append(f"{key} {_brief(va)} vs {_brief(vb)}")
+    if not out:
+        return ["the samples (another split, split file, stride or dataset tables)"]
+    return out[:limit] + ([f"{len(out) - limit} more"] if len(out) > limit else [])
+
+
+def _brief(value: Any) -> str:
+    text = "absent" if value is None else json.dumps(value, sort_keys=True)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _camera_cache(cfg: RasterConfig, first: Sample) -> CameraCache | None:
@@ -145,6 +185,7 @@ __all__ = [
     "STORE_SCHEMA_VERSION",
     "UNHASHED_KEYS",
     "build_manifest",
+    "config_differences",
     "config_hash",
     "missing_camera_image",
 ]

@@ -278,9 +278,15 @@ def test_cli_flag_and_resume_with_the_cache(stores, boston_world, boston_align, 
     assert read_done(open_store(torn).root).all()
     clean = np.asarray(open_store(stores["default"]).root["cam_jpeg"][:])
     assert np.asarray(open_store(torn).root["cam_jpeg"][:]).tolist() == clean.tolist()
-    # the cached store cannot be resumed with --no-camera-cache (another config hash)
-    with pytest.raises(InputFileError, match="another configuration"):
+    # the cached store cannot be resumed with --no-camera-cache or another decode (another config
+    # hash), and the refusal says what differs
+    with pytest.raises(InputFileError, match="another configuration .*camera_cache .* vs absent"):
         rasterize(RasterConfig(store=torn, resume=True, camera_cache=False, **base))  # type: ignore[arg-type]
+    with pytest.raises(InputFileError) as refused:
+        rasterize(RasterConfig(store=torn, resume=True, camera_decode="full", **base))  # type: ignore[arg-type]
+    line = str(refused.value)
+    assert 'camera_cache.decode "scaled" vs "full"' in line and "\n" not in line
+    assert 'camera_cache.interpolation "INTER_LINEAR+INTER_AREA" vs "INTER_AREA"' in line
 
 
 def test_missing_camera_image_names_the_file_and_the_flag(boston_world, boston_align, tmp_path):

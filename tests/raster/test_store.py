@@ -157,7 +157,7 @@ def test_refusals(serial_store, boston_world, boston_align):
     store, _ = serial_store
     with pytest.raises(InputFileError, match="exists: pass --resume"):
         rasterize(config(boston_world, boston_align, store, shard_size=4))
-    with pytest.raises(InputFileError, match="another configuration"):
+    with pytest.raises(InputFileError, match=r"another configuration .*line_widths_m\.\w+ 2\.0 vs 3\.0"):
         rasterize(config(boston_world, boston_align, store, shard_size=4, divider_width_m=3.0, resume=True))
     with writer_lock(StoreLocation.parse(store)):
         with pytest.raises(InputFileError, match="is being written by"):
