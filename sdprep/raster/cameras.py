@@ -105,9 +105,9 @@ def resize_for_model(img: NDArray[np.uint8], two_step: bool = False) -> NDArray[
     m = 2 where the image is 2 to 4 times the input (4 and more: m = its integer ratio), so that
     ``cv2.INTER_LINEAR`` to m times the input shrinks by less than 2 (every pixel still counts),
     then ``INTER_AREA`` by the integer m x m, which OpenCV does without fractional weights (for 2 x 2
-    with SIMD). On 1/2-decoded nuScenes images that is a fifth of the fractional ``INTER_AREA``'s
-    time for 0.1 grey level more difference (docs/model.md). An image under twice the input in
-    either axis takes ``INTER_AREA`` alone.
+    with SIMD). On 1/2-decoded nuScenes images that is about a third of the fractional
+    ``INTER_AREA``'s time (~3 ms against ~10 a sample) for 0.1 grey level more difference
+    (docs/model.md). An image under twice the input in either axis takes ``INTER_AREA`` alone.
     """
     h, w = CAMERA_INPUT_HW
     src_h, src_w = int(img.shape[0]), int(img.shape[1])

@@ -114,7 +114,7 @@ def _hashed(manifest: StoreManifest) -> dict[str, Any]:
 def config_differences(found: StoreManifest, new: StoreManifest, limit: int = 3) -> list[str]:
     """What differs between the hashed content of a store's manifest and a run's, for one error line.
 
-    Entries like ``camera_cache.interpolation 'INTER_AREA' vs 'INTER_LINEAR+INTER_AREA'`` (nested
+    Entries like ``camera_cache.interpolation "INTER_AREA" vs "INTER_LINEAR+INTER_AREA"`` (nested
     objects one level down; an alignment record as a whole), at most ``limit`` and then how many more;
     none differing: the samples do (another split, split file, stride or dataset tables).
     """
