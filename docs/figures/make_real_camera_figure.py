@@ -256,10 +256,14 @@ def build_dataroot(out: Path) -> Path:
     return root
 
 
-def main(out: Path) -> None:
+def build_store(out: Path, refine: bool = True) -> Path:
+    """The keyframe's store under ``out`` (camera cache on), from :func:`build_dataroot` and align.
+
+    ``refine``: align with ``--refine --correction similarity`` (the figure); False aligns as
+    projected (the test, which checks the cameras and the GT, not the SD road).
+    """
     from sdprep.align.pipeline import AlignConfig, align_city
     from sdprep.raster.job import RasterConfig, rasterize
-    from sdprep.verify.run import verify_store
 
     out.mkdir(parents=True, exist_ok=True)
     root = build_dataroot(out)
@@ -272,7 +276,7 @@ def main(out: Path) -> None:
             dataroot=root,
             osm=osm,
             out=align,
-            refine=True,
+            refine=refine,
             correction="similarity",
             margin_m=1500.0,
         )
@@ -292,6 +296,13 @@ def main(out: Path) -> None:
             camera_cache=True,
         )
     )
+    return store
+
+
+def main(out: Path) -> None:
+    from sdprep.verify.run import verify_store
+
+    store = build_store(out)
     report = verify_store(store, out / "verify", samples=1, metric_samples=1)
     for check in report.checks:
         print(check.line())

@@ -8,8 +8,9 @@ store has no cache (docs/model.md). Torch-free, so the rasterize workers import 
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
-from typing import Final
+from typing import BinaryIO, Final
 
 import cv2
 import numpy as np
@@ -135,23 +136,20 @@ def decode_jpeg(data: bytes, where: str) -> NDArray[np.uint8]:
     return np.asarray(img, dtype=np.uint8)
 
 
-def image_size(path: Path) -> tuple[int, int]:
-    """(h, w) of the image file at ``path`` from its header (no decode)."""
+def image_size(source: Path | BinaryIO) -> tuple[int, int]:
+    """(h, w) of the image file at ``source`` (a path or an open binary file) from its header (no decode)."""
     from PIL import Image
 
-    with Image.open(path) as im:
+    with Image.open(source) as im:
         return int(im.size[1]), int(im.size[0])
 
 
 def _header_size(data: NDArray[np.uint8], path: Path) -> tuple[int, int]:
     """(h, w) of the image in ``data`` (the bytes of ``path``) from its header; undecodable: an error."""
-    import io
-
-    from PIL import Image, UnidentifiedImageError
+    from PIL import UnidentifiedImageError
 
     try:
-        with Image.open(io.BytesIO(data.tobytes())) as im:
-            return int(im.size[1]), int(im.size[0])
+        return image_size(io.BytesIO(data.tobytes()))
     except (UnidentifiedImageError, OSError) as exc:
         raise InputFileError(
             f"camera image {path} cannot be decoded (damaged or not an image): restore the file"

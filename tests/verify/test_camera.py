@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
-import zarr
+from camera_helpers import camera_checks, edited_copy
 
 from sdprep.raster.job import RasterConfig, rasterize
 from sdprep.verify.run import verify_store
@@ -24,21 +23,9 @@ def cam_store(boston_world, boston_align, tmp_path_factory) -> Path:
     return store
 
 
-def _camera_checks(report) -> dict[str, object]:
-    return {c.name: c for c in report.checks if c.name.startswith("camera")}
-
-
-def _edited_copy(store: Path, tmp_path: Path, name: str, edit) -> Path:
-    out = tmp_path / "edited.zarr"
-    shutil.copytree(store, out)
-    group = zarr.open_group(out, mode="r+", zarr_format=3)
-    group[name][:] = edit(np.asarray(group[name][:]))
-    return out
-
-
 def test_a_correct_store_passes_and_draws_every_camera(cam_store, tmp_path):
     report = verify_store(cam_store, tmp_path / "v", samples=1, metric_samples=20)
-    checks = _camera_checks(report)
+    checks = camera_checks(report)
     assert set(checks) == {"camera intrinsics", "camera extrinsics", "camera ground ahead"}
     assert all(c.passed for c in checks.values()), [c.line() for c in checks.values()]
     doc = json.loads((tmp_path / "v" / "verify.json").read_text())
@@ -57,22 +44,22 @@ def test_wrongly_scaled_intrinsics_fail_in_one_line(cam_store, tmp_path, factor)
         k[..., :2, :] *= factor
         return k
 
-    store = _edited_copy(cam_store, tmp_path, "cam_intrinsics", scale)
+    store = edited_copy(cam_store, tmp_path, "cam_intrinsics", scale)
     report = verify_store(store, tmp_path / "v", metric_samples=20, draw=False)
-    check = _camera_checks(report)["camera intrinsics"]
+    check = camera_checks(report)["camera intrinsics"]
     assert not check.passed and not report.passed
     assert "principal point" in check.line() and "\n" not in check.line()
 
 
 def test_inverted_extrinsics_send_the_ground_ahead_out_of_the_front_camera(cam_store, tmp_path):
-    store = _edited_copy(
+    store = edited_copy(
         cam_store,
         tmp_path,
         "cam_sensor_to_ego",
         lambda t: np.linalg.inv(np.where(t.any(axis=(-2, -1), keepdims=True), t, np.eye(4))),
     )
     report = verify_store(store, tmp_path / "v", metric_samples=20, draw=False)
-    checks = _camera_checks(report)
+    checks = camera_checks(report)
     assert not checks["camera ground ahead"].passed or not checks["camera extrinsics"].passed
     assert not report.passed
 

@@ -10,17 +10,13 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import shutil
-from dataclasses import replace
 from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 import pytest
-import zarr
+from camera_helpers import camera_checks, edited_copy
 
-from sdprep.align.pipeline import AlignConfig, align_city
-from sdprep.raster.job import RasterConfig, rasterize
 from sdprep.store import open_store
 from sdprep.verify.run import verify_store
 
@@ -39,30 +35,8 @@ def _figure_module() -> ModuleType:
 
 @pytest.fixture(scope="module")
 def real_cam_store(shared_data, tmp_path_factory) -> Path:
-    fig = _figure_module()
-    out = tmp_path_factory.mktemp("realcam")
-    root = fig.build_dataroot(out)  # exits when the prior's frame disagrees with the excerpts
-    align = out / "align"
-    align_city(
-        AlignConfig(
-            dataset="nuscenes",
-            city=fig.CITY,
-            dataroot=root,
-            osm=shared_data / "nuscenes-real-subset" / f"{fig.CITY}.osm.gz",
-            out=align,
-            margin_m=1500.0,
-        )
-    )
-    split = out / "split.txt"
-    split.write_text(fig.SCENE + "\n")
-    store = out / "real.zarr"
-    cfg = RasterConfig(dataset="nuscenes", dataroot=root, align_dir=align, store=store, split_file=split)
-    rasterize(replace(cfg, camera_cache=True))
-    return store
-
-
-def _camera_checks(report) -> dict[str, object]:
-    return {c.name: c for c in report.checks if c.name.startswith("camera")}
+    # build_dataroot inside exits when the prior's frame disagrees with the excerpts
+    return _figure_module().build_store(tmp_path_factory.mktemp("realcam"), refine=False)
 
 
 def test_the_real_road_surface_lands_on_the_road_of_the_real_front_camera(real_cam_store, tmp_path):
@@ -70,7 +44,7 @@ def test_the_real_road_surface_lands_on_the_road_of_the_real_front_camera(real_c
     gt = np.asarray(root["gt"][0])
     assert gt[manifest.gt_channels.index("road_segment")].mean() > 0.05  # the prior's road is in the tile
     report = verify_store(real_cam_store, tmp_path / "v", samples=1, metric_samples=1)
-    checks = _camera_checks(report)
+    checks = camera_checks(report)
     assert all(c.passed for c in checks.values()), [c.line() for c in checks.values()]
     doc = json.loads((tmp_path / "v" / "verify.json").read_text())
     assert doc["cameras"]["ground_ahead_points"] > 20
@@ -81,12 +55,12 @@ def test_the_real_road_surface_lands_on_the_road_of_the_real_front_camera(real_c
 
 @pytest.mark.parametrize("factor", [4.0, 0.25])
 def test_the_real_keyframe_with_wrongly_scaled_intrinsics_fails(real_cam_store, tmp_path, factor):
-    store = tmp_path / "edited.zarr"
-    shutil.copytree(real_cam_store, store)
-    group = zarr.open_group(store, mode="r+", zarr_format=3)
-    k = np.asarray(group["cam_intrinsics"][:])
-    k[..., :2, :] *= factor
-    group["cam_intrinsics"][:] = k
+    def scale(k: np.ndarray) -> np.ndarray:
+        k = k.copy()
+        k[..., :2, :] *= factor
+        return k
+
+    store = edited_copy(real_cam_store, tmp_path, "cam_intrinsics", scale)
     report = verify_store(store, tmp_path / "v", samples=1, metric_samples=1, draw=False)
-    check = _camera_checks(report)["camera intrinsics"]
+    check = camera_checks(report)["camera intrinsics"]
     assert not check.passed and "principal point" in check.line()
