@@ -93,10 +93,11 @@ def decode_table(
 
     The time is the median of the rounds, or with ``best`` their minimum (as the rasterize runs).
     """
-    from sdprep.raster.cameras import DECODE_FLAGS, decode_factor, image_size, read_camera
+    from sdprep.raster.cameras import decode_factor, image_size, read_camera
+    from sdprep.raster.config import CAMERA_DECODES
 
     ref = _reference(paths)
-    modes = list(DECODE_FLAGS)
+    modes = list(CAMERA_DECODES)
     times: dict[str, list[float]] = {m: [] for m in modes}
     for _ in range(rounds):  # interleaved: a burst of load hits every mode alike
         for mode in modes:

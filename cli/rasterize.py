@@ -11,7 +11,13 @@ import click
 from sdprep_cli.options import config_option, dataset_option, default_of, handle_errors
 
 from sdprep.frames.tile import TileSpec
-from sdprep.raster.config import CAMERA_DECODES, CAMERA_STORAGES, SD_CLASS_CHANNELS, RasterConfig
+from sdprep.raster.config import (
+    CAMERA_DECODES,
+    CAMERA_FITS,
+    CAMERA_STORAGES,
+    SD_CLASS_CHANNELS,
+    RasterConfig,
+)
 
 Decorator = Callable[[Any], Any]
 _DEFAULT_TILE = TileSpec()  # the default tile grid (TileSpec's field defaults)
@@ -196,6 +202,17 @@ _RUN_OPTIONS: list[Decorator] = [
         help="How the camera cache stores each resized image: zstd (raw pixels, lossless) or jpeg95 "
         "(a JPEG of quality 95: several times fewer bytes; the comparison is in docs/model.md).",
     ),
+    click.option(
+        "--camera-fit",
+        type=click.Choice(CAMERA_FITS),
+        default=default_of(RasterConfig, "camera_fit"),
+        show_default=True,
+        help="How each camera image becomes the model's 128 x 352 input: squash (resized straight to "
+        "it: 1600 x 900 by x 0.22, y 0.142) or lss (LSS's fit, which the paper's numbers assume: "
+        "x 0.22 in both axes to 352 x 198, then 48 rows cropped off the top and 22 off the bottom; "
+        "the intrinsics follow). Recorded in the manifest; the camera cache holds the fitted images "
+        "(docs/model.md).",
+    ),
 ]
 
 
@@ -229,6 +246,7 @@ def rasterize(
     sd_vectors: bool,
     camera_decode: str,
     camera_storage: str,
+    camera_fit: str,
 ) -> None:
     """Rasterize ego-centred SD tiles (OSM) and GT masks (HD map) of a split into a zarr v3 store.
 
@@ -271,6 +289,7 @@ def rasterize(
         camera_decode=camera_decode,
         sd_vectors=sd_vectors,
         camera_storage=camera_storage,
+        camera_fit=camera_fit,
     )
     with tqdm(unit="sample", desc="rasterize", disable=not sys.stderr.isatty(), file=sys.stderr) as bar:
 

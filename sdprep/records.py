@@ -532,6 +532,9 @@ class StoreManifest:
     city whose SD tiles were burnt; ``sd_missing_cities``: cities rasterized without one (empty SD).
     ``camera_cache``: the resized camera images the store holds, None when it holds none (the JSON
     key is then absent, so a store without a cache keeps the manifest it always had).
+    ``camera_fit``: how each camera image becomes the model's input (``squash`` or ``lss``,
+    ``sdprep.raster.cameras.fit_geometry``); written for stores with cameras, absent (``squash``)
+    in stores written before it existed.
     """
 
     dataset: str
@@ -558,6 +561,7 @@ class StoreManifest:
     schema_version: int = 2
     camera_cache: CameraCache | None = None
     sd_vectors: SdVectors | None = None
+    camera_fit: str = "squash"
 
     @property
     def sd_tile(self) -> TileSpec:
@@ -618,6 +622,7 @@ class StoreManifest:
             schema_version=doc["schema_version"],
             camera_cache=None if cache is None else CameraCache.from_dict(cache),
             sd_vectors=None if vectors is None else SdVectors.from_dict(vectors),
+            camera_fit=doc.get("camera_fit", "squash"),
         )
 
     def to_dict(self) -> JSON:
@@ -649,6 +654,8 @@ class StoreManifest:
             "frame_stride": self.frame_stride,
             "config_hash": self.config_hash,
         }
+        if self.camera_channels:
+            doc["camera_fit"] = self.camera_fit
         if self.camera_cache is not None:  # only when set: stores without one keep their exact manifest
             doc["camera_cache"] = self.camera_cache.to_dict()
         if self.sd_vectors is not None:  # only when written: a store without them keeps its manifest

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 from collections import OrderedDict
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,13 +37,15 @@ from sdprep.core.arrays import (
 from sdprep.errors import ConfigError, InputFileError, SdprepError
 from sdprep.raster.cameras import (
     CAMERA_INPUT_HW,
-    DECODE_FLAGS,
+    cameras_present,
     decode_jpeg,
     image_size,
     normalised_lut,
     read_camera,
     resized_intrinsics,
+    shown_aspect,
 )
+from sdprep.raster.config import check_camera_choice
 from sdprep.raster.vectors import read_shard
 from sdprep.records import StoreManifest
 from sdprep.store import open_store
@@ -52,6 +55,29 @@ from sdprep.store.zarr_store import vlen_bytes_quiet
 IMAGE_SIZE = CAMERA_INPUT_HW  # (H, W) of LSS's camera input; the store's camera cache uses the same
 IMAGE_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 IMAGE_STD = np.array([0.229, 0.224, 0.225], np.float32)
+
+
+@dataclass(frozen=True)
+class SampleCameras:
+    """One sample's cameras as :class:`StoreDataset` hands them to the model (its ``sample_cameras``).
+
+    ``images_bgr`` uint8 (K, H, W, 3) BGR, before normalisation (None when not read); ``intrinsics``
+    float32 (K, 3, 3) for those images; ``sensor_to_ego`` float32 (K, 4, 4); ``source_hw`` int64
+    (K, 2), each source image's (h, w), 0 where absent; ``present`` bool (K,): the slots that hold a
+    camera; ``fit``: the store's ``camera_fit``.
+    """
+
+    images_bgr: np.ndarray | None
+    intrinsics: np.ndarray
+    sensor_to_ego: np.ndarray
+    source_hw: np.ndarray
+    present: np.ndarray
+    fit: str
+
+    @property
+    def shown_aspects(self) -> list[float | None]:
+        """Per camera, the h / w (in the source's proportions) of what its input shows; None if absent."""
+        return [shown_aspect((int(h), int(w)), self.fit) for h, w in self.source_hw.tolist()]
 
 
 class StoreDataset(Dataset[dict[str, torch.Tensor]]):
@@ -99,8 +125,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
                 f"{store} holds no camera paths (its samples had no cameras): use cameras=False, "
                 "or a model without cameras (sd_only)"
             )
-        if decode not in DECODE_FLAGS:
-            raise ConfigError(f"decode {decode!r} is unknown; use one of {', '.join(DECODE_FLAGS)}")
+        check_camera_choice("camera_decode", decode)
         cache = self.manifest.camera_cache
         self._jpeg_cache = cache is not None and cache.storage == "jpeg95"
         self.cached = (
@@ -111,6 +136,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             and ("cam_jpeg" if self._jpeg_cache else "cam_image") in root
         )
         self.decode = decode
+        self.fit = self.manifest.camera_fit
         self._lut = normalised_lut(IMAGE_MEAN, IMAGE_STD)
         self.noise = noise
         self.epoch = 0
@@ -169,13 +195,18 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         if self.cameras:  # one read per shard, not three per sample
             root = self._open()
             if self.cached and self._jpeg_cache:  # JPEG bytes: each decoded when its sample is read
-                block["cam_jpeg"] = np.asarray(self._jpegs[lo:hi])
+                try:
+                    block["cam_jpeg"] = np.asarray(self._jpegs[lo:hi])
+                except Exception as exc:  # zarr's codec errors have no common class
+                    raise InputFileError(
+                        f"store {self.store}: array cam_jpeg, samples {lo}..{hi - 1} does not decode "
+                        f"({type(exc).__name__}: {exc}): rasterize the store again"
+                    ) from None
                 block["cam_image_src_hw"] = np.asarray(root[CAM_IMAGE_SRC_HW][lo:hi])
             elif self.cached:
                 block["cam_image"] = self._readers[CAM_IMAGE].read(s)
                 block["cam_image_src_hw"] = np.asarray(root[CAM_IMAGE_SRC_HW][lo:hi])
-            else:
-                block["cam_path"] = np.asarray(root[CAM_PATH][lo:hi])
+            block["cam_path"] = np.asarray(root[CAM_PATH][lo:hi])
             block["cam_intrinsics"] = np.asarray(root[CAM_INTRINSICS][lo:hi], dtype=np.float32)
             block["cam_sensor_to_ego"] = np.asarray(root[CAM_SENSOR_TO_EGO][lo:hi], dtype=np.float32)
         self._cache[s] = block
@@ -289,63 +320,94 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         }
 
     def _cameras_into(self, i: int, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Sample ``i``'s images, normalised, into ``images`` (K, 3, H, W); its (intrinsics, sensor_to_ego).
+        """Sample ``i``'s images, normalised, into ``images`` (K, 3, H, W); (intrinsics, sensor_to_ego)."""
+        cams = self.sample_cameras(i)
+        assert cams.images_bgr is not None
+        for c in range(len(cams.images_bgr)):
+            for rgb in range(3):  # BGR -> RGB, then the table of the float32 normalisation
+                np.take(self._lut[:, rgb], cams.images_bgr[c, :, :, 2 - rgb], out=images[c, rgb], mode="clip")
+        return cams.intrinsics, cams.sensor_to_ego
+
+    def sample_cameras(self, i: int, images: bool = True) -> SampleCameras:
+        """Sample ``i``'s cameras as its item carries them (``images`` False: the calibration alone).
 
         From the store's camera cache when it has one (no JPEG decoded), else each JPEG decoded and
-        resized the same way (:func:`sdprep.raster.cameras.read_camera`).
+        fitted per the store's ``camera_fit`` (:func:`sdprep.raster.cameras.read_camera`). Without
+        ``images`` and without a cache the source sizes come from each JPEG's header (the size a
+        decode gives). A slot without a camera (:func:`sdprep.raster.cameras.cameras_present`)
+        holds a black image (zero BGR), source size 0 and its matrices as stored (unscaled: there is
+        no image to scale them to; all zero where the dataset had no such camera). A missing or unreadable image, or a
+        cache entry missing for a camera the sample has, is an :class:`InputFileError` naming it.
         """
         block, j = self._shard(i // self.shard), i % self.shard
-        if self.cached and self._jpeg_cache:
-            bgr, src_hw = self._cached_jpegs(block["cam_jpeg"][j], i), block["cam_image_src_hw"][j]
-        elif self.cached:
-            bgr, src_hw = block["cam_image"][j], block["cam_image_src_hw"][j]
+        present = cameras_present(block["cam_path"][j])
+        bgr: np.ndarray | None = None
+        if self.cached:
+            src_hw = np.where(present[:, None], np.asarray(block["cam_image_src_hw"][j], np.int64), 0)
+            if images:
+                if self._jpeg_cache:
+                    bgr = self._cached_jpegs(block["cam_jpeg"][j], present, i)
+                else:  # a slot without a camera is black, whatever the cache holds there
+                    bgr = block["cam_image"][j]
+                    if not present.all():
+                        bgr = np.where(present[:, None, None, None], bgr, np.uint8(0))
+            # a zarr chunk that is absent reads as its fill value: a zero size, an all-zero image
+            blank = np.zeros(len(present), bool) if bgr is None else ~bgr.reshape(len(bgr), -1).any(axis=1)
+            for c in np.flatnonzero(present & ((src_hw <= 0).any(axis=1) | blank)):
+                raise InputFileError(
+                    f"the cached camera image {self.manifest.camera_channels[c]} of sample {i} in store "
+                    f"{self.store} is missing (its shard or chunk is absent): rasterize the store again"
+                )
+        elif images:
+            bgr, src_hw = self._decode(block, j, i, present)
         else:
-            bgr, src_hw = self._decode(block, j, i)
-        for c in range(len(bgr)):
-            for rgb in range(3):  # BGR -> RGB, then the table of the float32 normalisation
-                np.take(self._lut[:, rgb], bgr[c, :, :, 2 - rgb], out=images[c, rgb], mode="clip")
-        intr = resized_intrinsics(block["cam_intrinsics"][j], src_hw)
-        return intr, block["cam_sensor_to_ego"][j].copy()
+            src_hw = np.zeros((len(present), 2), np.int64)
+            for c in np.flatnonzero(present):
+                path = self.dataroot / str(block["cam_path"][j][c])
+                try:
+                    src_hw[c] = image_size(path)
+                except OSError:  # PIL: missing, unreadable or not an image
+                    raise self._camera_error(path, i) from None
+        return SampleCameras(
+            images_bgr=bgr,
+            intrinsics=resized_intrinsics(block["cam_intrinsics"][j], src_hw, self.fit),
+            sensor_to_ego=block["cam_sensor_to_ego"][j].copy(),
+            source_hw=src_hw,
+            present=present,
+            fit=self.fit,
+        )
 
     def calibration(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Sample ``i``'s (``intrinsics`` (K, 3, 3), ``sensor_to_ego`` (K, 4, 4)), as its item carries them.
 
-        Without decoding an image: the source sizes come from the camera cache, or else from each
-        JPEG's header (the size a decode would give). ``sdprep verify`` projects with these.
+        Without decoding an image (:meth:`sample_cameras` with ``images=False``).
         """
-        block, j = self._shard(i // self.shard), i % self.shard
-        if self.cached:
-            src_hw = block["cam_image_src_hw"][j]
-        else:
-            src_hw = np.zeros((len(block["cam_path"][j]), 2), np.int64)
-            for c, rel in enumerate(str(p) for p in block["cam_path"][j].tolist()):
-                if not rel:  # the sample has no camera of this channel: its matrix is kept
-                    continue
-                path = self.dataroot / rel
-                if not path.is_file():
-                    raise self._camera_error(path, i)
-                src_hw[c] = image_size(path)
-        return resized_intrinsics(block["cam_intrinsics"][j], src_hw), block["cam_sensor_to_ego"][j].copy()
+        cams = self.sample_cameras(i, images=False)
+        return cams.intrinsics, cams.sensor_to_ego
 
-    def _cached_jpegs(self, jpegs: np.ndarray, i: int) -> np.ndarray:
+    def _cached_jpegs(self, jpegs: np.ndarray, present: np.ndarray, i: int) -> np.ndarray:
         """Sample ``i``'s cached JPEGs (K,) decoded: (K, H, W, 3) BGR, zero where a camera is absent."""
         bgr = np.zeros((len(jpegs), *IMAGE_SIZE, 3), np.uint8)
-        for c, data in enumerate(jpegs.tolist()):
-            if data:
-                bgr[c] = decode_jpeg(data, f"cached camera {c} of sample {i} in store {self.store}")
+        for c in np.flatnonzero(present):
+            data = jpegs[c]
+            channel = self.manifest.camera_channels[c]
+            where = f"the cached camera image {channel} of sample {i} in store {self.store}"
+            if not data:
+                raise InputFileError(f"{where} is missing (empty in cam_jpeg): rasterize the store again")
+            bgr[c] = decode_jpeg(data, where)
         return bgr
 
-    def _decode(self, block: dict[str, np.ndarray], j: int, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """The JPEGs of sample ``i`` (row ``j`` of ``block``) resized: (K, H, W, 3) BGR, source (K, 2)."""
+    def _decode(
+        self, block: dict[str, np.ndarray], j: int, i: int, present: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The JPEGs of sample ``i`` (row ``j`` of ``block``) fitted: (K, H, W, 3) BGR, source (K, 2)."""
         paths = [str(p) for p in block["cam_path"][j].tolist()]
-        bgr = np.empty((len(paths), *IMAGE_SIZE, 3), np.uint8)
+        bgr = np.zeros((len(paths), *IMAGE_SIZE, 3), np.uint8)
         src_hw = np.zeros((len(paths), 2), np.int64)
-        for c, rel in enumerate(paths):
-            path = self.dataroot / rel
-            if not path.is_file():
-                raise self._camera_error(path, i)
+        for c in np.flatnonzero(present):
+            path = self.dataroot / paths[c]
             try:
-                bgr[c], src_hw[c] = read_camera(path, self.decode)
+                bgr[c], src_hw[c] = read_camera(path, self.decode, self.fit)
             except InputFileError:
                 raise self._camera_error(path, i) from None
         return bgr, src_hw

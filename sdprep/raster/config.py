@@ -22,10 +22,32 @@ from sdprep.osm.classes import ROAD_CLASSES
 SD_CLASS_CHANNELS: Final[tuple[str, ...]] = tuple(dict.fromkeys(ROAD_CLASSES.values()))
 #: Every SD channel a store can have: ``road`` (every way of the skeleton), then the classes.
 SD_CHANNELS: Final[tuple[str, ...]] = ("road", *SD_CLASS_CHANNELS)
-#: How the camera cache decodes each JPEG (sdprep.raster.cameras.DECODE_FLAGS; docs/model.md).
+#: How each camera JPEG is decoded (``sdprep.raster.cameras.decode_factor``; docs/model.md):
+#: ``full`` (the reference), ``reduced_N`` (libjpeg's decode at 1/N where that still covers the
+#: resize), ``scaled`` (the smallest scale still covering twice it, then a two-step resize).
 CAMERA_DECODES: Final[tuple[str, ...]] = ("full", "reduced_2", "reduced_4", "reduced_8", "scaled")
-#: How the camera cache stores each resized image (sdprep.raster.cameras.CAMERA_STORAGES).
+#: How the camera cache stores each resized image: ``zstd`` (raw BGR pixels, lossless Blosc zstd 5,
+#: array ``cam_image``) or ``jpeg95`` (a JPEG of quality 95 per image, array ``cam_jpeg``).
 CAMERA_STORAGES: Final[tuple[str, ...]] = ("zstd", "jpeg95")
+#: How a camera image becomes the model's input (``sdprep.raster.cameras.fit_geometry``,
+#: docs/model.md): ``squash`` (resized straight to the input, the aspect ratio lost) or ``lss``
+#: (LSS's evaluation fit: the aspect ratio kept, then cropped).
+CAMERA_FITS: Final[tuple[str, ...]] = ("squash", "lss")
+_CAMERA_CHOICES: Final[dict[str, tuple[tuple[str, ...], str]]] = {
+    "camera_decode": (CAMERA_DECODES, "--camera-decode"),
+    "camera_storage": (CAMERA_STORAGES, "--camera-storage"),
+    "camera_fit": (CAMERA_FITS, "--camera-fit"),
+}
+
+
+def check_camera_choice(name: str, value: str) -> None:
+    """A :class:`ConfigError` naming option ``name`` and its choices unless ``value`` is one of them.
+
+    ``name``: ``camera_decode``, ``camera_storage`` or ``camera_fit``; the one check of each.
+    """
+    choices, option = _CAMERA_CHOICES[name]
+    if value not in choices:
+        raise ConfigError(f"{name} ({option}) {value!r} is unknown; use one of {', '.join(choices)}")
 
 
 @dataclass(frozen=True)
@@ -41,6 +63,8 @@ class RasterConfig:
     decoded per ``camera_decode`` and stored per ``camera_storage`` (the defaults: the choice
     measured in docs/model.md); None (the default): when the samples have cameras whose images
     exist (the first sample's are probed), False: never (``--no-camera-cache``), True: always.
+    ``camera_fit``: how each camera image becomes the model's input (:data:`CAMERA_FITS`), recorded
+    in the manifest; the cache stores the fitted images, a store without one fits them when read.
     """
 
     dataset: Literal["nuscenes", "av2"]
@@ -64,19 +88,12 @@ class RasterConfig:
     camera_cache: bool | None = None
     camera_decode: str = "scaled"
     camera_storage: str = "jpeg95"
+    camera_fit: str = "squash"
     sd_vectors: bool = True
 
     def __post_init__(self) -> None:
-        if self.camera_decode not in CAMERA_DECODES:
-            raise ConfigError(
-                f"camera_decode (--camera-decode) {self.camera_decode!r} is unknown; use one of "
-                f"{', '.join(CAMERA_DECODES)}"
-            )
-        if self.camera_storage not in CAMERA_STORAGES:
-            raise ConfigError(
-                f"camera_storage (--camera-storage) {self.camera_storage!r} is unknown; use one of "
-                f"{', '.join(CAMERA_STORAGES)}"
-            )
+        for name in _CAMERA_CHOICES:
+            check_camera_choice(name, getattr(self, name))
         if self.dataset not in DATASET_NAMES:
             raise ConfigError(f"dataset {self.dataset!r} is unknown; use one of {', '.join(DATASET_NAMES)}")
         _check_sd_channels(self.sd_channels)
@@ -141,6 +158,7 @@ class RenderJob:
     run_id: str = ""
     camera_decode: str | None = None
     camera_storage: str = "zstd"
+    camera_fit: str = "squash"
     sd_vectors: bool = False
 
     @classmethod
@@ -151,12 +169,14 @@ class RenderJob:
         camera_decode: str | None = None,
         camera_storage: str = "zstd",
         sd_vectors: bool = False,
+        camera_fit: str = "squash",
     ) -> RenderJob:
         """The job of a new run of ``cfg`` whose manifest hashes to ``config_hash``.
 
         ``camera_decode``: the decode mode of the store's camera cache, None when it has none;
         ``camera_storage``: how the cache stores the images (the manifest's ``camera_cache.storage``).
-        ``sd_vectors``: whether the store holds polylines (its manifest's ``sd_vectors``).
+        ``sd_vectors``: whether the store holds polylines (its manifest's ``sd_vectors``);
+        ``camera_fit``: the manifest's ``camera_fit``.
         """
         return cls(
             dataset=cfg.dataset,
@@ -172,6 +192,7 @@ class RenderJob:
             run_id=uuid.uuid4().hex,
             camera_decode=camera_decode,
             camera_storage=camera_storage,
+            camera_fit=camera_fit,
             sd_vectors=sd_vectors,
         )
 
@@ -183,10 +204,12 @@ class RenderJob:
 
 __all__ = [
     "CAMERA_DECODES",
+    "CAMERA_FITS",
     "CAMERA_STORAGES",
     "SD_CHANNELS",
     "SD_CLASS_CHANNELS",
     "RasterConfig",
     "RenderJob",
     "RunKey",
+    "check_camera_choice",
 ]

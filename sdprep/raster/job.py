@@ -148,6 +148,7 @@ def _render(
         None if cache is None else cache.decode,
         "zstd" if cache is None else cache.storage,
         manifest.sd_vectors is not None,
+        manifest.camera_fit,
     )
     # The driver builds the layers once through the dataset's API (a bad HD map fails here,
     # before any worker starts) and hands them to the workers, which never import dataset APIs.

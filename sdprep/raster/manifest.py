@@ -5,8 +5,9 @@ configuration, its samples and the alignment records of their cities; :func:`con
 everything in it that shapes a store's bytes. ``--resume`` completes a store only when the hash
 matches, so the hash must not change for the same inputs: it is the sha256 of the manifest's JSON
 (``sort_keys``) without ``created``, ``sdprep_version``, ``config_hash`` and ``sources``, each
-alignment record without ``created`` and ``sdprep_version``, plus ``samples``: the sha256 of the
-sample tokens joined by newlines.
+alignment record without ``created`` and ``sdprep_version``, and without ``camera_fit`` where it is
+``squash`` (what a store written before the key existed holds, so such a store still resumes), plus
+``samples``: the sha256 of the sample tokens joined by newlines.
 """
 
 from __future__ import annotations
@@ -90,6 +91,7 @@ def build_manifest(
         camera_cache=_camera_cache(cfg, digest.first) if channels and digest.first else None,
         schema_version=STORE_SCHEMA_VERSION if like is None else like.schema_version,
         sd_vectors=_sd_vectors(cfg) if cfg.sd_vectors and like is None else None,
+        camera_fit=cfg.camera_fit,
     )
     return replace(draft, config_hash=config_hash(draft, digest.tokens_sha256))
 
@@ -108,6 +110,8 @@ def _hashed(manifest: StoreManifest) -> dict[str, Any]:
     """What :func:`config_hash` hashes of ``manifest``, the samples' digest aside."""
     hashed: dict[str, Any] = {k: v for k, v in manifest.to_dict().items() if k not in UNHASHED_KEYS}
     hashed["alignments"] = {city: rec.content_key() for city, rec in manifest.alignments.items()}
+    if hashed.get("camera_fit") == "squash":  # what a store written before the key holds: same hash
+        del hashed["camera_fit"]
     return hashed
 
 

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from sdprep.core.arrays import CAM_PATH, CITY, POSE
 from sdprep.core.layers import Layer
 from sdprep.errors import InputFileError
-from sdprep.raster.cameras import CAMERA_INPUT_HW, encode_jpeg, read_camera
+from sdprep.raster.cameras import CAMERA_INPUT_HW, cameras_present, encode_jpeg, read_camera
 from sdprep.raster.config import RenderJob, RunKey
 from sdprep.raster.tiles import TileRasterizer
 from sdprep.raster.vectors import PolylineShard, SdVectorizer, WayTable, encode_shard
@@ -179,9 +179,10 @@ def vectors_by_city(
 def camera_cache(root: Any, job: RenderJob, s0: int, s1: int) -> tuple[NDArray[Any], NDArray[np.int32]]:
     """Samples s0 .. s1's cameras resized for the model (n, K, H, W, 3) and their source sizes (n, K, 2).
 
-    With ``jpeg95`` storage the images are (n, K) JPEG bytes objects instead. A camera without a
-    path (the sample lacks that channel) stays zero (an empty JPEG); a missing or damaged image is
-    an :class:`sdprep.errors.InputFileError` naming it.
+    With ``jpeg95`` storage the images are (n, K) JPEG bytes objects instead. Each image is fitted
+    per the run's ``camera_fit``. A camera slot without an image
+    (:func:`sdprep.raster.cameras.cameras_present`) stays zero (an empty JPEG); a missing or damaged
+    image is an :class:`sdprep.errors.InputFileError` naming it.
     """
     with store_errors(StoreLocation.parse(job.store), "read", f"array cam_path, samples {s0}..{s1 - 1}"):
         paths = np.asarray(root[CAM_PATH][s0:s1])
@@ -189,18 +190,17 @@ def camera_cache(root: Any, job: RenderJob, s0: int, s1: int) -> tuple[NDArray[A
     images = np.zeros((n, k, *CAMERA_INPUT_HW, 3), np.uint8)
     src_hw = np.zeros((n, k, 2), np.int32)
     decode = job.camera_decode or "full"
-    for (i, c), rel in np.ndenumerate(paths):
-        if not str(rel):
-            continue
+    present = cameras_present(paths)
+    for i, c in zip(*np.nonzero(present), strict=True):
         try:
-            images[i, c], src_hw[i, c] = read_camera(Path(job.dataroot) / str(rel), decode)
+            path = Path(job.dataroot) / str(paths[i, c])
+            images[i, c], src_hw[i, c] = read_camera(path, decode, job.camera_fit)
         except InputFileError as exc:
             raise InputFileError(f"{exc}, or rasterize with --no-camera-cache (sample {s0 + i})") from None
     if job.camera_storage == "jpeg95":
         jpegs = np.full((n, k), b"", dtype=object)
-        for (i, c), rel in np.ndenumerate(paths):
-            if str(rel):
-                jpegs[i, c] = encode_jpeg(images[i, c])
+        for i, c in zip(*np.nonzero(present), strict=True):
+            jpegs[i, c] = encode_jpeg(images[i, c])
         return jpegs, src_hw
     return images, src_hw
 

@@ -9,6 +9,10 @@ origins lie on the ground under the rear axle).
 
 Checks (one line each when they fail):
 
+- **camera images**: every camera image of the checked samples reads, as the model reads it (from
+  the store's camera cache, else the JPEG under the dataroot): a file missing or damaged, or a cache
+  entry missing for a camera the sample has, fails it, naming the first (the calibration checks
+  then run on the samples that read);
 - **camera intrinsics**: the focal lengths are positive, the horizontal field of view within
   [10, 170] deg, the principal point within the central half of the model's input (a rectified
   camera's lies near the centre; the intrinsics of the full-size image paired with the resized one
@@ -23,6 +27,7 @@ Checks (one line each when they fail):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Final
 
@@ -31,8 +36,9 @@ from numpy.typing import NDArray
 
 from sdprep.bev.dataset import IMAGE_MEAN, IMAGE_STD, StoreDataset
 from sdprep.errors import SdprepError
-from sdprep.raster.cameras import CAMERA_INPUT_HW, image_size
+from sdprep.raster.cameras import CAMERA_INPUT_HW
 from sdprep.records import StoreManifest
+from sdprep.store import open_store
 from sdprep.verify.checks import Check
 from sdprep.verify.metrics import road_channel_indices
 
@@ -121,16 +127,20 @@ def sheet_layout(sensor_to_ego: NDArray[Any]) -> list[list[int]]:
 def calibration_problems(
     intrinsics: NDArray[Any],
     sensor_to_ego: NDArray[Any],
+    present: NDArray[np.bool_],
     channels: tuple[str, ...],
     sample: int,
     image_hw: tuple[int, int],
 ) -> tuple[list[str], list[str]]:
-    """(intrinsics problems, extrinsics problems) of one sample's cameras, one line each."""
+    """(intrinsics problems, extrinsics problems) of one sample's cameras, one line each.
+
+    ``present`` (K,): the slots that hold a camera (``SampleCameras.present``); the others are skipped.
+    """
     h, w = image_hw
     bad_k, bad_t = [], []
     for c, ch in enumerate(channels):
         k, t = np.asarray(intrinsics[c], np.float64), np.asarray(sensor_to_ego[c], np.float64)
-        if not t.any():
+        if not present[c]:
             continue  # the sample has no camera of this channel
         where = f"{ch} of sample {sample}"
         fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
@@ -190,61 +200,85 @@ def _input_hw() -> tuple[int, int]:
 
 
 def camera_checks(
-    store: str | Path, manifest: StoreManifest, picks: NDArray[np.int64]
+    store: str | Path, manifest: StoreManifest, picks: NDArray[np.int64], also: Sequence[int] = ()
 ) -> tuple[dict[str, Any] | None, list[Check]]:
-    """verify.json ``cameras`` and its checks, on up to :data:`CALIBRATION_SAMPLES` of ``picks``.
+    """verify.json ``cameras`` and its checks, on up to :data:`CALIBRATION_SAMPLES` of ``picks`` and ``also``.
 
-    None and no check for a store without cameras; a store whose images cannot be read (no cache
-    and no images under its dataroot) gets ``checked`` false and the reason, and no check.
+    ``also``: samples that are drawn (their images must read too). None and no check for a store
+    without cameras. Each sample's images are read as the model reads them; a sample whose images
+    do not read fails ``camera images`` (its error names the file) and is left out of the other
+    checks (``unreadable_samples``), which run when at least one sample reads (``checked``).
     """
     if not manifest.camera_channels:
         return None, []
 
-    ds = StoreDataset(store, cameras=True)
-    chosen = [int(i) for i in picks[:CALIBRATION_SAMPLES]]
+    ds = StoreDataset(store, cameras=True, decode="scaled")  # a decode of each image, the fast way
+    tiles = StoreDataset(store)  # the GT tile of a sample, without reading its cameras again
+    chosen = sorted({*(int(i) for i in picks[:CALIBRATION_SAMPLES]), *(int(i) for i in also)})
     h, w = _input_hw()
     bad_k: list[str] = []
     bad_t: list[str] = []
-    visible = total = 0
+    unreadable: list[tuple[int, str]] = []
+    visible = total = images = 0
     worst: tuple[float, int] | None = None
-    try:
-        for i in chosen:
-            intr, ext = ds.calibration(i)
-            k_lines, t_lines = calibration_problems(intr, ext, manifest.camera_channels, i, (h, w))
-            bad_k += k_lines
-            bad_t += t_lines
-            seen, n = ground_ahead(
-                np.asarray(ds._shard(i // ds.shard)["gt"][i % ds.shard]), manifest, intr, ext
-            )
-            visible, total = visible + seen, total + n
-            if n and (worst is None or seen / n < worst[0]):
-                worst = (seen / n, i)
-    except SdprepError as exc:
-        return {"checked": False, "reason": str(exc), "samples": 0}, []
+    for i in chosen:
+        try:
+            cams = ds.sample_cameras(i)
+        except SdprepError as exc:
+            unreadable.append((i, str(exc)))
+            continue
+        images += int(cams.present.sum())
+        intr, ext = cams.intrinsics, cams.sensor_to_ego
+        k_lines, t_lines = calibration_problems(intr, ext, cams.present, manifest.camera_channels, i, (h, w))
+        bad_k += k_lines
+        bad_t += t_lines
+        seen, n = ground_ahead(tiles[i]["gt"].numpy(), manifest, intr, ext)
+        visible, total = visible + seen, total + n
+        if n and (worst is None or seen / n < worst[0]):
+            worst = (seen / n, i)
+    read = len(chosen) - len(unreadable)
     frac = visible / total if total else None
     doc = {
-        "checked": True,
-        "samples": len(chosen),
+        "checked": read > 0,
+        "samples": read,
+        "unreadable_samples": [i for i, _ in unreadable],
+        "unreadable": [msg for _, msg in unreadable[:20]],
         "channels": list(manifest.camera_channels),
         "input_hw": [h, w],
+        "camera_fit": manifest.camera_fit,
         "cache": None if manifest.camera_cache is None else manifest.camera_cache.to_dict(),
         "intrinsics_problems": bad_k[:20],
         "extrinsics_problems": bad_t[:20],
         "ground_ahead_points": total,
         "ground_ahead_visible": frac,
     }
+    if unreadable:
+        doc["reason"] = unreadable[0][1]
+    source = "the store's camera cache" if ds.cached else f"the JPEGs under {ds.dataroot}"
     checks = [
+        Check(
+            "camera images",
+            not unreadable,
+            f"{len(unreadable)} of {len(chosen)} samples do not read, first: {unreadable[0][1]}"
+            if unreadable
+            else f"{images} images of {len(chosen)} samples read",
+            f"every camera image of the checked samples reads from {source}",
+        )
+    ]
+    if not read:
+        return doc, checks
+    checks += [
         Check(
             "camera intrinsics",
             not bad_k,
-            f"{len(bad_k)} problems" + (f", first: {bad_k[0]}" if bad_k else f" in {len(chosen)} samples"),
+            f"{len(bad_k)} problems" + (f", first: {bad_k[0]}" if bad_k else f" in {read} samples"),
             f"fx, fy > 0, field of view {FOV_DEG[0]:.0f}-{FOV_DEG[1]:.0f} deg, principal point in the "
             f"central half of the {w} x {h} input",
         ),
         Check(
             "camera extrinsics",
             not bad_t,
-            f"{len(bad_t)} problems" + (f", first: {bad_t[0]}" if bad_t else f" in {len(chosen)} samples"),
+            f"{len(bad_t)} problems" + (f", first: {bad_t[0]}" if bad_t else f" in {read} samples"),
             f"sensor_to_ego rigid (|R^T R - I| <= 1e-3, det +1), camera "
             f"{CAMERA_HEIGHT_M[0]}-{CAMERA_HEIGHT_M[1]} m above the ground",
         ),
@@ -322,21 +356,20 @@ def camera_sheet(store: str | Path, manifest: StoreManifest, i: int, path: Path)
     from matplotlib.patches import Patch
 
     ds = StoreDataset(store, cameras=True)
-    item = ds[i]
+    item = ds[i]  # the store's own indices (none given)
     images = item["images"].numpy().transpose(0, 2, 3, 1) * IMAGE_STD + IMAGE_MEAN
     rgb = np.clip(np.rint(images * 255.0), 0, 255).astype(np.uint8)
     intr, ext = item["intrinsics"].numpy(), item["sensor_to_ego"].numpy()
     gt = item["gt"].numpy()
+    sd = item["sd"].numpy()  # cut to the GT tile (no noise: the margin dropped)
     sd_idx = manifest.sd_channel_index("road")
-    m = manifest.sd_margin_px
-    sd_full = np.asarray(ds._shard(i // ds.shard)["sd"][i % ds.shard])
-    sd = sd_full[:, m : m + manifest.tile.height_px, m : m + manifest.tile.width_px]
     sd_road = np.asarray(sd[sd_idx] > 0 if sd_idx is not None else sd.any(axis=0), dtype=bool)
     layers = overlay_layers(gt, sd_road, manifest.gt_channels)
     grid = sheet_layout(ext)
     n_cols = max(len(r) for r in grid)
     h, w = rgb.shape[1:3]
-    aspects = source_aspects(ds, i)
+    cams = ds.sample_cameras(i, images=False)
+    aspects = cams.shown_aspects
     tallest = max((a for a in aspects if a), default=h / w)
     fig, axes = plt.subplots(
         len(grid), n_cols, figsize=(4.6 * n_cols, (4.6 * tallest + 0.6) * len(grid) + 1.4), squeeze=False
@@ -345,20 +378,21 @@ def camera_sheet(store: str | Path, manifest: StoreManifest, i: int, path: Path)
         ax.axis("off")
     for r, row in enumerate(grid):
         for c, cam in enumerate(row):
-            if not ext[cam].any():
+            if not cams.present[cam]:
                 continue
             ax = axes[r][c]
             ax.imshow(draw_camera(rgb[cam], intr[cam], ext[cam], layers, manifest, aspects[cam]))
             ax.set_title(
                 f"{manifest.camera_channels[cam]} ({camera_azimuths_deg(ext)[cam]:+.0f} deg)", fontsize=9
             )
-    root = ds._open()
+    root = open_store(store).root
     token, city = str(root["sample_token"][i]), str(root["city"][i])
     x, y, yaw = (float(v) for v in root["pose"][i])
+    fit = "squashed from" if manifest.camera_fit == "squash" else "LSS's fit (resized, cropped) of"
     fig.suptitle(
         f"sample {i}: {token}  |  {city}  |  pose ({x:.1f}, {y:.1f}) m, {math.degrees(yaw):.1f} deg\n"
         f"GT tiles and SD road on the ground (ego z = 0), drawn with the Dataset's images, intrinsics "
-        f"and sensor_to_ego ({h} x {w} model input, shown in the source image's proportions)",
+        f"and sensor_to_ego ({h} x {w} model input, {fit} the source; shown in the source's proportions)",
         fontsize=10,
     )
     handles = [
@@ -379,23 +413,10 @@ def camera_sheet(store: str | Path, manifest: StoreManifest, i: int, path: Path)
     return path
 
 
-def source_aspects(ds: Any, i: int) -> list[float | None]:
-    """The height / width of each source image of sample ``i`` (cache or JPEG header); None if unknown."""
-    block, j = ds._shard(i // ds.shard), i % ds.shard
-    if "cam_image_src_hw" in block:
-        sizes = [tuple(int(v) for v in hw) for hw in block["cam_image_src_hw"][j]]
-    else:
-        rels = [str(p) for p in block["cam_path"][j].tolist()]
-        sizes = [image_size(ds.dataroot / r) if r and (ds.dataroot / r).is_file() else (0, 0) for r in rels]
-    return [hh / ww if hh and ww else None for hh, ww in sizes]
-
-
 def camera_sheets(store: str | Path, manifest: StoreManifest, picks: list[int], folder: Path) -> list[Path]:
-    """``folder/cameras_<i>.png`` for each sample of ``picks`` (none when its images cannot be read)."""
-    written = []
-    for i in picks:
-        try:
-            written.append(camera_sheet(store, manifest, i, folder / f"cameras_{i:06d}.png"))
-        except SdprepError:
-            break  # no images (no cache, none under the dataroot): verify.json says so
-    return written
+    """``folder/cameras_<i>.png`` for each sample of ``picks``.
+
+    Give it samples whose images read: :func:`camera_checks` is given them and fails ``camera
+    images`` for the others.
+    """
+    return [camera_sheet(store, manifest, i, folder / f"cameras_{i:06d}.png") for i in picks]

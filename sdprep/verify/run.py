@@ -319,7 +319,8 @@ def verify_store(
         # an optional extra, and a store without cameras verifies without it
         from sdprep.verify import camera
 
-        cameras, cam_checks = camera.camera_checks(store, manifest, picks)
+        sheet_picks = metric_picks(done, min(samples, CAMERA_SHEETS), seed).tolist() if draw else []
+        cameras, cam_checks = camera.camera_checks(store, manifest, picks, also=sheet_picks)
     checks = [
         Check("manifest schema", True, "valid", STORE_SCHEMA),
         *integrity_checks,
@@ -348,8 +349,8 @@ def verify_store(
     if draw:
         out.mkdir(parents=True, exist_ok=True)
         report.figures = draw_all(root, manifest, out, samples, done, seed)
-        if cameras is not None and cameras["checked"]:
-            cam_picks = metric_picks(done, min(samples, CAMERA_SHEETS), seed).tolist()
-            report.figures += camera.camera_sheets(store, manifest, cam_picks, out / "cameras")
+        if cameras is not None:  # the samples whose images read (camera images fails the others)
+            readable = [i for i in sheet_picks if i not in cameras["unreadable_samples"]]
+            report.figures += camera.camera_sheets(store, manifest, readable, out / "cameras")
         document["figures"] = [str(p.relative_to(out)) for p in report.figures]
     return write_report(out, report)
