@@ -533,8 +533,9 @@ class StoreManifest:
     ``camera_cache``: the resized camera images the store holds, None when it holds none (the JSON
     key is then absent, so a store without a cache keeps the manifest it always had).
     ``camera_fit``: how each camera image becomes the model's input (``squash`` or ``lss``,
-    ``sdprep.raster.cameras.fit_geometry``); written for stores with cameras, absent (``squash``)
-    in stores written before it existed.
+    ``sdprep.raster.cameras.fit_geometry``); the JSON key is written for ``lss`` only: absent, it
+    is ``squash`` (the default, and every store written before the key existed), so those keep the
+    manifest and config hash they always had.
     """
 
     dataset: str
@@ -654,7 +655,7 @@ class StoreManifest:
             "frame_stride": self.frame_stride,
             "config_hash": self.config_hash,
         }
-        if self.camera_channels:
+        if self.camera_fit != "squash":  # only when not the default: other stores keep their exact manifest
             doc["camera_fit"] = self.camera_fit
         if self.camera_cache is not None:  # only when set: stores without one keep their exact manifest
             doc["camera_cache"] = self.camera_cache.to_dict()

@@ -1,41 +1,51 @@
-"""verify's camera sheet of the real nuScenes keyframe of ../shared/data/nuscenes-cameras (docs/verify.md).
+"""verify's camera sheet of a real nuScenes keyframe on its real map (docs/verify.md), and the camera fits.
 
-The keyframe (six real 1600 x 900 JPEGs, its real calibrated_sensor and ego_pose records) is added
-as a one-sample scene to a copy of ../shared/data/nuscenes-real-subset (real singapore-onenorth HD-map
-excerpts and the real OSM of the whole map), which the real nuScenes devkit then loads; ``sdprep
-align --refine --correction similarity`` aligns the OSM, ``sdprep rasterize`` stores the keyframe
-(camera cache on), and ``sdprep verify`` checks and draws it.
+A keyframe folder (six real 1600 x 900 JPEGs, ``calibration.json`` with its real calibrated_sensor
+and ego_pose records: ../shared/data/nuscenes-cameras-on-map/<token>/ or nuscenes-cameras/<token>/)
+is added as a one-sample scene to a copy of ../shared/data/nuscenes-real-subset (real HD-map
+excerpts and the real OSM of boston-seaport and singapore-onenorth), which the real nuScenes
+devkit then loads; ``sdprep align --refine --correction similarity`` aligns the OSM, ``sdprep
+rasterize`` stores the keyframe (camera cache on), and ``sdprep verify`` checks and draws it.
 
-The HD-map excerpts do not reach this keyframe (~500 m from the nearest record), but the map's
-semantic prior does: ``maps/<token>.png``, the real drivable area of the whole map at 0.1 m a pixel
-(the raster the devkit's ``MapMask`` reads). Its drivable area within :data:`PRIOR_RADIUS_M` of the
-keyframe is traced into polygons (``cv2.findContours``, holes kept) and written into the copy's map
-expansion as ``road_segment`` records (the subset has none), so the keyframe's GT tiles hold the real
-road surface. The prior's orientation is checked first against the excerpts' own drivable area
-(:func:`prior_agreement`). The sheet then shows the real road surface outlined at ground level and
-the aligned OSM road centres in all six images: intrinsics, extrinsics, ego pose and the map frame
-agree. Lanes and dividers are not in the prior.
+The keyframe's map is found in the subset from its ``nuscenes_real_subset_sample_token`` or its
+``scene_name`` (its scene's log), else given (``--city``). Where the ego stands on the excerpts'
+drivable area (the keyframes of nuscenes-cameras-on-map), the store's GT holds the real lanes,
+lane dividers and road dividers around it. Where it does not (the keyframe of nuscenes-cameras,
+~500 m from the excerpts of singapore-onenorth), the map's semantic prior stands in for the road:
+``maps/<token>.png``, the real drivable area of the whole map at 0.1 m a pixel (the raster the
+devkit's ``MapMask`` reads); its drivable area within :data:`PRIOR_RADIUS_M` of the keyframe is
+traced into polygons (``cv2.findContours``, holes kept) and written into the copy's map expansion
+as ``road_segment`` records (the subset has none), its orientation checked first against the
+excerpts' own drivable area (:func:`prior_agreement`).
 
-    python docs/figures/make_real_camera_figure.py --out /tmp/realcam  # docs/figures/verify_cameras_real.png
+    python docs/figures/make_real_camera_figure.py --out /tmp/realcam
+    # docs/figures/verify_cameras_real.png (the on-map keyframe's sheet) and
+    # docs/figures/camera_fit_real.png (its CAM_FRONT and CAM_BACK under --camera-fit squash and lss)
 """
 
 from __future__ import annotations
 
 import argparse
 import gzip
+import hashlib
 import json
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
 import shapely
-from shapely.geometry import Polygon
+from shapely.geometry import Point, Polygon
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "data"
-CITY = "singapore-onenorth"
-SCENE = "scene-realcam"
+SUBSET = SHARED / "nuscenes-real-subset"
+#: The keyframe of docs/verify.md's figure: scene-0103 of boston-seaport, inside the HD excerpts.
+ON_MAP_KEYFRAME = SHARED / "nuscenes-cameras-on-map" / "3950bd41f74548429c0f7700ff3d8269"
+#: The trainval keyframe off the excerpts and its map (PROVENANCE.md: log n015-2018-07-18, Singapore
+#: one-north; its calibration names no scene of the subset).
+OFF_MAP_KEYFRAME = SHARED / "nuscenes-cameras" / "e93e98b63d3b40209056d129dc53ceee"
+OFF_MAP_CITY = "singapore-onenorth"
 #: The semantic prior's resolution (metres a pixel), as the devkit's MapMask reads it.
 PRIOR_RES_M = 0.1
 #: Drivable area traced from the prior within this distance of the keyframe (covers the 400 x 96 m
@@ -51,10 +61,10 @@ def _write(root: Path, name: str, rows: list[dict]) -> None:
     (root / "v1.0-mini" / f"{name}.json").write_text(json.dumps(rows))
 
 
-def _prior(root: Path) -> np.ndarray:
-    """The semantic prior of CITY (rows: y from the top of the canvas down, columns: x), bool."""
+def _prior(root: Path, city: str) -> np.ndarray:
+    """The semantic prior of ``city`` (rows: y from the top of the canvas down, columns: x), bool."""
     tables = {n: _table(root, n) for n in ("log", "map")}
-    logs = {lg["token"] for lg in tables["log"] if lg["location"] == CITY}
+    logs = {lg["token"] for lg in tables["log"] if lg["location"] == city}
     png = (
         root
         / "maps"
@@ -152,70 +162,129 @@ def add_road_segments(expansion: dict, polygons: list[Polygon]) -> int:
     return len(polygons)
 
 
-def build_dataroot(out: Path) -> Path:
-    """A copy of the real subset with the keyframe's scene added; returns the dataroot."""
-    subset, cams = (
-        SHARED / "nuscenes-real-subset",
-        next((SHARED / "nuscenes-cameras").glob("*/calibration.json")),
-    )
+def keyframe_map(tables: dict[str, list[dict]], calib: dict) -> tuple[str, str] | None:
+    """(map name, log token) of the keyframe's scene in the subset, or None when it names none there.
+
+    By ``nuscenes_real_subset_sample_token`` (the same keyframe in the subset), else ``scene_name``.
+    """
+    scene_token = None
+    sample = calib.get("nuscenes_real_subset_sample_token")
+    if sample:
+        scene_token = next((s["scene_token"] for s in tables["sample"] if s["token"] == sample), None)
+    if scene_token is None and calib.get("scene_name"):
+        name = calib["scene_name"]
+        scene_token = next((s["token"] for s in tables["scene"] if s["name"] == name), None)
+    if scene_token is None:
+        return None
+    log_token = next(s["log_token"] for s in tables["scene"] if s["token"] == scene_token)
+    return next(lg["location"] for lg in tables["log"] if lg["token"] == log_token), log_token
+
+
+def on_excerpts(expansion: dict, xy: tuple[float, float]) -> bool:
+    """Whether ``xy`` (map frame) lies on the drivable area of the map expansion's excerpts."""
+    nodes = {n["token"]: (n["x"], n["y"]) for n in expansion["node"]}
+    polys = {p["token"]: p for p in expansion["polygon"]}
+    here = Point(xy)
+    for area in expansion["drivable_area"]:
+        for tok in area["polygon_tokens"]:
+            ring = [nodes[t] for t in polys[tok]["exterior_node_tokens"]]
+            holes = [[nodes[t] for t in h["node_tokens"]] for h in polys[tok]["holes"]]
+            if len(ring) >= 3 and shapely.make_valid(Polygon(ring, holes)).covers(here):
+                return True
+    return False
+
+
+def _append(rows: list[dict], row: dict) -> None:
+    """``row`` added to a table, replacing a row of the same token (the keyframe's records win)."""
+    rows[:] = [r for r in rows if r["token"] != row["token"]]
+    rows.append(row)
+
+
+class Dataroot(NamedTuple):
+    """A dataroot of :func:`build_dataroot`: its folder, the keyframe's scene and map."""
+
+    root: Path
+    scene: str
+    city: str
+
+
+class Prepared(NamedTuple):
+    """A dataroot of :func:`build_dataroot` with its alignment and the split file of the keyframe."""
+
+    dataroot: Dataroot
+    align: Path
+    split: Path
+
+
+def build_dataroot(out: Path, keyframe: Path = ON_MAP_KEYFRAME, city: str | None = None) -> Dataroot:
+    """A copy of the real subset with ``keyframe``'s one-sample scene added, under ``out``.
+
+    ``city``: the keyframe's map where the subset does not know its scene (:func:`keyframe_map`).
+    """
+    calib = json.loads((keyframe / "calibration.json").read_text())
+    token = calib["sample_token"]
     root = out / "dataroot"
     if root.exists():
         shutil.rmtree(root)
-    shutil.copytree(subset / "v1.0-mini", root / "v1.0-mini")
+    shutil.copytree(SUBSET / "v1.0-mini", root / "v1.0-mini")
     (root / "maps" / "expansion").mkdir(parents=True)
-    for png in (subset / "maps").glob("*.png"):
+    for png in (SUBSET / "maps").glob("*.png"):
         shutil.copy(png, root / "maps" / png.name)
-    for gz in (subset / "maps" / "expansion").glob("*.json.gz"):
+    for gz in (SUBSET / "maps" / "expansion").glob("*.json.gz"):
         (root / "maps" / "expansion" / gz.name[: -len(".gz")]).write_bytes(gzip.decompress(gz.read_bytes()))
-    calib = json.loads(cams.read_text())
-    token = calib["sample_token"]
     tables = {
         n: _table(root, n)
         for n in ("log", "map", "scene", "sample", "sample_data", "calibrated_sensor", "ego_pose", "sensor")
     }
+    if any(s["token"] == token for s in tables["sample"]):
+        raise SystemExit(f"{keyframe}: sample {token} is in the subset already; give another keyframe")
+    found = keyframe_map(tables, calib)
+    if found is None and city is None:
+        raise SystemExit(f"{keyframe}: its scene is not in {SUBSET}: give its map (--city)")
+    if found is not None and city is not None and found[0] != city:
+        raise SystemExit(f"{keyframe}: its scene lies in {found[0]}, not {city}")
+    if found is not None:
+        city, log_token = found
+    else:
+        assert city is not None
+        log_token = "realcam-log-" + token[:8]
+        tables["log"].append(
+            {
+                "token": log_token,
+                "logfile": "realcam-" + token,
+                "vehicle": "",
+                "date_captured": "",
+                "location": city,
+            }
+        )
+        logs = {lg["token"] for lg in tables["log"] if lg["location"] == city}
+        next(m for m in tables["map"] if logs & set(m["log_tokens"]))["log_tokens"].append(log_token)
+    scene = f"{calib.get('scene_name', 'scene')}-keyframe-{token[:8]}"
+    scene_token = hashlib.md5(f"realcam {token}".encode()).hexdigest()
     sensor_of = {s["channel"]: s["token"] for s in tables["sensor"]}
-    log = {
-        "token": "realcam-log",
-        "logfile": "n015-2018-07-18-11-07-57+0800",
-        "vehicle": "n015",
-        "date_captured": "2018-07-18",
-        "location": CITY,
-    }
-    tables["log"].append(log)
-    map_row = next(
-        m
-        for m in tables["map"]
-        if any(lg["location"] == CITY and lg["token"] in m["log_tokens"] for lg in tables["log"])
-    )
-    map_row["log_tokens"].append(log["token"])
     tables["scene"].append(
         {
-            "token": calib["scene_token"],
-            "log_token": log["token"],
+            "token": scene_token,
+            "log_token": log_token,
             "nbr_samples": 1,
             "first_sample_token": token,
             "last_sample_token": token,
-            "name": SCENE,
-            "description": "the real keyframe of nuscenes-cameras",
+            "name": scene,
+            "description": f"the real keyframe of {keyframe}",
         }
     )
     tables["sample"].append(
-        {
-            "token": token,
-            "timestamp": calib["timestamp"],
-            "scene_token": calib["scene_token"],
-            "prev": "",
-            "next": "",
-        }
+        {"token": token, "timestamp": calib["timestamp"], "scene_token": scene_token, "prev": "", "next": ""}
     )
     records = {"LIDAR_TOP": calib["lidar_top"], **calib["cameras"]}
     for channel, rec in records.items():
         cs = dict(rec["calibrated_sensor"], sensor_token=sensor_of[channel])
-        tables["calibrated_sensor"].append(cs)
-        tables["ego_pose"].append(rec["ego_pose"])
+        _append(tables["calibrated_sensor"], cs)
+        _append(tables["ego_pose"], rec["ego_pose"])
         is_cam = channel != "LIDAR_TOP"
         filename = f"samples/{channel}/{rec['filename']}" if is_cam else f"samples/LIDAR_TOP/{token}.pcd.bin"
-        tables["sample_data"].append(
+        _append(
+            tables["sample_data"],
             {
                 "token": f"{token}-{channel}",
                 "sample_token": token,
@@ -229,18 +298,22 @@ def build_dataroot(out: Path) -> Path:
                 "filename": filename,
                 "prev": "",
                 "next": "",
-            }
+            },
         )
         if is_cam:
             dst = root / filename
             dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy(cams.parent / rec["filename"], dst)
+            shutil.copy(keyframe / rec["filename"], dst)
     for name, rows in tables.items():
         _write(root, name, rows)
-    # the real drivable area around the keyframe, from the map's semantic prior
-    prior = _prior(root)
-    exp_path = root / "maps" / "expansion" / f"{CITY}.json"
+    exp_path = root / "maps" / "expansion" / f"{city}.json"
     expansion = json.loads(exp_path.read_text())
+    ego = calib["lidar_top"]["ego_pose"]["translation"]
+    if on_excerpts(expansion, (ego[0], ego[1])):
+        print(f"{keyframe.name}: on the {city} excerpts' drivable area: their lanes and dividers are the GT")
+        return Dataroot(root, scene, city)
+    # off the excerpts: the real drivable area around the keyframe, from the map's semantic prior
+    prior = _prior(root, city)
     right, flipped = prior_agreement(prior, expansion)
     print(
         f"semantic prior vs the excerpts' drivable area: {right:.1%} drivable as read, {flipped:.1%} flipped"
@@ -249,32 +322,31 @@ def build_dataroot(out: Path) -> Path:
         raise SystemExit(
             "the semantic prior does not match the excerpts' drivable area: its frame is not MapMask's"
         )
-    ego = calib["cameras"]["CAM_FRONT"]["ego_pose"]["translation"]
     n = add_road_segments(expansion, prior_road_segments(prior, (ego[0], ego[1])))
     exp_path.write_text(json.dumps(expansion))
     print(f"{n} road_segment polygons traced from the prior within {PRIOR_RADIUS_M:.0f} m of the keyframe")
-    return root
+    return Dataroot(root, scene, city)
 
 
-def build_store(out: Path, refine: bool = True) -> Path:
-    """The keyframe's store under ``out`` (camera cache on), from :func:`build_dataroot` and align.
+def prepare(
+    out: Path, refine: bool = True, keyframe: Path = ON_MAP_KEYFRAME, city: str | None = None
+) -> Prepared:
+    """:func:`build_dataroot` under ``out``, the OSM of its map aligned, the keyframe's split file.
 
-    ``refine``: align with ``--refine --correction similarity`` (the figure); False aligns as
-    projected (the test, which checks the cameras and the GT, not the SD road).
+    ``refine``: align with ``--refine --correction similarity`` (the figures); False aligns as
+    projected (the tests, which check the cameras and the GT, not the SD road).
     """
     from sdprep.align.pipeline import AlignConfig, align_city
-    from sdprep.raster.job import RasterConfig, rasterize
 
     out.mkdir(parents=True, exist_ok=True)
-    root = build_dataroot(out)
-    osm = SHARED / "nuscenes-real-subset" / f"{CITY}.osm.gz"
+    data = build_dataroot(out, keyframe, city)
     align = out / "align"
     align_city(
         AlignConfig(
             dataset="nuscenes",
-            city=CITY,
-            dataroot=root,
-            osm=osm,
+            city=data.city,
+            dataroot=data.root,
+            osm=SUBSET / f"{data.city}.osm.gz",
             out=align,
             refine=refine,
             correction="similarity",
@@ -282,37 +354,111 @@ def build_store(out: Path, refine: bool = True) -> Path:
         )
     )
     split = out / "split.txt"
-    split.write_text(SCENE + "\n")
-    store = out / "real.zarr"
+    split.write_text(data.scene + "\n")
+    return Prepared(data, align, split)
+
+
+def keyframe_store(prepared: Prepared, out: Path, camera_fit: str = "squash") -> Path:
+    """The keyframe's store ``out/real-<camera_fit>.zarr`` (camera cache on, ``--camera-fit camera_fit``)."""
+    from sdprep.raster.job import RasterConfig, rasterize
+
+    store = out / f"real-{camera_fit}.zarr"
     if store.exists():
         shutil.rmtree(store)
     rasterize(
         RasterConfig(
             dataset="nuscenes",
-            dataroot=root,
-            align_dir=align,
+            dataroot=prepared.dataroot.root,
+            align_dir=prepared.align,
             store=store,
-            split_file=split,
+            split_file=prepared.split,
             camera_cache=True,
+            camera_fit=camera_fit,
         )
     )
     return store
 
 
-def main(out: Path) -> None:
+def build_store(
+    out: Path,
+    refine: bool = True,
+    keyframe: Path = ON_MAP_KEYFRAME,
+    city: str | None = None,
+    camera_fit: str = "squash",
+) -> Path:
+    """``keyframe``'s store under ``out``: :func:`prepare` then :func:`keyframe_store`."""
+    return keyframe_store(prepare(out, refine, keyframe, city), out, camera_fit)
+
+
+def fit_figure(squash: Path, lss: Path, path: Path) -> Path:
+    """``path``: CAM_FRONT and CAM_BACK of the keyframe as the model gets them under each camera fit.
+
+    ``squash`` and ``lss``: the keyframe's stores of the two fits. Each panel is the Dataset's
+    352 x 128 input at its own proportions (drawn with verify's overlay: the GT on the ground through
+    the Dataset's intrinsics), so the squashed image looks squeezed and LSS's crop does not.
+    """
+    import matplotlib.pyplot as plt
+
+    from sdprep.bev.dataset import IMAGE_MEAN, IMAGE_STD, StoreDataset
+    from sdprep.verify.camera import draw_camera, overlay_layers
+
+    stores = {"squash": squash, "lss": lss}
+    fig, axes = plt.subplots(2, 2, figsize=(14, 6.2))
+    for r, (fit, store) in enumerate(stores.items()):
+        ds = StoreDataset(store, cameras=True)
+        item = ds[0]
+        rgb = np.clip(
+            np.rint((item["images"].numpy().transpose(0, 2, 3, 1) * IMAGE_STD + IMAGE_MEAN) * 255), 0, 255
+        ).astype(np.uint8)
+        sd = item["sd"].numpy()
+        layers = overlay_layers(item["gt"].numpy(), sd.any(axis=0) > 0, ds.manifest.gt_channels)
+        for c, channel in enumerate(("CAM_FRONT", "CAM_BACK")):
+            k = ds.manifest.camera_channels.index(channel)
+            intr, ext = item["intrinsics"][k].numpy(), item["sensor_to_ego"][k].numpy()
+            ax = axes[r][c]
+            ax.imshow(draw_camera(rgb[k], intr, ext, layers, ds.manifest))
+            ax.axis("off")
+            ax.set_title(
+                f"{channel}, --camera-fit {fit}: fx {intr[0, 0]:.1f}, fy {intr[1, 1]:.1f}, "
+                f"cx {intr[0, 2]:.1f}, cy {intr[1, 2]:.1f} px",
+                fontsize=9,
+            )
+    fig.suptitle(
+        "the model's 352 x 128 input of the real keyframe (GT drawn through the Dataset's intrinsics): "
+        "squash (x 0.22, y 0.142) vs LSS's fit (x 0.22, y 0.22 to 352 x 198, rows 48-176 kept)",
+        fontsize=10,
+    )
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def main(out: Path, keyframe: Path, city: str | None) -> None:
     from sdprep.verify.run import verify_store
 
-    store = build_store(out)
-    report = verify_store(store, out / "verify", samples=1, metric_samples=1)
+    prepared = prepare(out, True, keyframe, city)
+    stores = {fit: keyframe_store(prepared, out, fit) for fit in ("squash", "lss")}
+    report = verify_store(stores["squash"], out / "verify", samples=1, metric_samples=1)
     for check in report.checks:
         print(check.line())
     sheets = [p for p in report.figures if p.parent.name == "cameras"]
-    target = Path(__file__).parent / "verify_cameras_real.png"
-    shutil.copy(sheets[0], target)
-    print(f"wrote {target}")
+    here = Path(__file__).parent
+    shutil.copy(sheets[0], here / "verify_cameras_real.png")
+    print(f"wrote {here / 'verify_cameras_real.png'}")
+    lss = verify_store(stores["lss"], out / "verify-lss", samples=1, metric_samples=1, draw=False)
+    for check in lss.checks:
+        if check.name.startswith("camera"):
+            print("lss:", check.line())
+    print(f"wrote {fit_figure(stores['squash'], stores['lss'], here / 'camera_fit_real.png')}")
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True, help="a work folder")
-    main(parser.parse_args().out)
+    parser.add_argument(
+        "--keyframe", type=Path, default=ON_MAP_KEYFRAME, help="a keyframe folder (calibration.json, JPEGs)"
+    )
+    parser.add_argument("--city", default=None, help="its map, where the subset does not know its scene")
+    args = parser.parse_args()
+    main(args.out, args.keyframe, args.city)

@@ -1,7 +1,9 @@
-"""Makes docs/figures/verify_sample.png, verify_overview.png and verify_contact_sheet.png (`sdprep verify`).
+"""Makes docs/figures/verify_sample.png, verify_overview.png, verify_contact_sheet.png and
+verify_cameras_demo.png (`sdprep verify`).
 
-The store: a generated Boston world whose OSM extract carries an injected 8 m / 0.4 deg error, aligned
-with --refine and rasterized (sdprep.synthetic.prepare.prepare_world).
+The stores: generated Boston worlds whose OSM extract carries an injected error, aligned with
+--refine and rasterized (sdprep.synthetic.prepare.prepare_world); the camera sheet's world renders
+its images at 400 px.
 """
 
 from __future__ import annotations
@@ -37,6 +39,23 @@ def main() -> None:
         shutil.copy(t / "v" / "overview_boston-seaport.png", HERE / "verify_overview.png")
         shutil.copy(t / "v" / "contact_sheet.png", HERE / "verify_contact_sheet.png")
     print(HERE / "verify_sample.png", HERE / "verify_overview.png", HERE / "verify_contact_sheet.png")
+    with tempfile.TemporaryDirectory() as tmp:
+        t = Path(tmp)
+        world = build_world(
+            WorldConfig(
+                seed=3,
+                n_scenes=2,
+                keyframes_per_scene=4,
+                image_width_px=400,
+                misalignment=Misalignment(6.0, -4.0, 0.4, 1.0),
+            ),
+            t / "w",
+        )
+        store = prepare_world(world, t / "p", ["mini_train"]).stores["mini_train"]
+        report = verify_store(store, t / "v", samples=1)
+        sheet = next(p for p in report.figures if p.parent.name == "cameras")
+        shutil.copy(sheet, HERE / "verify_cameras_demo.png")
+    print(HERE / "verify_cameras_demo.png")
 
 
 if __name__ == "__main__":

@@ -336,8 +336,9 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         ``images`` and without a cache the source sizes come from each JPEG's header (the size a
         decode gives). A slot without a camera (:func:`sdprep.raster.cameras.cameras_present`)
         holds a black image (zero BGR), source size 0 and its matrices as stored (unscaled: there is
-        no image to scale them to; all zero where the dataset had no such camera). A missing or unreadable image, or a
-        cache entry missing for a camera the sample has, is an :class:`InputFileError` naming it.
+        no image to scale them to; all zero where the dataset had no such camera). A missing or
+        unreadable image, or a cache entry missing for a camera the sample has, is an
+        :class:`InputFileError` naming it.
         """
         block, j = self._shard(i // self.shard), i % self.shard
         present = cameras_present(block["cam_path"][j])

@@ -5,9 +5,8 @@ configuration, its samples and the alignment records of their cities; :func:`con
 everything in it that shapes a store's bytes. ``--resume`` completes a store only when the hash
 matches, so the hash must not change for the same inputs: it is the sha256 of the manifest's JSON
 (``sort_keys``) without ``created``, ``sdprep_version``, ``config_hash`` and ``sources``, each
-alignment record without ``created`` and ``sdprep_version``, and without ``camera_fit`` where it is
-``squash`` (what a store written before the key existed holds, so such a store still resumes), plus
-``samples``: the sha256 of the sample tokens joined by newlines.
+alignment record without ``created`` and ``sdprep_version``, plus ``samples``: the sha256 of the
+sample tokens joined by newlines.
 """
 
 from __future__ import annotations
@@ -110,8 +109,6 @@ def _hashed(manifest: StoreManifest) -> dict[str, Any]:
     """What :func:`config_hash` hashes of ``manifest``, the samples' digest aside."""
     hashed: dict[str, Any] = {k: v for k, v in manifest.to_dict().items() if k not in UNHASHED_KEYS}
     hashed["alignments"] = {city: rec.content_key() for city, rec in manifest.alignments.items()}
-    if hashed.get("camera_fit") == "squash":  # what a store written before the key holds: same hash
-        del hashed["camera_fit"]
     return hashed
 
 

@@ -52,17 +52,20 @@ AHEAD_X_M: Final[tuple[float, float]] = (5.0, 30.0)
 MIN_AHEAD_VISIBLE: Final[float] = 0.5
 CALIBRATION_SAMPLES: Final[int] = 50
 
-# overlay per layer, in paint order: colour (RGB 0-1), opacity, and whether it is drawn filled or as
-# its outline (road surfaces as outlines, so that the image under them stays visible)
+# overlay per layer, in paint order: colour (RGB 0-1), opacity, and whether it is filled: road
+# surfaces are drawn as their outline alone; lines (dividers, boundaries: bands as wide as their
+# rasterized width) get a light fill inside a full outline, so that the painted line on the road
+# stays visible between the two edges of its band
 OVERLAY: Final[tuple[tuple[str, tuple[float, float, float], float, bool], ...]] = (
     ("drivable_area", (0.1, 0.95, 0.2), 1.0, False),
     ("road_segment", (0.1, 0.95, 0.2), 1.0, False),
     ("lane", (0.15, 0.5, 1.0), 1.0, False),
-    ("road_boundary", (1.0, 0.55, 0.0), 0.65, True),
-    ("lane_divider", (1.0, 1.0, 1.0), 0.55, True),
-    ("road_divider", (1.0, 0.85, 0.0), 0.65, True),
+    ("road_boundary", (1.0, 0.55, 0.0), 0.3, True),
+    ("lane_divider", (1.0, 1.0, 1.0), 0.25, True),
+    ("road_divider", (1.0, 0.85, 0.0), 0.3, True),
 )
-SD_OVERLAY: Final[tuple[tuple[float, float, float], float, bool]] = ((1.0, 0.05, 0.05), 0.45, True)
+#: The SD road: its outline alone, drawn first (under the GT).
+SD_OVERLAY: Final[tuple[tuple[float, float, float], float, bool]] = ((1.0, 0.05, 0.05), 0.9, False)
 Layer = tuple[str, NDArray[np.bool_], tuple[float, float, float], float, bool]
 
 
@@ -299,8 +302,8 @@ def camera_checks(
 
 def overlay_layers(gt: NDArray[np.uint8], sd_road: NDArray[np.bool_], names: tuple[str, ...]) -> list[Layer]:
     """(name, tile mask (H, W), colour, opacity, filled) of what is drawn into the cameras, in paint order."""
-    layers: list[Layer] = [(n, gt[names.index(n)] > 0, col, a, f) for n, col, a, f in OVERLAY if n in names]
-    layers.append(("SD road (OSM)", sd_road, *SD_OVERLAY))
+    layers: list[Layer] = [("SD road (OSM)", sd_road, *SD_OVERLAY)]
+    layers += [(n, gt[names.index(n)] > 0, col, a, f) for n, col, a, f in OVERLAY if n in names]
     return layers
 
 
@@ -340,13 +343,16 @@ def draw_camera(
     for _, mask, colour, alpha, filled in layers:
         on_img = np.zeros(hd * wd, bool)
         on_img[idx[mask[row, col]]] = True
-        if not filled:  # the outline: where the layer's label changes between neighbouring pixels
-            grid = on_img.reshape(hd, wd)
-            edge = np.zeros_like(grid)
-            edge[:, 1:] |= grid[:, 1:] != grid[:, :-1]
-            edge[1:, :] |= grid[1:, :] != grid[:-1, :]
-            on_img = cv2.dilate(edge.astype(np.uint8), np.ones((2, 2), np.uint8)).astype(bool).ravel()
-        flat[on_img] = (1 - alpha) * flat[on_img] + alpha * np.asarray(colour)
+        if filled:
+            flat[on_img] = (1 - alpha) * flat[on_img] + alpha * np.asarray(colour)
+        # the outline: where the layer's label changes between neighbouring pixels
+        grid = on_img.reshape(hd, wd)
+        edge = np.zeros_like(grid)
+        edge[:, 1:] |= grid[:, 1:] != grid[:, :-1]
+        edge[1:, :] |= grid[1:, :] != grid[:-1, :]
+        line = cv2.dilate(edge.astype(np.uint8), np.ones((2, 2), np.uint8)).astype(bool).ravel()
+        a = 1.0 if filled else alpha
+        flat[line] = (1 - a) * flat[line] + a * np.asarray(colour)
     return out
 
 
@@ -388,25 +394,25 @@ def camera_sheet(store: str | Path, manifest: StoreManifest, i: int, path: Path)
     root = open_store(store).root
     token, city = str(root["sample_token"][i]), str(root["city"][i])
     x, y, yaw = (float(v) for v in root["pose"][i])
-    fit = "squashed from" if manifest.camera_fit == "squash" else "LSS's fit (resized, cropped) of"
     fig.suptitle(
         f"sample {i}: {token}  |  {city}  |  pose ({x:.1f}, {y:.1f}) m, {math.degrees(yaw):.1f} deg\n"
-        f"GT tiles and SD road on the ground (ego z = 0), drawn with the Dataset's images, intrinsics "
-        f"and sensor_to_ego ({h} x {w} model input, {fit} the source; shown in the source's proportions)",
+        f"GT tiles and SD road on the ground (ego z = 0) through the Dataset's images, intrinsics and "
+        f"sensor_to_ego\n({h} x {w} model input, camera fit {manifest.camera_fit}, shown in the "
+        "source's proportions)",
         fontsize=10,
     )
     handles = [
         Patch(
-            facecolor=col if filled else "none",
+            facecolor=(*col, alpha) if filled else "none",
             edgecolor=col,
             lw=2,
             label=name.replace("_", " ") + ("" if mask.any() else " (none in this tile)"),
         )
-        for name, mask, col, _, filled in layers
+        for name, mask, col, alpha, filled in layers
     ]
     legend = fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=9, frameon=True)
     legend.get_frame().set_facecolor("0.45")
-    fig.tight_layout(rect=(0, 0.05, 1, 0.93))
+    fig.tight_layout(rect=(0, 0.05, 1, 0.9))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -299,3 +299,99 @@ def test_missing_camera_image_names_the_file_and_the_flag(boston_world, boston_a
     cfg = RasterConfig(dataset="nuscenes", dataroot=root, align_dir=boston_align, store=tmp_path / "s.zarr")
     with pytest.raises(InputFileError, match=f"{victim.name}.*--no-camera-cache"):
         rasterize(cfg)
+
+
+# --camera-fit: LSS's resize and crop (Philion & Fidler 2020, their data.py sample_augmentation with
+# train=False), written out here from their recipe: resize = max(128 / h, 352 / w), crop rows from
+# int((1 - mean((0.0, 0.22))) * newH) - 128, columns centred
+def lss_crop(h: int, w: int) -> tuple[float, float, int, int]:
+    """(x scale, y scale, crop left, crop top) of LSS's evaluation fit of an h x w image."""
+    resize = max(H / h, W / w)
+    new_w, new_h = max(int(w * resize), W), max(int(h * resize), H)
+    return new_w / w, new_h / h, (new_w - W) // 2, int((1 - 0.11) * new_h) - H
+
+
+def test_lss_fit_of_a_nuscenes_image_is_48_rows_off_the_top_22_off_the_bottom():
+    from sdprep.raster.cameras import fit_geometry
+
+    geo = fit_geometry((900, 1600), "lss")
+    assert geo.resized_hw == (198, 352) and (geo.top, geo.left) == (48, 0)
+    assert geo.resized_hw[0] - geo.top - H == 22
+    sx, sy, left, top = lss_crop(900, 1600)
+    assert (sx, sy, left, top) == (0.22, 0.22, 0, 48)
+    assert fit_geometry((900, 1600), "squash").resized_hw == (H, W)
+
+
+@pytest.fixture(scope="module")
+def fit_stores(boston_world, boston_align, tmp_path_factory) -> dict[str, Path]:
+    """Stores of the Boston world with --camera-fit lss (cache: raw zstd of a full decode; and no
+    cache) and squash (no cache), over a dataroot whose sample-0 CAM_FRONT shows markers."""
+    import os
+    import shutil
+
+    out = tmp_path_factory.mktemp("fit")
+    root = out / "dataroot"
+    shutil.copytree(boston_world.dataroot, root, copy_function=os.symlink)
+    base = dict(dataset="nuscenes", dataroot=root, align_dir=boston_align, shard_size=4)
+    plain = out / "probe.zarr"
+    rasterize(RasterConfig(store=plain, camera_cache=False, **base))  # type: ignore[arg-type]
+    r = open_store(plain).root
+    c = list(open_store(plain).manifest.camera_channels).index("CAM_FRONT")
+    rel = str(r["cam_path"][0, c])
+    k, t = np.asarray(r["cam_intrinsics"][0, c]), np.asarray(r["cam_sensor_to_ego"][0, c])
+    src = cv2.imread(str(root / rel))
+    h, w = src.shape[:2]
+    # ground points ahead, projected with the full-size intrinsics: pixel = K R^T (p - t) / z
+    pts = np.array([[x, y, 0.0] for x in (6.0, 9.0, 14.0, 25.0) for y in (-3.0, 0.0, 3.0)])
+    cam = (pts - t[:3, 3]) @ t[:3, :3]
+    uv = (cam @ k.T)[:, :2] / cam[:, 2:3]
+    img = np.full((h, w, 3), 60, np.uint8)
+    radius = max(2.0, w / 90)
+    yy, xx = np.mgrid[0:h, 0:w]
+    for u, v in uv:  # discs centred on the point's continuous pixel position (centre of pixel i: i + 0.5)
+        img[np.hypot(xx + 0.5 - u, yy + 0.5 - v) <= radius] = 255
+    (root / rel).unlink()
+    cv2.imwrite(str(root / rel), img, [cv2.IMWRITE_JPEG_QUALITY, 100])
+    np.save(out / "pts.npy", pts)
+    stores = {"pts": out / "pts.npy"}
+    for name, extra in {
+        "lss-cache": dict(camera_fit="lss", camera_decode="full", camera_storage="zstd"),
+        "lss-plain": dict(camera_fit="lss", camera_cache=False),
+        "squash-plain": dict(camera_fit="squash", camera_cache=False),
+    }.items():
+        stores[name] = out / f"{name}.zarr"
+        rasterize(RasterConfig(store=stores[name], **extra, **base))  # type: ignore[arg-type]
+    return stores
+
+
+@pytest.mark.parametrize("which", ["lss-cache", "lss-plain", "squash-plain"])
+def test_fitted_image_and_intrinsics_agree_on_projected_ground_points(fit_stores, which):
+    from sdprep.verify.camera import project
+
+    ds = StoreDataset(fit_stores[which], cameras=True)
+    assert ds.manifest.camera_fit == which.split("-")[0]
+    c = ds.manifest.camera_channels.index("CAM_FRONT")
+    item = ds[0]
+    img = (item["images"][c].numpy().transpose(1, 2, 0) * IMAGE_STD + IMAGE_MEAN).mean(axis=2)
+    uv, depth = project(
+        np.load(fit_stores["pts"]), item["intrinsics"][c].numpy(), item["sensor_to_ego"][c].numpy()
+    )
+    inside = (depth > 0) & (uv[:, 0] > 8) & (uv[:, 0] < W - 8) & (uv[:, 1] > 8) & (uv[:, 1] < H - 8)
+    assert inside.sum() >= 4, uv
+    bright = np.clip(img - img.min(), 0, None)
+    for u, v in uv[inside]:
+        r0, c0 = int(v), int(u)
+        win = bright[r0 - 6 : r0 + 7, c0 - 6 : c0 + 7]
+        rows, cols = np.mgrid[r0 - 6 : r0 + 7, c0 - 6 : c0 + 7]
+        cu = ((cols + 0.5) * win).sum() / win.sum()  # the marker's centroid, pixel centres at i + 0.5
+        cv = ((rows + 0.5) * win).sum() / win.sum()
+        assert abs(cu - u) <= 0.5 and abs(cv - v) <= 0.5, (which, (u, v), (cu, cv))
+
+
+def test_camera_fit_is_in_the_manifest_and_the_config_hash(fit_stores):
+    lss, squash = (open_store(fit_stores[n]).manifest for n in ("lss-plain", "squash-plain"))
+    assert (lss.camera_fit, squash.camera_fit) == ("lss", "squash")
+    assert open_store(fit_stores["lss-plain"]).root.attrs["sdprep"]["camera_fit"] == "lss"
+    # squash, the default, is the key's absence: such a store keeps the manifest it always had
+    assert "camera_fit" not in open_store(fit_stores["squash-plain"]).root.attrs["sdprep"]
+    assert lss.config_hash != squash.config_hash

@@ -111,7 +111,6 @@ def test_config_hash_is_the_documented_recipe(serial_store):
         city: {k: v for k, v in rec.to_dict().items() if k not in ("created", "sdprep_version")}
         for city, rec in m.alignments.items()
     }
-    assert hashed.pop("camera_fit") == "squash"  # written for a store with cameras, hashed when not squash
     tokens = "\n".join(str(t) for t in root["sample_token"][:].tolist())
     hashed["samples"] = hashlib.sha256(tokens.encode()).hexdigest()
     assert m.config_hash == hashlib.sha256(json.dumps(hashed, sort_keys=True).encode()).hexdigest()
