@@ -22,3 +22,16 @@ def edited_copy(store: Path, tmp_path: Path, name: str, edit: Callable[[np.ndarr
     group = zarr.open_group(out, mode="r+", zarr_format=3)
     group[name][:] = edit(np.asarray(group[name][:]))
     return out
+
+
+def scaled_intrinsics(factor: float) -> Callable[[np.ndarray], np.ndarray]:
+    """An edit of ``cam_intrinsics`` (for :func:`edited_copy`): rows 0 and 1 times ``factor``, the
+    intrinsics of an image ``factor`` times the size of the one stored (full-size K with a resized
+    image, or the other way round)."""
+
+    def scale(k: np.ndarray) -> np.ndarray:
+        k = k.copy()
+        k[..., :2, :] *= factor
+        return k
+
+    return scale

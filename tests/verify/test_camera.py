@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from camera_helpers import camera_checks, edited_copy
+from camera_helpers import camera_checks, edited_copy, scaled_intrinsics
 from click.testing import CliRunner
 from sdprep_cli.main import cli
 
@@ -45,12 +45,7 @@ def test_a_correct_store_passes_and_draws_every_camera(cam_store, tmp_path):
 def test_wrongly_scaled_intrinsics_fail_in_one_line(cam_store, tmp_path, factor):
     # intrinsics of an image `factor` times the size of the one stored (full-size K with a resized
     # image, or the other way round): the Dataset scales them by the stored image's size
-    def scale(k):
-        k = k.copy()
-        k[..., :2, :] *= factor
-        return k
-
-    store = edited_copy(cam_store, tmp_path, "cam_intrinsics", scale)
+    store = edited_copy(cam_store, tmp_path, "cam_intrinsics", scaled_intrinsics(factor))
     report = verify_store(store, tmp_path / "v", metric_samples=20, draw=False)
     check = camera_checks(report)["camera intrinsics"]
     assert not check.passed and not report.passed

@@ -16,7 +16,7 @@ from types import ModuleType
 
 import numpy as np
 import pytest
-from camera_helpers import camera_checks, edited_copy
+from camera_helpers import camera_checks, edited_copy, scaled_intrinsics
 
 from sdprep.store import open_store
 from sdprep.verify.run import verify_store
@@ -80,12 +80,7 @@ def test_a_keyframe_on_its_map_has_lanes_and_dividers_and_passes_the_camera_chec
 
 @pytest.mark.parametrize("factor", [4.0, 0.25])
 def test_a_keyframe_on_its_map_with_wrongly_scaled_intrinsics_fails(on_map_stores, tmp_path, factor):
-    def scale(k: np.ndarray) -> np.ndarray:
-        k = k.copy()
-        k[..., :2, :] *= factor
-        return k
-
-    store = edited_copy(on_map_stores["squash"], tmp_path, "cam_intrinsics", scale)
+    store = edited_copy(on_map_stores["squash"], tmp_path, "cam_intrinsics", scaled_intrinsics(factor))
     report = verify_store(store, tmp_path / "v", samples=1, metric_samples=1, draw=False)
     check = camera_checks(report)["camera intrinsics"]
     assert not check.passed and "principal point" in check.line() and not report.passed
@@ -107,12 +102,7 @@ def test_the_real_road_surface_lands_on_the_road_of_the_real_front_camera(real_c
 
 @pytest.mark.parametrize("factor", [4.0, 0.25])
 def test_the_real_keyframe_with_wrongly_scaled_intrinsics_fails(real_cam_store, tmp_path, factor):
-    def scale(k: np.ndarray) -> np.ndarray:
-        k = k.copy()
-        k[..., :2, :] *= factor
-        return k
-
-    store = edited_copy(real_cam_store, tmp_path, "cam_intrinsics", scale)
+    store = edited_copy(real_cam_store, tmp_path, "cam_intrinsics", scaled_intrinsics(factor))
     report = verify_store(store, tmp_path / "v", samples=1, metric_samples=1, draw=False)
     check = camera_checks(report)["camera intrinsics"]
     assert not check.passed and "principal point" in check.line()
