@@ -378,6 +378,15 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             fit=self.fit,
         )
 
+    def camera_paths(self, i: int) -> list[Path | None]:
+        """Where sample ``i``'s camera images are read from without a cache, one per slot.
+
+        Paths under :attr:`dataroot`; None where the slot holds no camera.
+        """
+        paths = self._shard(i // self.shard)["cam_path"][i % self.shard]
+        present = cameras_present(paths)
+        return [self.dataroot / str(r) if on else None for r, on in zip(paths.tolist(), present, strict=True)]
+
     def calibration(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Sample ``i``'s (``intrinsics`` (K, 3, 3), ``sensor_to_ego`` (K, 4, 4)), as its item carries them.
 

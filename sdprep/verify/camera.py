@@ -210,7 +210,9 @@ def camera_checks(
     ``also``: samples that are drawn (their images must read too). None and no check for a store
     without cameras. Each sample's images are read as the model reads them; a sample whose images
     do not read fails ``camera images`` (its error names the file) and is left out of the other
-    checks (``unreadable_samples``), which run when at least one sample reads (``checked``).
+    checks (``unreadable_samples``), which run when at least one sample reads (``checked``). A
+    store without a camera cache whose dataroot holds none of those images (maps and poses only)
+    gets no check and ``checked`` false with the reason (verify prints it as an info line).
     """
     if not manifest.camera_channels:
         return None, []
@@ -218,6 +220,17 @@ def camera_checks(
     ds = StoreDataset(store, cameras=True, decode="scaled")  # a decode of each image, the fast way
     tiles = StoreDataset(store)  # the GT tile of a sample, without reading its cameras again
     chosen = sorted({*(int(i) for i in picks[:CALIBRATION_SAMPLES]), *(int(i) for i in also)})
+    if not ds.cached:
+        paths = [p for i in chosen for p in ds.camera_paths(i) if p is not None]
+        if paths and not any(p.is_file() for p in paths):
+            # a dataroot without its images (maps and poses only), as rasterize's note said: the
+            # store is for use without cameras; said in verify.json and an info line, not a failure
+            reason = (
+                f"none of the {len(paths)} camera images of {len(chosen)} samples is under {ds.dataroot} "
+                f"(first: {paths[0]}): the store is usable without cameras only; put the images there "
+                "to check them"
+            )
+            return {"checked": False, "reason": reason, "samples": 0, "images_absent": True}, []
     h, w = _input_hw()
     bad_k: list[str] = []
     bad_t: list[str] = []

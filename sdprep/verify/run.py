@@ -53,8 +53,15 @@ class VerifyReport:
         return all(c.passed for c in self.checks)
 
     def info_lines(self) -> list[str]:
-        """Per city: the shift estimate (map frame) and the road-divider measure of its alignment record."""
+        """Per city: the shift estimate and the road-divider measure; cameras that were not checked.
+
+        The shift estimate is in the map frame, the road-divider measure the alignment record's; a
+        store whose dataroot holds none of its camera images gets a line saying so.
+        """
         lines = []
+        cameras = self.document.get("cameras") or {}
+        if cameras.get("images_absent"):
+            lines.append(f"info cameras not checked: {cameras['reason']}")
         for city, doc in self.document["cities"].items():
             xy = doc["all"].get("sd_shift_xy_m")
             if xy is not None:
@@ -349,7 +356,7 @@ def verify_store(
     if draw:
         out.mkdir(parents=True, exist_ok=True)
         report.figures = draw_all(root, manifest, out, samples, done, seed)
-        if cameras is not None:  # the samples whose images read (camera images fails the others)
+        if cameras is not None and cameras["checked"]:  # the samples whose images read (the others fail)
             readable = [i for i in sheet_picks if i not in cameras["unreadable_samples"]]
             report.figures += camera.camera_sheets(store, manifest, readable, out / "cameras")
         document["figures"] = [str(p.relative_to(out)) for p in report.figures]

@@ -395,3 +395,18 @@ def test_camera_fit_is_in_the_manifest_and_the_config_hash(fit_stores):
     # squash, the default, is the key's absence: such a store keeps the manifest it always had
     assert "camera_fit" not in open_store(fit_stores["squash-plain"]).root.attrs["sdprep"]
     assert lss.config_hash != squash.config_hash
+
+
+def test_cli_camera_fit_is_recorded_and_a_resume_with_the_other_fit_is_refused(
+    boston_world, boston_align, tmp_path
+):
+    store = tmp_path / "lss.zarr"
+    args = ["rasterize", "--dataroot", str(boston_world.dataroot), "--align", str(boston_align)]
+    args += ["--store", str(store), "--shard-size", "4", "--no-camera-cache"]
+    res = CliRunner().invoke(cli, [*args, "--camera-fit", "lss"])
+    assert res.exit_code == 0, res.output
+    assert open_store(store).manifest.camera_fit == "lss"
+    res = CliRunner().invoke(cli, [*args, "--resume"])  # the default fit, squash
+    assert res.exit_code == 2 and 'camera_fit "lss" vs absent' in res.output, res.output
+    res = CliRunner().invoke(cli, [*args, "--camera-fit", "crop"])
+    assert res.exit_code == 2 and "'crop' is not one of 'squash', 'lss'" in res.output, res.output

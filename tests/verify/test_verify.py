@@ -142,6 +142,9 @@ def test_av2_store_checks_sd_roads_against_drivable_area(av2_world, tmp_path):
     result = run_verify(store, tmp_path / "v", "--samples", "1")
     assert result.exit_code == 0, result.output
     doc = json.loads((tmp_path / "v" / "verify.json").read_text())
+    # the generated av2 root holds calibration and no image: the cameras are not checked, and it says so
+    assert doc["cameras"]["images_absent"] and not doc["cameras"]["checked"]
+    assert "info cameras not checked: none of the" in result.output
     # with no road channel found the GT road would be empty and sd_on_road 0
     assert doc["cities"]["PIT"]["all"]["sd_on_road"] > 0.8
     assert "overview_PIT.png" in doc["figures"]
