@@ -3,7 +3,10 @@
 BLOS-BEV (after LSS) takes each camera at :data:`CAMERA_INPUT_HW`. The reference resize is a full
 decode of the JPEG and ``cv2.INTER_AREA`` down to that size; ``sdprep rasterize`` writes it into the
 store once (``cam_image``, docs/rasterize.md), the Dataset decodes and resizes the same way when a
-store has no cache (docs/model.md). Torch-free, so the rasterize workers import it.
+store has no cache (docs/model.md). The store's ``camera_fit`` says how the image becomes the input
+(:func:`fit_geometry`: squashed, or LSS's aspect-keeping resize and crop) and
+:func:`resized_intrinsics` follows it; :func:`cameras_present` is the one rule for a camera slot
+without an image. Torch-free, so the rasterize workers import it.
 """
 
 from __future__ import annotations
