@@ -2,7 +2,8 @@
 
 :class:`Thresholds` is the one place the thresholds' defaults live (the CLI's options read them from
 here; docs/verify.md lists them). Each per-city check compares a pooled metric of the city
-(:data:`METRIC_CHECKS`) or its alignment residual (:data:`RESIDUAL_CHECK`) with one threshold. This
+(:data:`METRIC_CHECKS`; the shift by the estimate that decides it, :func:`shift_decision`) or its
+alignment residual (:data:`RESIDUAL_CHECK`) with one threshold. This
 module imports nothing heavy, so ``sdprep --help`` shows the defaults without loading numpy or OpenCV.
 """
 
@@ -120,9 +121,20 @@ class BoundCheck:
 
 NO_OFFSET: Final = "no SD pixel near a GT road"
 
-# (key of the city's pooled metrics, see sdprep.verify.metrics.BandAccumulator.result; its check)
-METRIC_CHECKS: Final[tuple[tuple[str, BoundCheck], ...]] = (
-    (
+# The shift check, by the estimate that decides it (:func:`shift_decision`): (key of the city's pooled
+# metrics, its check). Both read the displacement of the SD layer as a whole.
+SHIFT_CHECKS: Final[dict[str, tuple[str, BoundCheck]]] = {
+    "road_divider": (
+        "divider_shift_m",
+        BoundCheck(
+            "consistent shift of the SD roads against the HD road dividers",
+            "max_sd_shift_m",
+            "<=",
+            METRES,
+            note=" (the layer displaced as a whole; two-way SD roads on the road dividers decide)",
+        ),
+    ),
+    "road_centre": (
         "sd_shift_m",
         BoundCheck(
             "consistent shift of the SD roads against the GT road centres",
@@ -133,6 +145,9 @@ METRIC_CHECKS: Final[tuple[tuple[str, BoundCheck], ...]] = (
             note=" (the layer displaced as a whole)",
         ),
     ),
+}
+# (key of the city's pooled metrics, see sdprep.verify.metrics.BandAccumulator.result; its check)
+METRIC_CHECKS: Final[tuple[tuple[str, BoundCheck], ...]] = (
     (
         "sd_centre_offset_median_m",
         BoundCheck(
@@ -172,18 +187,38 @@ def _number(value: float | int | list[float] | None) -> float | None:
     return None if value is None else float(value)
 
 
+def shift_decision(pooled: Mapping[str, float | int | list[float] | None]) -> str:
+    """Which shift estimate decides the shift check of a city: ``road_divider`` or ``road_centre``.
+
+    The divider shift (the two-way SD roads registered on the HD road dividers) decides wherever it
+    was measured: the store has a road_divider layer and SD polylines, and enough two-way SD road
+    lies on dividers to fix both directions (docs/verify.md, "Which shift decides"). Elsewhere (av2,
+    maps without painted dividers, stores without SD polylines) the road-centre shift decides.
+    """
+    return "road_divider" if pooled.get("divider_shift_m") is not None else "road_centre"
+
+
+def shift_check(
+    city: str, pooled: Mapping[str, float | int | list[float] | None], thresholds: Thresholds
+) -> Check:
+    """The shift check of ``city``, by the estimate :func:`shift_decision` picks."""
+    key, spec = SHIFT_CHECKS[shift_decision(pooled)]
+    return spec.check(city, _number(pooled.get(key)), thresholds)
+
+
 def city_checks(
     city: str,
     pooled: Mapping[str, float | int | list[float] | None],
     residual_after: ResidualStats | None,
     thresholds: Thresholds,
 ) -> list[Check]:
-    """The checks of one city: its pooled metrics (:data:`METRIC_CHECKS`), then its residual.
+    """The checks of one city: its shift, its pooled metrics (:data:`METRIC_CHECKS`), then its residual.
 
     ``pooled``: the city's metrics over every band; ``residual_after``: its alignment record's
     residual after alignment, None when the store holds no record of the city (no residual check).
     """
-    out = [spec.check(city, _number(pooled[key]), thresholds) for key, spec in METRIC_CHECKS]
+    out = [shift_check(city, pooled, thresholds)]
+    out += [spec.check(city, _number(pooled[key]), thresholds) for key, spec in METRIC_CHECKS]
     if residual_after is not None:
         out.append(RESIDUAL_CHECK.check(city, residual_after.median, thresholds))
     return out

@@ -18,7 +18,12 @@ On what is left:
   of the GT road's cross-sections along their normals, by an iterated, Huber-weighted registration
   (:func:`estimate_shift`): a store whose SD layer is displaced as a whole reads its displacement
   here, while offsets that vary in direction from road to road (HD surfaces that are asymmetric
-  about the OSM centreline) cancel out.
+  about the OSM centreline) cancel out, and one-way roads enter balanced between opposite
+  directions of travel (their road centre may lie to one side of the traffic);
+- ``divider_shift_m``: the same registration of the two-way SD centreline pixels on the HD road
+  dividers along them (:func:`estimate_divider_shift`), where the store has a road_divider layer
+  and SD polylines (which say which ways are one-way). Which one the shift check reads:
+  :func:`sdprep.verify.checks.shift_decision`.
 
 Road centres (for the offsets and the coverage) are the ridge of the distance-to-edge field inside
 the road mask (a pixel whose depth is a local maximum across the road). A 4 m offset keeps most SD
@@ -30,7 +35,7 @@ docs/verify.md).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Final
 
@@ -67,6 +72,24 @@ SHIFT_TOLERANCE_M: Final = 0.005
 HUBER_M: Final = 1.0
 MIN_COHERENCE: Final = 0.5
 MIN_SHIFT_SUPPORT: Final = 50.0
+# One-way SD pixels enter the road-centre estimate balanced between opposite directions of travel, in
+# HEADING_BINS sectors (:func:`balanced_weights`).
+HEADING_BINS: Final = 12
+# The second pass of the road-centre estimate, from the first one's t, leaves out sections more than
+# REFINE_GATE_M from where that t puts the pixel (another carriageway, the far side of a wide road).
+REFINE_GATE_M: Final = 4.0
+# The divider shift (:func:`estimate_divider_shift`) registers the same SD pixels on the HD road
+# dividers that run along them (a divider's direction within DIVIDER_MAX_ANGLE_DEG of the SD line's;
+# its run along the pixel's normal at most MAX_DIVIDER_RUN_M long), starting from the road-centre
+# estimate; a divider more than DIVIDER_GATE_M from where the current estimate puts the pixel is not
+# its divider (the centreline of a one-way carriageway beside a median, another road's divider).
+# It decides where it has MIN_DIVIDER_SUPPORT pixels' worth of normals in its weakest direction.
+DIVIDER_MAX_ANGLE_DEG: Final = 20.0
+MAX_DIVIDER_RUN_M: Final = 5.0
+DIVIDER_GATE_M: Final = 3.0
+DIVIDER_HUBER_M: Final = 0.5
+MIN_DIVIDER_SUPPORT: Final = 100.0
+_SHIFT_BITS: Final = 4  # sub-pixel bits of cv2.polylines in :func:`polyline_mask`
 
 
 def ridge(mask: B) -> B:
@@ -97,6 +120,9 @@ class BandAccumulator:
     offsets: list[NDArray[np.float32]] = field(default_factory=list)
     # The shift estimate's terms, one entry per sample (see :class:`SectionTerms`).
     sections: list[SectionTerms] = field(default_factory=list)
+    # The divider shift's terms (the runs of the GT road_divider layer), one entry per sample; empty
+    # where the store has no road_divider layer.
+    divider_sections: list[SectionTerms] = field(default_factory=list)
 
     def result(self) -> dict[str, float | int | list[float] | None]:
         """The JSON numbers of this band (None where nothing was measured)."""
@@ -120,14 +146,16 @@ class BandAccumulator:
         None where the roads measured do not fix both directions (all parallel, or too few pixels).
         """
         est = estimate_shift(SectionTerms.concatenate(self.sections))
-        if est is None:
-            return {"sd_shift_m": None, "sd_shift_xy_m": None, "sd_shift_pixels": 0}
-        t, n_used = est
-        return {
-            "sd_shift_m": float(np.hypot(t[0], t[1])),
-            "sd_shift_xy_m": [float(t[0]), float(t[1])],
-            "sd_shift_pixels": n_used,
-        }
+        out = _shift_fields("sd_shift", est)
+        if self.divider_sections:
+            t0 = est[0] if est is not None else np.zeros(2)
+            out.update(
+                _shift_fields(
+                    "divider_shift",
+                    estimate_divider_shift(SectionTerms.concatenate(self.divider_sections), t0),
+                )
+            )
+        return out
 
     @classmethod
     def pooled(cls, bands: Iterable[BandAccumulator]) -> BandAccumulator:
@@ -143,6 +171,7 @@ class BandAccumulator:
             total.centre_all += b.centre_all
             total.offsets.extend(b.offsets)
             total.sections.extend(b.sections)
+            total.divider_sections.extend(b.divider_sections)
         return total
 
 
@@ -176,35 +205,50 @@ def line_normals(line: B) -> tuple[NDArray[np.float32], NDArray[np.float32], NDA
 class SectionTerms:
     """The GT road's cross-sections along the normals of SD centreline pixels (what the shift reads).
 
-    ``normal`` (K, 2): unit normals of K SD pixels in the map frame; ``pixel`` (R,): the pixel each of
-    R sections belongs to; ``lo_m`` / ``hi_m`` (R,): where the section starts and ends along that
-    pixel's normal, metres from the pixel (a pixel has 0, 1 or several sections within reach).
+    ``normal`` (K, 2): unit normals of K SD pixels in the map frame; ``heading`` (K,): the direction
+    of travel (map frame, radians) where the pixel lies on a one-way SD road, NaN elsewhere (two-way
+    roads, or not known: a store without SD polylines); ``pixel`` (R,): the pixel each of R sections
+    belongs to; ``lo_m`` / ``hi_m`` (R,): where the section starts and ends along that pixel's
+    normal, metres from the pixel (a pixel has 0, 1 or several sections within reach).
     """
 
     normal: NDArray[np.float64]
     pixel: NDArray[np.int64]
     lo_m: NDArray[np.float64]
     hi_m: NDArray[np.float64]
+    heading: NDArray[np.float64] | None = None
+
+    @property
+    def headings(self) -> NDArray[np.float64]:
+        """``heading``, NaN where it was not given."""
+        return np.full(len(self.normal), np.nan) if self.heading is None else self.heading
 
     @classmethod
     def concatenate(cls, parts: Iterable[SectionTerms]) -> SectionTerms:
         """The terms of ``parts`` together (pixel indices renumbered)."""
         parts = list(parts)
+        if not parts:
+            return cls(np.zeros((0, 2)), np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0))
         offsets = np.cumsum([0] + [len(p.normal) for p in parts])
         return cls(
-            np.concatenate([p.normal for p in parts]) if parts else np.zeros((0, 2)),
-            np.concatenate([p.pixel + o for p, o in zip(parts, offsets, strict=False)])
-            if parts
-            else np.zeros(0, np.int64),
-            np.concatenate([p.lo_m for p in parts]) if parts else np.zeros(0),
-            np.concatenate([p.hi_m for p in parts]) if parts else np.zeros(0),
+            np.concatenate([p.normal for p in parts]),
+            np.concatenate([p.pixel + o for p, o in zip(parts, offsets, strict=False)]),
+            np.concatenate([p.lo_m for p in parts]),
+            np.concatenate([p.hi_m for p in parts]),
+            np.concatenate([p.headings for p in parts]),
         )
 
     def subset(self, keep: NDArray[np.bool_]) -> SectionTerms:
         """The terms of the pixels where ``keep`` (K,) is True."""
         new_index = np.cumsum(keep) - 1
         runs = keep[self.pixel]
-        return SectionTerms(self.normal[keep], new_index[self.pixel[runs]], self.lo_m[runs], self.hi_m[runs])
+        return SectionTerms(
+            self.normal[keep],
+            new_index[self.pixel[runs]],
+            self.lo_m[runs],
+            self.hi_m[runs],
+            self.headings[keep],
+        )
 
 
 def cross_sections(
@@ -249,7 +293,8 @@ def _nearest_sections(
 ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Per pixel, its section with the SD layer moved by ``t``: (run index, residual m along the normal).
 
-    The section containing the moved position, else the nearest one.
+    The section containing the moved position, else the nearest one. ``n_run`` (R, len(t)): each
+    run's regressors (its pixel's normal, and its side where ``t`` holds the lateral offset too).
     """
     pos = n_run @ t
     gap = np.maximum(terms.lo_m - pos, 0.0) + np.maximum(pos - terms.hi_m, 0.0)
@@ -260,20 +305,34 @@ def _nearest_sections(
     return chosen, 0.5 * (terms.lo_m[chosen] + terms.hi_m[chosen]) - pos[chosen]
 
 
-def _register(terms: SectionTerms, t0: NDArray[np.float64]) -> tuple[NDArray[np.float64], int] | None:
+def _register(
+    terms: SectionTerms,
+    t0: NDArray[np.float64],
+    gate_m: float = SHIFT_GATE_M,
+    huber_m: float = HUBER_M,
+    min_support: float = MIN_SHIFT_SUPPORT,
+    pixel_weight: NDArray[np.float64] | None = None,
+) -> tuple[NDArray[np.float64], int] | None:
+    """The iterated registration of :func:`estimate_shift`: (t, pixels used) or None (too little support).
+
+    ``pixel_weight`` (K,): each pixel's weight before the Huber weights (None: 1); the support is
+    counted with it, in pixels' worth of normals.
+    """
     centre = 0.5 * (terms.lo_m + terms.hi_m)
     n_run = terms.normal[terms.pixel]
-    t = t0
+    w_run = np.ones(len(terms.pixel)) if pixel_weight is None else pixel_weight[terms.pixel]
+    t = np.asarray(t0, dtype=np.float64)
     used = np.zeros(0, np.int64)
     for _ in range(SHIFT_ITERATIONS):
         chosen, residual = _nearest_sections(terms, n_run, t)
-        near = np.abs(residual) <= SHIFT_GATE_M
+        near = (np.abs(residual) <= gate_m) & (w_run[chosen] > 0)
         used = chosen[near]
         normals = n_run[used]
-        if np.linalg.eigvalsh(normals.T @ normals)[0] < MIN_SHIFT_SUPPORT:
+        prior = w_run[used]
+        if np.linalg.eigvalsh((normals * prior[:, None]).T @ normals)[0] < min_support:
             return None
-        # Huber weights: a section centre far from the pixel counts as much as one HUBER_M away.
-        weight = np.minimum(1.0, HUBER_M / np.maximum(np.abs(residual[near]), 1e-9))
+        # Huber weights: a section centre far from the pixel counts as much as one huber_m away.
+        weight = prior * np.minimum(1.0, huber_m / np.maximum(np.abs(residual[near]), 1e-9))
         a = (normals * weight[:, None]).T @ normals
         t_new = np.asarray(np.linalg.solve(a, (normals * weight[:, None]).T @ centre[used]), dtype=np.float64)
         moved = float(np.hypot(*(t_new - t)))
@@ -281,6 +340,42 @@ def _register(terms: SectionTerms, t0: NDArray[np.float64]) -> tuple[NDArray[np.
         if moved < SHIFT_TOLERANCE_M:
             break
     return t, int(used.size)
+
+
+def balanced_weights(heading_rad: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per pixel, the weight that balances the one-way SD pixels' opposite directions of travel.
+
+    ``heading_rad`` (K,): the direction of travel (map frame) of pixels on one-way SD roads, NaN on
+    two-way roads (weight 1). One-way headings fall into :data:`HEADING_BINS` sectors; a sector and
+    the opposite one both get the smaller of their two pixel counts, shared among their pixels, so
+    that an offset of the road centre to one side of the traffic (the same for every one-way road of
+    a city) cancels between them instead of reading as a shift.
+    """
+    w = np.ones(len(heading_rad))
+    one_way = np.isfinite(heading_rad)
+    if not one_way.any():
+        return w
+    turns = np.mod(heading_rad[one_way], 2 * np.pi) / (2 * np.pi)
+    sector = np.minimum((turns * HEADING_BINS).astype(np.int64), HEADING_BINS - 1)
+    count = np.bincount(sector, minlength=HEADING_BINS).astype(np.float64)
+    opposite = np.roll(count, -HEADING_BINS // 2)
+    share = np.divide(np.minimum(count, opposite), count, out=np.zeros(HEADING_BINS), where=count > 0)
+    w[one_way] = share[sector]
+    return w
+
+
+def _shift_fields(
+    prefix: str, est: tuple[NDArray[np.float64], int] | None
+) -> dict[str, float | list[float] | int | None]:
+    """``<prefix>_m``, ``<prefix>_xy_m``, ``<prefix>_pixels`` of one estimate (None, None, 0: none)."""
+    if est is None:
+        return {f"{prefix}_m": None, f"{prefix}_xy_m": None, f"{prefix}_pixels": 0}
+    t, n_used = est
+    return {
+        f"{prefix}_m": float(np.hypot(t[0], t[1])),
+        f"{prefix}_xy_m": [float(t[0]), float(t[1])],
+        f"{prefix}_pixels": n_used,
+    }
 
 
 def estimate_shift(terms: SectionTerms) -> tuple[NDArray[np.float64], int] | None:
@@ -296,33 +391,156 @@ def estimate_shift(terms: SectionTerms) -> tuple[NDArray[np.float64], int] | Non
     drag the estimate, while every pixel still pulls towards its centre.
     Choosing the sections again is what makes it a measurement: a one-shot estimate from t = 0
     pairs a displaced pixel with whatever centre is nearest to it (another road, the far side of a
-    wide one) and read a 4 m shift as 1.3-2.2 m on real maps (docs/verify.md). Returns (t, pixels
-    used) or None when the pixels used do not fix both directions.
+    wide one) and read a 4 m shift as 1.3-2.2 m on real maps (docs/verify.md).
+    Two more rules, both measured on real maps (docs/verify.md, "Why the road centres can mislead"):
+    the pixels of one-way SD roads are weighted so that opposite directions of travel balance
+    (:func:`balanced_weights`): the GT road centre lies to one side of the traffic on them (1.5 m
+    right of travel, median, on the real singapore-onenorth excerpt), which reads as a shift
+    wherever one direction outnumbers the other; and a second pass from the first one's t gates at
+    :data:`REFINE_GATE_M` (where the tighter gate leaves too little support, the first pass's t
+    stands). Returns (t, pixels used) or None when the pixels used do not fix both directions.
     """
     if not len(terms.pixel):
         return None
-    return _register(terms, np.zeros(2))
+    weight = balanced_weights(terms.headings)
+    first = _register(terms, np.zeros(2), pixel_weight=weight)
+    if first is None:
+        return None
+    second = _register(terms, first[0], gate_m=REFINE_GATE_M, pixel_weight=weight)
+    return first if second is None else second
 
 
 def _section_terms(
-    line_on: B, road: B, yaw_rad: float, res_m: float
+    line_on: B, road: B, yaw_rad: float, res_m: float, travel: NDArray[np.float32] | None = None
 ) -> tuple[SectionTerms, NDArray[np.int64]]:
-    """The shift's terms of one tile's usable SD centreline pixels, and each pixel's column."""
+    """The shift's terms of one tile's usable SD centreline pixels, and each pixel's column.
+
+    ``travel``: the one-way direction image of :class:`SdWays` (gives each pixel its ``side``).
+    """
     nx, ny, coherence = line_normals(line_on)
     r, c = np.nonzero(line_on & (coherence >= MIN_COHERENCE))
     ex, ey = nx[r, c].astype(np.float64), ny[r, c].astype(np.float64)
     pixel, lo, hi = cross_sections(road, r, c, ex, ey, res_m)
     cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
     normal = np.column_stack([cy * ex - sy * ey, sy * ex + cy * ey])
-    return SectionTerms(normal, pixel, lo, hi), c
+    heading = None
+    if travel is not None:
+        du, dv = travel[r, c, 0].astype(np.float64), travel[r, c, 1].astype(np.float64)
+        # (du, dv) is along (columns, rows) = (forward, left): the ego frame's (x, y)
+        heading = np.where((du != 0) | (dv != 0), np.arctan2(dv, du) + yaw_rad, np.nan)
+    return SectionTerms(normal, pixel, lo, hi, heading), c
+
+
+def estimate_divider_shift(
+    terms: SectionTerms, t0: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], int] | None:
+    """The translation t (map frame) that puts the SD pixels on the HD road dividers along them.
+
+    The registration of :func:`estimate_shift` with the divider runs as sections, started from
+    ``t0`` (the road-centre estimate, which finds a large displacement), gated at
+    :data:`DIVIDER_GATE_M` and Huber-weighted at :data:`DIVIDER_HUBER_M`. A road divider is where the
+    OSM centreline of a two-way road lies, whatever the road surface beside it (turn pockets, parking
+    lanes, a carriageway the HD map holds only one direction of); the centrelines of one-way
+    carriageways sit half a carriageway beside their median's divider, outside the gate or in pairs
+    that cancel. Returns (t, pixels used) or None when fewer than :data:`MIN_DIVIDER_SUPPORT` pixels'
+    worth of matched dividers fix the weaker direction.
+    """
+    if not len(terms.pixel):
+        return None
+    return _register(terms, t0, DIVIDER_GATE_M, DIVIDER_HUBER_M, MIN_DIVIDER_SUPPORT)
+
+
+def _divider_terms(
+    line_on: B, divider: B, yaw_rad: float, res_m: float
+) -> tuple[SectionTerms, NDArray[np.int64]]:
+    """The divider shift's terms: the road-divider runs along the usable SD pixels' normals.
+
+    A run is kept when it is at most :data:`MAX_DIVIDER_RUN_M` long and the divider there runs
+    within :data:`DIVIDER_MAX_ANGLE_DEG` of the SD line (its own structure-tensor normal against
+    the pixel's).
+    """
+    nx, ny, coherence = line_normals(line_on)
+    r, c = np.nonzero(line_on & (coherence >= MIN_COHERENCE))
+    ex, ey = nx[r, c].astype(np.float64), ny[r, c].astype(np.float64)
+    pixel, lo, hi = cross_sections(divider, r, c, ex, ey, res_m)
+    dx, dy, d_coh = line_normals(divider)
+    mid = 0.5 * (lo + hi) / res_m
+    mc = np.clip(np.rint(c[pixel] + ex[pixel] * mid).astype(np.int64), 0, divider.shape[1] - 1)
+    mr = np.clip(np.rint(r[pixel] + ey[pixel] * mid).astype(np.int64), 0, divider.shape[0] - 1)
+    cos = np.abs(dx[mr, mc] * ex[pixel] + dy[mr, mc] * ey[pixel])
+    keep = (
+        (hi - lo <= MAX_DIVIDER_RUN_M)
+        & (cos >= np.cos(np.radians(DIVIDER_MAX_ANGLE_DEG)))
+        & (d_coh[mr, mc] >= MIN_COHERENCE)
+    )
+    cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
+    normal = np.column_stack([cy * ex - sy * ey, sy * ex + cy * ey])
+    return SectionTerms(normal, pixel[keep], lo[keep], hi[keep]), c
+
+
+@dataclass(frozen=True)
+class SdWays:
+    """What a sample's SD polylines say about its SD road pixels (on the GT grid).
+
+    ``two_way`` (H, W): pixels of two-way ways; ``travel`` (H, W, 2): the unit direction of travel
+    (along columns, along rows) on one-way ways, zero elsewhere (and where a two-way way overlaps).
+    """
+
+    two_way: B
+    travel: NDArray[np.float32]
+
+    @classmethod
+    def draw(
+        cls, lines: Sequence[NDArray[np.float32]], oneway: NDArray[np.int8], tile: TileSpec, width_m: float
+    ) -> SdWays:
+        """The masks of ego-frame ``lines`` (``oneway``: +1 along the vertices, -1 against, 0 both)."""
+        two_way = np.zeros(tile.shape, np.uint8)
+        travel = np.zeros((*tile.shape, 3), np.float32)
+        scale = 1 << _SHIFT_BITS
+        thickness = max(1, round(width_m / tile.res_m_per_px))
+        for xy, way in zip(lines, oneway, strict=True):
+            if len(xy) < 2:
+                continue
+            uv = np.rint((tile.ego_to_pixel(np.asarray(xy, np.float64)) - 0.5) * scale).astype(np.int32)
+            if way == 0:
+                cv2.polylines(two_way, [uv], False, 1, thickness, cv2.LINE_8, _SHIFT_BITS)
+                continue
+            d = np.diff(uv.astype(np.float64), axis=0) * float(way)
+            length = np.hypot(d[:, 0], d[:, 1])
+            for p0, p1, (du, dv), n in zip(uv[:-1], uv[1:], d, length, strict=True):
+                if n > 0:
+                    colour = (float(du / n), float(dv / n), 1.0)
+                    cv2.line(
+                        travel,
+                        (int(p0[0]), int(p0[1])),
+                        (int(p1[0]), int(p1[1])),
+                        colour,
+                        thickness,
+                        cv2.LINE_8,
+                        _SHIFT_BITS,
+                    )
+        mask = two_way.astype(bool)
+        direction = travel[..., :2]
+        direction[mask | (travel[..., 2] == 0)] = 0.0
+        return cls(mask, np.ascontiguousarray(direction))
 
 
 def accumulate(
-    acc: list[BandAccumulator], sd_road: B, gt_road: B, tile: TileSpec, yaw_rad: float = 0.0
+    acc: list[BandAccumulator],
+    sd_road: B,
+    gt_road: B,
+    tile: TileSpec,
+    yaw_rad: float = 0.0,
+    divider: B | None = None,
+    ways: SdWays | None = None,
 ) -> None:
     """Add one sample's SD road mask (H, W) and GT road mask (H, W) to the per-band accumulators.
 
-    ``yaw_rad``: the sample's heading, to express the shift estimate in the map frame.
+    ``yaw_rad``: the sample's heading, to express the shift estimates in the map frame; ``divider``:
+    the GT road-divider mask (H, W) where the store has one; ``ways``: what the sample's SD polylines
+    say (:class:`SdWays`), None where the store holds none. With ``ways`` the road-centre estimate
+    knows the one-way pixels (its lateral offset); with both, the SD centreline pixels on two-way
+    roads are registered on the dividers (the divider shift); else that is not measured.
     """
     res = tile.res_m_per_px
     centre = ridge(gt_road)
@@ -331,7 +549,14 @@ def accumulate(
     on_map = distance_to(gt_road, res) <= ON_MAP_M
     with_osm = centre & (to_sd <= OSM_REACH_M)
     to_centre = distance_to(centre, res)
-    terms, term_cols = _section_terms(sd_line & on_map, gt_road, yaw_rad, res)
+    terms, term_cols = _section_terms(
+        sd_line & on_map, gt_road, yaw_rad, res, None if ways is None else ways.travel
+    )
+    divider_terms, divider_cols = (
+        _divider_terms(sd_line & on_map & ways.two_way, divider, yaw_rad, res)
+        if divider is not None and ways is not None
+        else (None, term_cols)
+    )
     for band, cols in zip(acc, band_masks(tile), strict=True):
         sd_b = sd_road[:, cols] & on_map[:, cols]
         band.sd_pixels += int(sd_b.sum())
@@ -349,6 +574,8 @@ def accumulate(
         if d.size:
             band.offsets.append(d.astype(np.float32))
         band.sections.append(terms.subset(cols[term_cols]))
+        if divider_terms is not None:
+            band.divider_sections.append(divider_terms.subset(cols[divider_cols]))
 
 
 def road_channel_indices(manifest: StoreManifest) -> list[int]:

@@ -26,13 +26,20 @@ from sdprep.atomic import write_json_atomic
 from sdprep.core.arrays import CITY, DONE, EMPTY_GT, GT, POSE, SAMPLE_TOKEN, SD, TIMESTAMP_US
 from sdprep.errors import SchemaError
 from sdprep.frames.tile import DISTANCE_BANDS_M
+from sdprep.raster.vectors import PolylineShard, read_shard
 from sdprep.records import AlignmentRecord, DividerOffsets, StoreManifest
 from sdprep.schema import validate
 from sdprep.store.location import StoreLocation
 from sdprep.store.zarr_store import open_store, read_done
-from sdprep.verify.checks import Check, Thresholds, city_checks
+from sdprep.verify.checks import Check, Thresholds, city_checks, shift_decision
 from sdprep.verify.figures import draw_all
-from sdprep.verify.metrics import BandAccumulator, accumulate, band_accumulators, road_channel_indices
+from sdprep.verify.metrics import (
+    BandAccumulator,
+    SdWays,
+    accumulate,
+    band_accumulators,
+    road_channel_indices,
+)
 
 STORE_SCHEMA = "schemas/store.schema.json"
 #: Samples whose cameras ``verify`` draws (``cameras/cameras_<index>.png``), at most ``--samples``.
@@ -53,14 +60,26 @@ class VerifyReport:
         return all(c.passed for c in self.checks)
 
     def info_lines(self) -> list[str]:
-        """Per city: the shift estimate (map frame) and the road-divider measure of its alignment record."""
+        """Per city: the two shift estimates (map frame), which decides, and the record's divider measure."""
         lines = []
         for city, doc in self.document["cities"].items():
-            xy = doc["all"].get("sd_shift_xy_m")
+            metrics = doc["all"]
+            xy = metrics.get("sd_shift_xy_m")
             if xy is not None:
                 lines.append(
                     f"info {city}: SD roads -> GT road centres: dx {xy[0]:+.2f} m, dy {xy[1]:+.2f} m "
-                    f"(map frame; {doc['all']['sd_shift_pixels']} pixels)"
+                    f"(map frame; {metrics['sd_shift_pixels']} pixels)"
+                )
+            dxy = metrics.get("divider_shift_xy_m")
+            if dxy is not None:
+                lines.append(
+                    f"info {city}: two-way SD roads -> HD road dividers: dx {dxy[0]:+.2f} m, "
+                    f"dy {dxy[1]:+.2f} m (map frame; {metrics['divider_shift_pixels']} pixels)"
+                )
+            shift = doc.get("shift")
+            if shift is not None:
+                lines.append(
+                    f"info {city}: the shift check reads the {SHIFT_SOURCE_WORDS[shift['decided_by']]}"
                 )
             divider = (doc["alignment"] or {}).get("divider_offset_m")
             if divider is not None:
@@ -68,6 +87,26 @@ class VerifyReport:
                     f"info {city}: {divider_line(DividerOffsets.from_dict(divider))} (alignment record)"
                 )
         return lines
+
+
+#: How the printed lines name the estimate that decides the shift check (verify.json ``shift.decided_by``).
+SHIFT_SOURCE_WORDS = {
+    "road_divider": "road dividers (enough two-way SD road on HD road dividers)",
+    "road_centre": "GT road centres (too little two-way SD road on HD road dividers to decide)",
+}
+
+
+def shift_summary(pooled: dict[str, Any]) -> dict[str, Any]:
+    """verify.json ``cities.<city>.shift``: the shift the check reads and which estimate gave it."""
+    source = shift_decision(pooled)
+    prefix = "divider_shift" if source == "road_divider" else "sd_shift"
+    return {
+        "decided_by": source,
+        "shift_m": pooled.get(f"{prefix}_m"),
+        "shift_xy_m": pooled.get(f"{prefix}_xy_m"),
+        "road_centre_m": pooled.get("sd_shift_m"),
+        "road_divider_m": pooled.get("divider_shift_m"),
+    }
 
 
 @dataclass(frozen=True)
@@ -170,18 +209,48 @@ def metric_picks(done: NDArray[np.bool_], metric_samples: int, seed: int) -> NDA
     return np.sort(rng.choice(candidates, min(metric_samples, len(candidates)), replace=False))
 
 
+class SdPolylines:
+    """The SD polylines of a store's samples (``sd_polylines``) as :class:`SdWays` on the GT grid.
+
+    Reads each shard once, when one of its samples is first asked for.
+    """
+
+    def __init__(self, root: Any, manifest: StoreManifest, where: str) -> None:
+        self._array = root["sd_polylines"]
+        self._shard_size = manifest.shard_size
+        self._tile = manifest.tile
+        self._width_m = float(manifest.line_widths_m["sd"])
+        self._where = where
+        self._cache: dict[int, PolylineShard] = {}
+
+    def ways(self, i: int) -> SdWays:
+        """Sample ``i``'s two-way mask and one-way directions, drawn as wide as the SD road."""
+        k = i // self._shard_size
+        if k not in self._cache:
+            self._cache = {k: read_shard(self._array, k, self._where)}
+        shard = self._cache[k]
+        j = i - k * self._shard_size
+        a, b = int(shard.sample_offsets[j]), int(shard.sample_offsets[j + 1])
+        v = shard.vertex_offsets
+        lines = [shard.xy_m[v[q] : v[q + 1]] for q in range(a, b)]
+        return SdWays.draw(lines, shard.oneway[a:b], self._tile, self._width_m)
+
+
 def measure(root: Any, manifest: StoreManifest, picks: NDArray[np.int64]) -> Measurements:
     """Accumulate the metrics of the ``picks`` samples per city; note unreadable / non-0/1 tiles.
 
     The SD road is the ``road`` channel where the store has one, else any SD channel; the GT road is
-    any road-surface channel. SD tiles are cut to the GT grid (the margin dropped).
+    any road-surface channel; the GT road_divider channel, where the store has one, gives the divider
+    shift. SD tiles are cut to the GT grid (the margin dropped).
     """
     tile = manifest.tile
     road_idx = road_channel_indices(manifest)
     sd_idx = manifest.sd_channel_index("road")
+    divider_idx = manifest.gt_channel_index("road_divider")
     m = manifest.sd_margin_px
     cities = [str(c) for c in root[CITY][:].tolist()]
     poses = np.asarray(root[POSE][:])
+    lines = SdPolylines(root, manifest, "the store") if manifest.sd_vectors is not None else None
     found = Measurements(len(picks))
     for i in (int(p) for p in picks):
         try:
@@ -196,7 +265,10 @@ def measure(root: Any, manifest: StoreManifest, picks: NDArray[np.int64]) -> Mea
         sd_road = np.asarray(sd_core[sd_idx] > 0 if sd_idx is not None else sd_core.any(axis=0), dtype=bool)
         gt_road = np.asarray(gt[road_idx].any(axis=0), dtype=bool)
         yaw = float(poses[i, 2])
-        accumulate(found.bands.setdefault(cities[i], band_accumulators()), sd_road, gt_road, tile, yaw)
+        divider = None if divider_idx is None else np.asarray(gt[divider_idx] > 0, dtype=bool)
+        ways = None if lines is None else lines.ways(i)
+        acc = found.bands.setdefault(cities[i], band_accumulators())
+        accumulate(acc, sd_road, gt_road, tile, yaw, divider, ways)
     return found
 
 
@@ -247,6 +319,7 @@ def city_reports(
                 f"{int(lo)}-{int(hi)}m": b.result()
                 for (lo, hi), b in zip(DISTANCE_BANDS_M, bands, strict=True)
             },
+            "shift": shift_summary(pooled),
             "alignment": None if rec is None else alignment_summary(rec),
         }
         checks.extend(city_checks(city, pooled, None if rec is None else rec.residual_after_m, th))

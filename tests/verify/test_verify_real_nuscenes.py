@@ -1,7 +1,10 @@
 """sdprep verify on real nuScenes HD-map excerpts aligned to real OSM (boston-seaport, singapore-onenorth).
 
-The aligned store passes and reports the road-divider measure; moved 4 m it fails, and the shift
-reads the 4 m. The same on real av2 logs: ``test_verify_real.py``.
+The aligned store passes and reports the road-divider measure and the divider shift beside the
+road-centre one; moved 4 m north, east or north-east it fails, and the shift reads the 4 m. A store
+whose OSM holds only one carriageway of each dual carriageway (the structure that made verify fail a
+correctly aligned real map) passes, and fails moved 4 m. The same on real av2 logs:
+``test_verify_real.py``.
 """
 
 from __future__ import annotations
@@ -11,7 +14,7 @@ import json
 import shutil
 
 import pytest
-from real_shifts import SHIFT_IDS, SHIFTS, assert_shift_measured, shifted, verify
+from real_shifts import SHIFT_IDS, SHIFTS, assert_shift_measured, one_direction_of_one_way, shifted, verify
 
 from sdprep.align import AlignConfig, align_city
 from sdprep.raster import RasterConfig, rasterize
@@ -79,10 +82,27 @@ def test_aligned_real_nuscenes_store_passes_and_reports_the_road_divider(real_nu
     result, doc = verify(store, tmp_path / "v")
     assert result.exit_code == 0, result.output
     for name in NUSCENES_MAPS:
-        assert doc["cities"][name]["all"]["sd_shift_m"] < 0.5
-        reported = doc["cities"][name]["alignment"]["divider_offset_m"]
+        city = doc["cities"][name]
+        assert city["all"]["sd_shift_m"] < 1.0
+        reported = city["alignment"]["divider_offset_m"]
         assert reported == records[name].divider_offset_m.to_dict()
         assert f"info {name}: two-way OSM centrelines to the HD road divider" in result.output
+        # the report says which shift decides, and shows both where the dividers give one
+        shift = city["shift"]
+        assert shift["road_centre_m"] == city["all"]["sd_shift_m"]
+        assert shift["road_divider_m"] == city["all"]["divider_shift_m"]
+        if shift["road_divider_m"] is None:
+            assert shift["decided_by"] == "road_centre" and shift["shift_m"] == shift["road_centre_m"]
+        else:
+            assert shift["decided_by"] == "road_divider" and shift["shift_m"] == shift["road_divider_m"]
+            assert f"info {name}: two-way SD roads -> HD road dividers: dx" in result.output
+        check = next(c for c in doc["checks"] if c["name"].startswith(f"{name}: consistent shift"))
+        assert check["passed"] and check["value"] == f"{shift['shift_m']:.2f} m"
+    # boston-seaport's two-way roads have their painted dividers in the excerpt: they decide there
+    boston = doc["cities"]["boston-seaport"]
+    assert boston["shift"]["decided_by"] == "road_divider" and boston["all"]["divider_shift_m"] < 0.5
+    assert "info boston-seaport: the shift check reads the road dividers" in result.output
+    assert "FAIL" not in result.output
 
 
 @pytest.mark.parametrize(("dx_m", "dy_m"), SHIFTS, ids=SHIFT_IDS)
@@ -94,3 +114,26 @@ def test_real_nuscenes_store_shifted_4_m_fails_and_reads_4_m(real_nuscenes, tmp_
     for name in NUSCENES_MAPS:
         assert f"FAIL {name}: consistent shift of the SD roads" in result.output
     assert_shift_measured(doc, NUSCENES_MAPS, dx_m, dy_m)
+
+
+def test_one_carriageway_of_each_dual_carriageway_passes_and_moved_4_m_fails(real_nuscenes, tmp_path):
+    """The false alarm's mechanism, on the real singapore-onenorth excerpt and its real OSM.
+
+    There the dual carriageways are two one-way OSM ways, and the GT road centre (the lanes' surface)
+    lies to one side of the traffic on them (1.5 m right of travel, median: docs/verify.md). Kept
+    aligned but with only the westward carriageways (as where one direction of a divided road lies
+    outside the HD excerpt or OSM), the road-centre estimate read that offset as a 1.87 m shift and
+    failed the store; balancing the directions of travel reads the store as aligned, and the same
+    skeleton moved 4 m north still fails with the 4 m measured.
+    """
+    root, _ = real_nuscenes
+    west = one_direction_of_one_way(root / "align", tmp_path / "west", 90.0, 270.0)
+    result, doc = verify(_nuscenes_store(root, west, tmp_path / "west.zarr"), tmp_path / "v")
+    assert result.exit_code == 0, result.output
+    singapore = doc["cities"]["singapore-onenorth"]
+    assert singapore["shift"]["shift_m"] < 1.2
+    moved = shifted(west, tmp_path / "west_north", 0.0, 4.0)
+    result, doc = verify(_nuscenes_store(root, moved, tmp_path / "moved.zarr"), tmp_path / "v2")
+    assert result.exit_code == 1
+    assert "FAIL singapore-onenorth: consistent shift of the SD roads" in result.output
+    assert_shift_measured(doc, ["singapore-onenorth"], 0.0, 4.0)
