@@ -39,9 +39,10 @@ class Thresholds:
     """What a passing store must measure (defaults documented in docs/verify.md)."""
 
     # Set from real data with margins (docs/verify.md, "Calibration"): real av2 logs and real nuScenes
-    # HD-map excerpts aligned to real OSM with --refine measure a shift of 0.06-0.21 m; the same stores
-    # with the roads moved 4 m north, east or north-east 3.06-4.07 m. The shift is what separates a
-    # displaced store. The median / p90 centre offset and the on-road share do not separate them
+    # HD-map excerpts aligned to real OSM with --refine measure a shift of 0.10-0.93 m (the false
+    # alarm's structure, one carriageway of each one-way pair, included); the same stores with the
+    # roads moved 4 m north, east or north-east 3.22-4.13 m along the move. The shift is what
+    # separates a displaced store. The median / p90 centre offset and the on-road share do not separate them
     # (aligned real nuScenes maps read up to 3.2 m / 8.0 m / 59.6 %, moved ones 2.2-3.2 m / 4.0-6.4 m /
     # 55-98 %): their bounds catch gross errors only.
     max_sd_shift_m: float = 1.5

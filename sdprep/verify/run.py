@@ -78,9 +78,8 @@ class VerifyReport:
                 )
             shift = doc.get("shift")
             if shift is not None:
-                lines.append(
-                    f"info {city}: the shift check reads the {SHIFT_SOURCE_WORDS[shift['decided_by']]}"
-                )
+                source = "road dividers" if shift["decided_by"] == "road_divider" else "GT road centres"
+                lines.append(f"info {city}: the shift check reads the {source} ({shift['reason']})")
             divider = (doc["alignment"] or {}).get("divider_offset_m")
             if divider is not None:
                 lines.append(
@@ -89,19 +88,19 @@ class VerifyReport:
         return lines
 
 
-#: How the printed lines name the estimate that decides the shift check (verify.json ``shift.decided_by``).
-SHIFT_SOURCE_WORDS = {
-    "road_divider": "road dividers (enough two-way SD road on HD road dividers)",
-    "road_centre": "GT road centres (too little two-way SD road on HD road dividers to decide)",
-}
-
-
 def shift_summary(pooled: dict[str, Any]) -> dict[str, Any]:
-    """verify.json ``cities.<city>.shift``: the shift the check reads and which estimate gave it."""
+    """verify.json ``cities.<city>.shift``: the shift the check reads, which estimate gave it and why."""
     source = shift_decision(pooled)
     prefix = "divider_shift" if source == "road_divider" else "sd_shift"
+    if source == "road_divider":
+        reason = "enough two-way SD road lies on HD road dividers to fix both directions"
+    elif "divider_shift_m" in pooled:
+        reason = "too little two-way SD road lies on HD road dividers to fix both directions"
+    else:
+        reason = "the store has no road_divider layer or no SD polylines (sd_polylines)"
     return {
         "decided_by": source,
+        "reason": reason,
         "shift_m": pooled.get(f"{prefix}_m"),
         "shift_xy_m": pooled.get(f"{prefix}_xy_m"),
         "road_centre_m": pooled.get("sd_shift_m"),
