@@ -16,7 +16,8 @@ THRESHOLD_OPTIONS: Final[tuple[tuple[str, str, str], ...]] = (
     (
         "--max-shift",
         "max_sd_shift_m",
-        "Fail above this consistent shift (m) of the SD roads against the GT road centres.",
+        "Fail above this consistent shift (m) of the SD roads: against the HD road dividers where "
+        "they decide, else the GT road centres (docs/verify.md).",
     ),
     (
         "--max-centre-offset",

@@ -12,6 +12,7 @@ import pytest
 from sdprep.frames.tile import TileSpec
 from sdprep.verify.checks import Thresholds, city_checks, shift_decision
 from sdprep.verify.metrics import BandAccumulator, SdWays, accumulate, balanced_weights, band_accumulators
+from sdprep.verify.run import VerifyReport
 
 TILE = TileSpec()  # 96 rows (y, left = north at yaw 0) x 400 columns (x, forward = east)
 TWO_WAY_ROWS = (20,)
@@ -85,3 +86,11 @@ def test_dividers_decide_where_two_way_roads_lie_on_them():
     assert moved["divider_shift_xy_m"] == pytest.approx([0.0, -4.0], abs=0.4)
     check = city_checks("c", moved, None, Thresholds())[0]
     assert not check.passed and check.value == f"{moved['divider_shift_m']:.2f} m"
+
+
+def test_a_report_written_before_the_divider_shift_still_reads():
+    """A verify.json of before (no ``shift``, no ``divider_shift_*``) prints; the road centres decide."""
+    old = {"all": {"sd_shift_m": 0.2, "sd_shift_xy_m": [0.2, 0.0], "sd_shift_pixels": 900}, "bands": {}}
+    lines = VerifyReport({"cities": {"c": {**old, "alignment": None}}}, []).info_lines()
+    assert lines == ["info c: SD roads -> GT road centres: dx +0.20 m, dy +0.00 m (map frame; 900 pixels)"]
+    assert shift_decision(old["all"]) == "road_centre"
