@@ -82,20 +82,11 @@ def _overlay(ax: Any, root: Any, manifest: StoreManifest, i: int, small: bool = 
         )
 
 
-def draw_all(
-    root: Any, manifest: StoreManifest, out: Path, n: int, done: NDArray[np.bool_], seed: int
-) -> list[Path]:
-    """Overlay PNGs of ``n`` done samples (seeded pick), their contact sheet and a per-city overview."""
+def draw_all(root: Any, manifest: StoreManifest, out: Path, picks: list[int]) -> list[Path]:
+    """Overlays of the ``picks`` samples (``samples/sample_<index>.png``), a contact sheet, the overviews."""
     import matplotlib
 
     matplotlib.use("Agg")
-    candidates = np.flatnonzero(done)
-    rng = np.random.default_rng(seed)
-    picks: list[int] = (
-        sorted(rng.choice(candidates, min(n, len(candidates)), replace=False).tolist())
-        if len(candidates)
-        else []
-    )
     (out / "samples").mkdir(parents=True, exist_ok=True)
     written = [p for i in picks if (p := _sample_png(root, manifest, i, out / "samples")) is not None]
     if picks:

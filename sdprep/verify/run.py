@@ -7,7 +7,8 @@ subset of samples (``metric_samples``), so tens of thousands of samples take sec
 ``manifest schema``: every other check reads the manifest.
 
 The steps: :func:`integrity` (arrays against the manifest), :func:`measure` (the sampled tiles),
-:func:`city_reports` (per-city metrics and checks), then verify.json and the figures.
+:func:`city_reports` (per-city metrics and checks), then the figures, verify.json and its page
+(``index.html``, :mod:`sdprep.verify.report`).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from sdprep.store.zarr_store import open_store, read_done
 from sdprep.verify.checks import Check, Thresholds, city_checks
 from sdprep.verify.figures import draw_all
 from sdprep.verify.metrics import BandAccumulator, accumulate, band_accumulators, road_channel_indices
+from sdprep.verify.report import write_page
 
 STORE_SCHEMA = "schemas/store.schema.json"
 #: Samples whose cameras ``verify`` draws (``cameras/cameras_<index>.png``), at most ``--samples``.
@@ -281,11 +283,39 @@ def report_document(
 
 
 def write_report(out: Path, report: VerifyReport) -> VerifyReport:
-    """Validate ``report``'s document and write it to ``out/verify.json``."""
+    """Validate ``report``'s document; write it to ``out/verify.json`` and its page to ``out/index.html``."""
     validate("verify", report.document, source="verify.json")
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "verify.json", report.document)
+    write_page(out, report.document)
     return report
+
+
+def sample_records(
+    root: Any, manifest: StoreManifest, indices: list[int], figures: list[str]
+) -> list[dict[str, Any]]:
+    """verify.json ``samples``: each drawn sample's token, city, figures and its own metrics.
+
+    A sample's figures are those whose name ends in ``_<index:06d>.png`` (its overlay and camera
+    sheet); ``measures`` is its tile's pooled metrics (the keys of the cities' ``all``), None when it
+    cannot be read. The page orders a city's overlays by these, worst first.
+    """
+    tokens = root[SAMPLE_TOKEN]
+    cities = root[CITY]
+    records = []
+    for i in indices:
+        found = measure(root, manifest, np.array([i], np.int64))
+        measures = [BandAccumulator.pooled(bands).result() for bands in found.bands.values()]
+        records.append(
+            {
+                "index": i,
+                "sample_token": str(tokens[i]),
+                "city": str(cities[i]),
+                "figures": [f for f in figures if f.endswith(f"_{i:06d}.png")],
+                "measures": measures[0] if measures else None,
+            }
+        )
+    return records
 
 
 def verify_store(
@@ -347,9 +377,13 @@ def verify_store(
     report = VerifyReport(document, checks)
     if draw:
         out.mkdir(parents=True, exist_ok=True)
-        report.figures = draw_all(root, manifest, out, samples, done, seed)
+        drawn = metric_picks(done, samples, seed).tolist()
+        report.figures = draw_all(root, manifest, out, drawn)
+        cam_picks: list[int] = []
         if cameras is not None and cameras["checked"]:
             cam_picks = metric_picks(done, min(samples, CAMERA_SHEETS), seed).tolist()
             report.figures += camera.camera_sheets(store, manifest, cam_picks, out / "cameras")
         document["figures"] = [str(p.relative_to(out)) for p in report.figures]
+        drawn_samples = sorted({*drawn, *cam_picks})
+        document["samples"] = sample_records(root, manifest, drawn_samples, document["figures"])
     return write_report(out, report)
