@@ -220,4 +220,5 @@ def _print_written(cfg: DemoConfig, world: World, prepared: PreparedStores, trai
     for split, path in prepared.stores.items():
         click.echo(f"  store {split:<13} {path}")
     click.echo(f"  verify report       {cfg.verify_dir / 'verify.json'} (+ PNGs beside it)")
+    click.echo(f"  verify page         {cfg.verify_dir / 'index.html'} (open it in a browser)")
     click.echo(f"  checkpoint, tables  {train_dir / 'checkpoint.pt'}, {train_dir / 'evaluate.json'}")

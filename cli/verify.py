@@ -74,7 +74,8 @@ def threshold_options(fn: F) -> F:
     "out_dir",
     type=click.Path(file_okay=False, path_type=Path),
     required=True,
-    help="Writes verify.json, samples/*.png, contact_sheet.png, overview_<city>.png.",
+    help="Writes verify.json, index.html (the report as a page: open it in a browser, no server), "
+    "samples/*.png, contact_sheet.png, overview_<city>.png.",
 )
 @click.option("--samples", type=int, default=8, show_default=True, help="Samples to draw.")
 @click.option(
@@ -91,6 +92,9 @@ def verify(
     store: str, out_dir: Path, samples: int, metric_samples: int, no_figures: bool, **thresholds: Any
 ) -> None:
     """Check a store: integrity, OSM-to-HD alignment per distance band, overlay PNGs.
+
+    OUT/index.html shows it on one page: the verdict, each failing check with its value, bound,
+    picture and what to do, then per city the alignment record and the figures.
 
     Exit status 0 when every check passes, 1 when one fails (each failing check is printed with its
     measured value and threshold), 2 when the store cannot be used.
@@ -110,7 +114,8 @@ def verify(
     for line in report.info_lines():
         click.echo(line)
     click.echo(
-        f"wrote {out_dir / 'verify.json'}" + (f" and {len(report.figures)} PNGs" if report.figures else "")
+        f"wrote {out_dir / 'verify.json'}, {out_dir / 'index.html'}"
+        + (f" and {len(report.figures)} PNGs" if report.figures else "")
     )
     if not report.passed:
         failed = sum(1 for c in report.checks if not c.passed)

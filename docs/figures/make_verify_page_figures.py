@@ -34,7 +34,7 @@ from sdprep.verify import verify_store
 HERE = Path(__file__).parent
 ROOT = HERE.parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "verify"))
-from real_shifts import shifted  # noqa: E402  (the tests' move of an aligned skeleton)
+from real_shifts import shifted  # type: ignore[import-not-found]  # noqa: E402  (the tests' skeleton move)
 
 #: How far the failing store's aligned skeleton is moved (map frame, metres).
 MOVE_M = (8.0, 0.0)
@@ -97,16 +97,22 @@ def passing_and_failing(world: World, work: Path, samples: int = 4, **raster: An
     align = world_align_config(world, work / "aligned")
     moved = replace(align, out=shifted(prepared.align_dir, work / "moved-align", *MOVE_M))
     version = world.truth.get("version")
-    stores = rasterize_splits(moved, ["mini_train"], work / "moved", version=version, overwrite=True, **raster)
+    stores = rasterize_splits(
+        moved, ["mini_train"], work / "moved", version=version, overwrite=True, **raster
+    )
     bad = verify_store(stores["mini_train"].store, work / "verify-fail", samples=samples)
     if not good.passed or bad.passed:
-        raise RuntimeError(f"the aligned store should pass ({good.passed}) and the moved one fail ({bad.passed})")
+        raise RuntimeError(
+            f"the aligned store should pass ({good.passed}) and the moved one fail ({bad.passed})"
+        )
     return work / "verify-pass", work / "verify-fail"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--work", type=Path, help="keep the world and stores here (default: a temporary folder)")
+    parser.add_argument(
+        "--work", type=Path, help="keep the world and stores here (default: a temporary folder)"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp)

@@ -65,6 +65,8 @@ def test_demo_builds_a_world_prints_each_stage_and_reruns(runner, tmp_path):
     assert (out / "world" / "nuscenes" / "v1.0-mini" / "sample.json").is_file()
     assert (out / "world" / "osm" / "singapore-onenorth.osm.pbf").is_file()
     assert (out / "mini_train.zarr" / "zarr.json").is_file() and (out / "verify" / "verify.json").is_file()
+    assert f"verify page         {out / 'verify' / 'index.html'}" in result.output
+    assert (out / "verify" / "index.html").is_file()
     assert (out / "train" / "checkpoint.pt").is_file() and (out / "train" / "evaluate.json").is_file()
     record_path = out / "align" / "alignment" / "singapore-onenorth.json"
     record = AlignmentRecord.from_dict(json.loads(record_path.read_text()), source=str(record_path))

@@ -14,6 +14,9 @@ import pytest
 from click.testing import CliRunner
 from sdprep_cli.main import cli
 
+from sdprep.verify import Thresholds
+from sdprep.verify.advice import markdown_table
+
 pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
 PAGE = Path(__file__).resolve().parents[2] / "docs" / "real-data.md"
 MARKER = "*Runs on the demo world.*"
@@ -72,3 +75,11 @@ def test_the_page_runs_as_written_on_a_generated_world(boston_world, tmp_path):
     assert (tmp_path / "verify-train" / "verify.json").is_file()
     assert (tmp_path / "align-similarity" / "alignment" / "boston-seaport.json").is_file()
     assert len(skipped) <= 1
+
+
+def test_the_failure_table_is_the_advice_the_verify_page_prints():
+    """Section 5's table is sdprep.verify.advice.ADVICE with the default bounds, row for row."""
+    text = PAGE.read_text()
+    section = text.split("## 5. When verify fails", 1)[1].split("\n## ", 1)[0]
+    table = "\n".join(ln for ln in section.splitlines() if ln.startswith("|"))
+    assert table == markdown_table(Thresholds())

@@ -266,6 +266,18 @@ def test_verify_reads_the_s3_store(s3_store, local_store, tmp_path):
     ]
 
 
+def test_the_page_of_an_s3_store_is_written_locally_and_fetches_nothing(s3_store, tmp_path):
+    from sdprep.verify import verify_store
+
+    doc = verify_store(s3_store, tmp_path / "r", samples=2).document
+    text = (tmp_path / "r" / "index.html").read_text()
+    assert f"<code>{s3_store}</code>" in text and ("PASS: all" in text) == doc["passed"]
+    assert "http" not in text.lower()  # the endpoint (AWS_ENDPOINT_URL) never reaches the page
+    for src in re.findall(r'<img src="([^"]+)"', text):
+        assert (tmp_path / "r" / src).is_file()
+    assert 'src="samples/' in text and 'src="overview_boston-seaport.png"' in text
+
+
 def test_lock_and_config_refusals_hold_on_s3(s3_store, boston_world, boston_align):
     with pytest.raises(InputFileError, match="exists: pass --resume"):
         rasterize(config(boston_world, boston_align, s3_store))
