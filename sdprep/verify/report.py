@@ -23,6 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
+import cv2
+
 from sdprep.align.pipeline import divider_line
 from sdprep.atomic import atomic_path
 from sdprep.records import DividerOffsets
@@ -30,9 +32,16 @@ from sdprep.verify.advice import Advice, advice_for
 from sdprep.verify.checks import METRIC_CHECKS, BoundCheck
 
 PAGE_NAME: Final = "index.html"
-#: Sample overlays shown as pictures per city; the others are listed with links (the page of a store
-#: verified with ``--samples 1000`` stays a few hundred kB and loads a few MB of pictures).
-MAX_OVERLAYS: Final = 12
+#: Sample overlays shown as pictures per city; the others are listed with links (docs/verify.md,
+#: "The page": what a page weighs, on a 1,000-sample store).
+MAX_OVERLAYS: Final = 8
+#: A picture of more bytes than this is shown as a thumbnail (``thumbs/<path>.jpg``, at most
+#: THUMB_WIDTH_PX wide, JPEG quality THUMB_QUALITY) linked to the full PNG: the camera sheets
+#: (400-750 kB each) and the local-field figures; the sample overlays (30-60 kB) are shown as they are.
+THUMB_OVER_BYTES: Final = 120_000
+THUMB_WIDTH_PX: Final = 1000
+THUMB_QUALITY: Final = 88
+THUMB_FOLDER: Final = "thumbs"
 OVERLAY_FOLDER: Final = "samples/"
 CAMERA_FOLDER: Final = "cameras/"
 # The per-city checks that compare one metric of a sample: check name -> (metric key, its check).
@@ -205,8 +214,10 @@ def measure_words(sample: Mapping[str, Any], measure: tuple[str, BoundCheck] | N
 class Page:
     """The page of one verify.json document (:meth:`render`)."""
 
-    def __init__(self, document: Mapping[str, Any]) -> None:
+    def __init__(self, document: Mapping[str, Any], thumbs: Mapping[str, str] | None = None) -> None:
+        """``thumbs``: figure path -> the thumbnail the page shows for it (:func:`write_thumbnails`)."""
         self.doc = document
+        self.thumbs = dict(thumbs or {})
         self.checks = check_views(document)
         self.figures = set(document.get("figures") or [])
         self.samples: list[Mapping[str, Any]] = list(document.get("samples") or [])
@@ -217,9 +228,9 @@ class Page:
     def img(self, path: str, caption: str, cls: str = "") -> str:
         """A picture (linked to itself, full size) with its caption."""
         self.shown.add(path)
-        src = esc(path)
+        href, src = esc(path), esc(self.thumbs.get(path, path))
         return (
-            f'<figure class="{cls}"><a href="{src}"><img src="{src}" alt="{esc(caption)}"></a>'
+            f'<figure class="{cls}"><a href="{href}"><img src="{src}" alt="{esc(caption)}"></a>'
             f"<figcaption>{esc(caption)}</figcaption></figure>"
         )
 
@@ -502,14 +513,42 @@ class Page:
         )
 
 
-def render_page(document: Mapping[str, Any]) -> str:
-    """The HTML of the page of a verify.json ``document``."""
-    return Page(document).render()
+def render_page(document: Mapping[str, Any], thumbs: Mapping[str, str] | None = None) -> str:
+    """The HTML of the page of a verify.json ``document`` (``thumbs`` as :class:`Page` takes them)."""
+    return Page(document, thumbs).render()
+
+
+def write_thumbnails(out: Path, figures: Iterable[str]) -> dict[str, str]:
+    """A JPEG thumbnail of each figure under ``out`` larger than :data:`THUMB_OVER_BYTES`.
+
+    Returns figure -> thumbnail, both relative to ``out``; each written atomically. A figure that is
+    missing or cannot be decoded gets none (the page shows the figure itself, or marks it missing).
+    """
+    made = {}
+    for fig in figures:
+        src = Path(out) / fig
+        if not src.is_file() or src.stat().st_size <= THUMB_OVER_BYTES:
+            continue
+        img = cv2.imread(str(src), cv2.IMREAD_COLOR)
+        if img is None:
+            continue
+        if img.shape[1] > THUMB_WIDTH_PX:
+            h = round(img.shape[0] * THUMB_WIDTH_PX / img.shape[1])
+            img = cv2.resize(img, (THUMB_WIDTH_PX, h), interpolation=cv2.INTER_AREA)
+        ok, data = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, THUMB_QUALITY])
+        if not ok:
+            continue
+        rel = f"{THUMB_FOLDER}/{Path(fig).with_suffix('.jpg').as_posix()}"
+        with atomic_path(Path(out) / rel) as tmp:
+            tmp.write_bytes(data.tobytes())
+        made[fig] = rel
+    return made
 
 
 def write_page(out: Path, document: Mapping[str, Any]) -> Path:
-    """``out/index.html`` of ``document``, written atomically (the PNGs it shows lie under ``out``)."""
+    """``out/index.html`` of ``document`` and its thumbnails, written atomically (the PNGs under ``out``)."""
+    thumbs = write_thumbnails(Path(out), document.get("figures") or [])
     path = Path(out) / PAGE_NAME
     with atomic_path(path) as tmp:
-        tmp.write_text(render_page(document), encoding="utf-8")
+        tmp.write_text(render_page(document, thumbs), encoding="utf-8")
     return path

@@ -17,15 +17,27 @@ from html.parser import HTMLParser
 from pathlib import Path
 from types import ModuleType
 
+import cv2
 import numpy as np
 import pytest
 from PIL import Image
 
 from sdprep.schema import validate
+from sdprep.store.location import StoreLocation
 from sdprep.verify import report as report_module
 from sdprep.verify.advice import ADVICE, advice_for
-from sdprep.verify.checks import METRIC_CHECKS, RESIDUAL_CHECK
-from sdprep.verify.report import MAX_OVERLAYS, check_views, inline, render_page, write_page
+from sdprep.verify.checks import METRIC_CHECKS, RESIDUAL_CHECK, Check, Thresholds
+from sdprep.verify.report import (
+    MAX_OVERLAYS,
+    THUMB_FOLDER,
+    THUMB_OVER_BYTES,
+    THUMB_WIDTH_PX,
+    check_views,
+    inline,
+    render_page,
+    write_page,
+)
+from sdprep.verify.run import report_document
 
 pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
 FIGURE = Path(__file__).resolve().parents[2] / "docs" / "figures" / "make_verify_page_figures.py"
@@ -116,11 +128,16 @@ def test_the_page_shows_verdict_checks_and_cities_and_references_nothing_outside
     for city in doc["cities"]:
         assert f'id="city-{city}"' in text
     dom = parse(text)
-    sources = [str(img["src"]) for img in dom.images]
-    assert sources and all((folder / s).is_file() for s in sources)
-    assert set(sources) <= set(doc["figures"])
+    # each picture links its figure; it shows the figure or, for a large one, its JPEG thumbnail
+    pairs = re.findall(r'<a href="([^"]+)"><img src="([^"]+)"', text)
+    assert pairs and len(pairs) == len(dom.images)
+    for href, src in pairs:
+        assert href in doc["figures"] and (folder / src).is_file()
+        assert src in (href, f"{THUMB_FOLDER}/{Path(href).with_suffix('.jpg').as_posix()}")
     for sample in doc["samples"]:  # every drawn sample's overlay and camera sheet is on the page
-        assert set(sample["figures"]) <= set(sources)
+        assert set(sample["figures"]) <= {href for href, _ in pairs}
+    weight = len(text.encode()) + sum((folder / src).stat().st_size for src in {s for _, s in pairs})
+    assert weight < 5_000_000
     for c in check_views(doc):  # every check of verify.json, in the table of all checks
         assert f"<td>{report_module.esc(c.base)}</td>" in text
 
@@ -207,6 +224,31 @@ def test_a_thousand_drawn_samples_stay_far_below_5_mb(pages):
     failed_cards = sum(not c["passed"] for c in doc["checks"])
     assert len(overlays) <= MAX_OVERLAYS + failed_cards  # the rest are links
     assert all(f'href="samples/sample_{i:06d}.png"' in text for i in range(1000))
+
+
+def test_large_pictures_are_shown_as_thumbnails_linked_to_the_full_png(pages):
+    folder, doc = pages["fail"]
+    text = (folder / "index.html").read_text()
+    sheets = [f for f in doc["figures"] if f.startswith("cameras/")]
+    assert sheets and all((folder / f).stat().st_size > THUMB_OVER_BYTES for f in sheets)
+    for fig in sheets:
+        thumb = f"{THUMB_FOLDER}/{Path(fig).with_suffix('.jpg').as_posix()}"
+        assert f'<a href="{fig}"><img src="{thumb}"' in text
+        small = cv2.imread(str(folder / thumb))
+        full = cv2.imread(str(folder / fig))
+        assert small.shape[1] == min(THUMB_WIDTH_PX, full.shape[1])
+        assert abs(small.shape[0] / small.shape[1] - full.shape[0] / full.shape[1]) < 0.01
+        assert (folder / thumb).stat().st_size < (folder / fig).stat().st_size / 3
+
+
+def test_an_unreadable_manifest_gets_a_page_with_its_one_failed_check(tmp_path):
+    failed = Check("manifest schema", False, "at shard_size: expected minimum 1, found 0", "the schema")
+    doc = report_document(StoreLocation.parse(tmp_path / "s.zarr"), Thresholds(), [failed])
+    page = write_page(tmp_path, doc)
+    text = page.read_text()
+    assert "FAIL: 1 of 1 checks failed" in text and 'data-check="manifest schema"' in text
+    assert "rasterize again" in text  # its advice
+    assert "no picture: this check reads the store" in text
 
 
 def test_the_page_is_replaced_whole_or_not_at_all(pages, tmp_path, monkeypatch):
