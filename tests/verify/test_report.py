@@ -204,6 +204,15 @@ def test_a_check_the_page_does_not_know_is_still_listed(pages):
     assert "none recorded for this check" in card and 'src="overview_boston-seaport.png"' in card
 
 
+def test_without_figures_each_failed_card_says_why_it_has_no_picture(pages):
+    _, doc = pages["fail"]
+    doc = {**copy.deepcopy(doc), "figures": []}
+    del doc["samples"]
+    dom = parse(render_page(doc))
+    assert set(dom.cards) == set(failed_names(doc)) and not dom.images
+    assert dom.text.count("no picture: verify ran without figures (--no-figures)") == len(dom.cards)
+
+
 def test_a_thousand_drawn_samples_stay_far_below_5_mb(pages):
     folder, doc = pages["fail"]
     doc = copy.deepcopy(doc)
