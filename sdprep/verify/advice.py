@@ -112,6 +112,15 @@ ADVICE: Final[tuple[Advice, ...]] = (
         "none",
     ),
     Advice(
+        ("camera images",),
+        "camera images",
+        "a camera image the model reads (its camera-cache entry, or the JPEG under the store's dataroot) "
+        "is missing or does not decode; the line names the first",
+        "put the dataroot's images back where the store's `dataroot` says, or rasterize again to rebuild "
+        "the camera cache",
+        "none",
+    ),
+    Advice(
         ("camera intrinsics", "camera extrinsics", "camera ground ahead"),
         "camera intrinsics, extrinsics, ground ahead",
         "the calibration the Dataset hands the model does not fit its images (the intrinsics of another "
