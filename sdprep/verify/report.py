@@ -277,9 +277,11 @@ class Page:
         if out:
             return '<div class="pictures">' + "".join(out) + "</div>"
         if kind == "none":
-            why = 'this check reads the store\'s arrays: see <a href="#integrity">integrity</a>'
+            why = "no figure shows this check: its measured value says what was found"
         elif not self.figures:
             why = "verify ran without figures (<code>--no-figures</code>), or the store could not be read"
+        elif kind == "cameras":
+            why = 'no camera sheet was drawn: the images could not be read (<a href="#cameras">cameras</a>)'
         else:
             why = "none was drawn (the store's sources, dataroot and align folder, were not found)"
         return f'<p class="nopicture">no picture: {why}</p>'

@@ -257,7 +257,7 @@ def test_an_unreadable_manifest_gets_a_page_with_its_one_failed_check(tmp_path):
     text = page.read_text()
     assert "FAIL: 1 of 1 checks failed" in text and 'data-check="manifest schema"' in text
     assert "rasterize again" in text  # its advice
-    assert "no picture: this check reads the store" in text
+    assert "no picture: no figure shows this check" in text
 
 
 def test_the_page_is_replaced_whole_or_not_at_all(pages, tmp_path, monkeypatch):
