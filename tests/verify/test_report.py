@@ -291,7 +291,7 @@ def browser():
 
 @pytest.mark.parametrize("which", ["pass", "fail"])
 def test_in_chromium_every_image_loads_and_every_failed_check_has_its_picture(
-    pages, browser, which, tmp_path
+    browser, pages, which, tmp_path
 ):
     folder, doc = pages[which]
     dom = parse(browser.dump_dom(folder / "index.html"))
@@ -310,7 +310,7 @@ def test_in_chromium_every_image_loads_and_every_failed_check_has_its_picture(
     assert (np.abs(top - banner).sum(axis=1) < 12).sum() > 20_000
 
 
-def test_in_chromium_a_missing_picture_is_marked_and_said(pages, browser, tmp_path):
+def test_in_chromium_a_missing_picture_is_marked_and_said(browser, pages, tmp_path):
     folder, _ = pages["fail"]
     copy_dir = tmp_path / "v"
     shutil.copytree(folder, copy_dir)
