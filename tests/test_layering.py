@@ -18,7 +18,7 @@ FLOORS: list[set[str]] = [
     {"sdprep", "sdprep.errors", "sdprep.atomic", "sdprep.core"},
     {"sdprep.schema", "sdprep.frames", "sdprep.osm"},
     {"sdprep.records", "sdprep.datasets"},
-    {"sdprep.align", "sdprep.store", "sdprep.splits"},
+    {"sdprep.align", "sdprep.store", "sdprep.splits", "sdprep.vectors"},
     {"sdprep.raster"},
     {"sdprep.bev"},
     {"sdprep.verify"},

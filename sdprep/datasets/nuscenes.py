@@ -525,3 +525,107 @@ class NuScenesAdapter:
         if not isinstance(city, NuScenesCity):
             raise ConfigError(f"{city.name} is not a nuScenes map")
         return (-margin_m, -margin_m, city.extent_m[0] + margin_m, city.extent_m[1] + margin_m)
+
+
+@dataclass(frozen=True)
+class LaneCentreline:
+    """A lane or lane_connector record as MapTRv2's centreline GT reads it (map frame, metres).
+
+    ``line`` is the record's ``arcline_path_3`` discretised by the devkit (``discretize_lanes``) and
+    rounded to the millimetre, as MapTRv2's converter rounds it; ``incoming`` / ``outgoing`` are the
+    map's ``connectivity`` lists (empty where the map has no entry for the token).
+    """
+
+    token: str
+    polygon: shapely.Polygon
+    line: shapely.LineString
+    incoming: tuple[str, ...]
+    outgoing: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class VectorMapRecords:
+    """The HD-map records MapTRv2's vector GT is made of, as shapely geometry in record order.
+
+    As MapTRv2's ``VectorizedLocalMap`` takes them from the devkit: divider lines with at least one
+    node; ped_crossing, road_segment and lane polygons that are valid (it skips invalid ones
+    silently; :attr:`invalid_polygons` counts those of these three layers); centrelines of the
+    lane_connector records, then of the lane records, whose polygon is valid. A record without a
+    polygon token, or whose arcline path discretises to fewer than two points, has no centreline
+    (MapTRv2 raises on the latter: :attr:`dropped_centrelines` counts them).
+    """
+
+    map_name: str
+    road_divider: tuple[shapely.LineString, ...]
+    lane_divider: tuple[shapely.LineString, ...]
+    ped_crossing: tuple[shapely.Polygon, ...]
+    road_segment: tuple[shapely.Polygon, ...]
+    lane: tuple[shapely.Polygon, ...]
+    centrelines: tuple[LaneCentreline, ...]
+    invalid_polygons: int = 0
+    dropped_centrelines: int = 0
+
+
+#: MapTRv2's centreline discretisation step (``discretize_lanes(..., 0.5)`` in its converter).
+CENTRELINE_STEP_M: Final[float] = 0.5
+
+
+def vector_map_records(dataroot: Path, map_name: str, step_m: float = CENTRELINE_STEP_M) -> VectorMapRecords:
+    """:func:`vector_map_records_of` for ``<dataroot>/maps/expansion/<map_name>.json`` (devkit)."""
+    return vector_map_records_of(_expansion(dataroot, map_name), map_name, step_m)
+
+
+def vector_map_records_of(nmap: Any, map_name: str, step_m: float = CENTRELINE_STEP_M) -> VectorMapRecords:
+    """The vector-GT records of a devkit ``NuScenesMap`` (already loaded), read once per map."""
+    invalid = 0
+
+    def lines(layer: str) -> tuple[shapely.LineString, ...]:
+        out = (nmap.extract_line(rec["line_token"]) for rec in getattr(nmap, layer))
+        return tuple(ln for ln in out if not ln.is_empty)
+
+    def polygons(layer: str) -> tuple[shapely.Polygon, ...]:
+        nonlocal invalid
+        out = []
+        for rec in getattr(nmap, layer):
+            poly = nmap.extract_polygon(rec["polygon_token"])
+            if poly.is_valid:
+                out.append(poly)
+            else:
+                invalid += 1
+        return tuple(out)
+
+    centrelines: list[LaneCentreline] = []
+    dropped = 0
+    for layer in ("lane_connector", "lane"):  # MapTRv2's centerline_classes, in its order
+        for rec in getattr(nmap, layer):
+            if rec.get("polygon_token") is None:
+                continue
+            poly = nmap.extract_polygon(rec["polygon_token"])
+            if not poly.is_valid:  # counted by polygons("lane") for lanes
+                continue
+            poses = nmap.discretize_lanes([rec["token"]], step_m)[rec["token"]]
+            if len(poses) < 2:
+                dropped += 1
+                continue
+            xy = np.asarray(poses, dtype=np.float64)[:, :2].round(3)
+            links = nmap.connectivity.get(rec["token"], {})
+            centrelines.append(
+                LaneCentreline(
+                    rec["token"],
+                    poly,
+                    shapely.LineString(xy),
+                    tuple(links.get("incoming", [])),
+                    tuple(links.get("outgoing", [])),
+                )
+            )
+    return VectorMapRecords(
+        map_name,
+        road_divider=lines("road_divider"),
+        lane_divider=lines("lane_divider"),
+        ped_crossing=polygons("ped_crossing"),
+        road_segment=polygons("road_segment"),
+        lane=polygons("lane"),
+        centrelines=tuple(centrelines),
+        invalid_polygons=invalid,
+        dropped_centrelines=dropped,
+    )

@@ -1,0 +1,316 @@
+"""nuScenes GT vectors exactly as MapTRv2 makes them, from a city's HD map prepared once.
+
+MapTRv2 (hustvl/MapTR, branch ``maptrv2``, ``tools/maptrv2/custom_nusc_map_converter.py``,
+``VectorizedLocalMap``) walks every record of every layer for each keyframe. The geometry here is
+the same, operation for operation (the same patch polygon, the same GEOS intersections, unions and
+line merges, the same rotation arithmetic, the same lane graph), on the records an STRtree finds
+under the patch, vectorised over them. Per keyframe, in MapTRv2's LiDAR patch frame (x right,
+y forward, metres; rotated by the LIDAR_TOP yaw only):
+
+- ``divider``: road_divider then lane_divider lines clipped to the patch, multi-part lines split;
+- ``ped_crossing``: the rings of the union of the clipped crossings (exteriors clockwise, interiors
+  counter-clockwise), clipped to the patch grown by 0.2 m and line-merged;
+- ``boundary``: the same rings of the union of road_segment and lane polygons, clipped to the patch
+  shrunk by 0.2 m;
+- ``centerline``: lane_connector and lane centrelines (discretised at 0.5 m, rounded to the mm)
+  clipped to the patch, joined through the map's connectivity into every simple path from a point
+  without predecessor to one without successor, each simplified at 0.2 m.
+
+Where MapTRv2 would raise (a clip that leaves a point beside a line, a lane whose arcline path
+discretises to under two points, a lane missing from ``connectivity``) this keeps the lines and
+reads a missing link list as empty.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from math import cos, pi, sin
+from pathlib import Path
+from typing import Any, Final
+
+import networkx as nx
+import numpy as np
+import shapely
+from numpy.typing import ArrayLike, NDArray
+from pyquaternion import Quaternion
+from shapely import affinity
+
+from sdprep.datasets.nuscenes import VectorMapRecords, vector_map_records
+
+F64 = NDArray[np.float64]
+Geoms = NDArray[np.object_]
+
+#: MapTRv2's point-cloud range (its nuScenes configs' ``point_cloud_range``): x, y, z min then max,
+#: metres, LiDAR frame. Only the extents count: the patch is centred on the LiDAR, as in MapTRv2.
+MAPTR_PC_RANGE: Final[tuple[float, float, float, float, float, float]] = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
+#: The four classes, in the order of MapTRv2's ``map_classes``.
+MAPTR_CLASSES: Final[tuple[str, ...]] = ("divider", "ped_crossing", "boundary", "centerline")
+#: ped_crossing rings are clipped to the patch grown by this; boundary rings to it shrunk by this.
+RING_MARGIN_M: Final[float] = 0.2
+#: Tolerance of the centreline paths' ``simplify(0.2, preserve_topology=True)``.
+CENTERLINE_SIMPLIFY_M: Final[float] = 0.2
+#: Decimals of the lane graph's points (MapTRv2 rounds patch-frame points with ``round(3)``).
+GRAPH_DECIMALS: Final[int] = 3
+
+_EMPTY: Final[Geoms] = np.empty(0, dtype=object)
+
+
+@dataclass(frozen=True)
+class _Layer:
+    """Geometries of one record layer (map frame) and their STRtree."""
+
+    geoms: Geoms
+    tree: shapely.STRtree
+
+    @classmethod
+    def of(cls, geoms: Sequence[shapely.Geometry]) -> _Layer:
+        arr = np.empty(len(geoms), dtype=object)
+        arr[:] = list(geoms)
+        return cls(arr, shapely.STRtree(arr))
+
+    def under(self, patch: shapely.Polygon) -> NDArray[np.intp]:
+        """Indices (record order) of the geometries that intersect ``patch``."""
+        if not len(self.geoms):
+            return np.empty(0, np.intp)
+        out: NDArray[np.intp] = np.sort(self.tree.query(patch, predicate="intersects"))
+        return out
+
+    def clip(self, patch: shapely.Polygon) -> tuple[NDArray[np.intp], Geoms]:
+        """Indices (record order) of the geometries under ``patch`` and their non-empty intersections."""
+        idx = self.under(patch)
+        if not len(idx):
+            return idx, _EMPTY
+        out = shapely.intersection(self.geoms[idx], patch)
+        keep = ~shapely.is_empty(out)
+        return idx[keep], out[keep]
+
+
+class CityVectorMap:
+    """One nuScenes map prepared for :func:`maptr_vectors`: geometry, STRtrees and the lane graph.
+
+    Built once per map (:meth:`from_dataroot`, or :meth:`from_records` on what
+    :func:`sdprep.datasets.nuscenes.vector_map_records_of` read from a loaded devkit map); read-only
+    afterwards, so one instance serves any number of keyframes.
+    """
+
+    def __init__(self, records: VectorMapRecords) -> None:
+        self.map_name = records.map_name
+        self.records = records
+        self.road_divider = _Layer.of(records.road_divider)
+        self.lane_divider = _Layer.of(records.lane_divider)
+        self.ped_crossing = _Layer.of(records.ped_crossing)
+        self.road_segment = _Layer.of(records.road_segment)
+        self.lane = _Layer.of(records.lane)
+        cls = records.centrelines
+        self.centre_polygons = _Layer.of([c.polygon for c in cls])
+        lines = np.empty(len(cls), dtype=object)
+        lines[:] = [c.line for c in cls]
+        self.centre_lines: Geoms = lines
+        # connectivity as indices into centrelines; a token the map has no centreline for never joins
+        index = {c.token: i for i, c in enumerate(cls)}
+        self.incoming: list[list[int]] = [[index[t] for t in c.incoming if t in index] for c in cls]
+        self.outgoing: list[list[int]] = [[index[t] for t in c.outgoing if t in index] for c in cls]
+
+    @classmethod
+    def from_records(cls, records: VectorMapRecords) -> CityVectorMap:
+        """The prepared map of ``records``."""
+        return cls(records)
+
+    @classmethod
+    def from_dataroot(cls, dataroot: Path, map_name: str) -> CityVectorMap:
+        """The prepared map of ``<dataroot>/maps/expansion/<map_name>.json`` (read by the adapter)."""
+        return cls(vector_map_records(dataroot, map_name))
+
+
+def lidar2global(
+    lidar2ego_translation: ArrayLike,
+    lidar2ego_rotation: ArrayLike,
+    ego2global_translation: ArrayLike,
+    ego2global_rotation: ArrayLike,
+) -> tuple[F64, F64]:
+    """LiDAR -> global translation (3,) and rotation quaternion (w, x, y, z) (4,), as MapTRv2 forms them.
+
+    ``ego2global @ lidar2ego`` as 4 x 4 matrices, the quaternion read back with pyquaternion
+    (``obtain_vectormap`` of MapTRv2's converter): the inputs of :func:`maptr_vectors`.
+    """
+    lidar2ego = np.eye(4)
+    lidar2ego[:3, :3] = Quaternion(np.asarray(lidar2ego_rotation, np.float64)).rotation_matrix
+    lidar2ego[:3, 3] = np.asarray(lidar2ego_translation, np.float64)
+    ego2global = np.eye(4)
+    ego2global[:3, :3] = Quaternion(np.asarray(ego2global_rotation, np.float64)).rotation_matrix
+    ego2global[:3, 3] = np.asarray(ego2global_translation, np.float64)
+    m = ego2global @ lidar2ego
+    return m[:3, 3].copy(), np.asarray(Quaternion(matrix=m).q, np.float64)
+
+
+def patch_angle_deg(lidar2global_rotation: ArrayLike) -> float:
+    """The patch's rotation, degrees: the yaw of the rotated x axis (the devkit's ``quaternion_yaw``)."""
+    v = np.dot(Quaternion(np.asarray(lidar2global_rotation, np.float64)).rotation_matrix, np.array([1, 0, 0]))
+    return float(np.arctan2(v[1], v[0]) / np.pi * 180)
+
+
+def _to_patch(geoms: Geoms, angle_deg: float, x0: float, y0: float) -> Geoms:
+    """MapTRv2's ``affinity.rotate(g, -angle, origin=(x0, y0))`` then translate by (-x0, -y0).
+
+    The same arithmetic as shapely's ``rotate`` and ``affine_transform`` (so the same floats), on
+    all the geometries' coordinates at once.
+    """
+    angle = -angle_deg * pi / 180.0
+    cosp, sinp = cos(angle), sin(angle)
+    if abs(cosp) < 2.5e-16:
+        cosp = 0.0
+    if abs(sinp) < 2.5e-16:
+        sinp = 0.0
+    a, b, xoff = cosp, -sinp, x0 - x0 * cosp + y0 * sinp
+    d, e, yoff = sinp, cosp, y0 - x0 * sinp - y0 * cosp
+
+    def affine(coords: F64) -> F64:
+        x, y = coords.T
+        xr = a * x + b * y + xoff
+        yr = d * x + e * y + yoff
+        xt = 1.0 * xr + 0.0 * yr + -x0
+        yt = 0.0 * xr + 1.0 * yr + -y0
+        return np.stack([xt, yt]).T
+
+    out: Geoms = shapely.transform(geoms, affine)
+    return out
+
+
+def _lines(geoms: Geoms) -> Geoms:
+    """The non-empty LineStrings of ``geoms`` in order, multi-part geometries split into their parts."""
+    if not len(geoms):
+        return _EMPTY
+    parts = shapely.get_parts(shapely.get_parts(geoms))
+    keep = (shapely.get_type_id(parts) == shapely.GeometryType.LINESTRING) & ~shapely.is_empty(parts)
+    out: Geoms = parts[keep]
+    return out
+
+
+def _ring_instances(polygons: Geoms, local_patch: shapely.Polygon) -> Geoms:
+    """MapTRv2's rings of a union: exteriors clockwise, then interiors counter-clockwise; clipped, merged."""
+    union = shapely.union_all(polygons) if len(polygons) else shapely.MultiPolygon()
+    polys = shapely.get_parts(union)
+    polys = polys[shapely.get_type_id(polys) == shapely.GeometryType.POLYGON]
+    if not len(polys):
+        return _EMPTY
+    rings, owner = shapely.get_rings(polys, return_index=True)
+    first = np.r_[True, owner[1:] != owner[:-1]]  # each polygon's first ring is its exterior
+    rings = np.concatenate([rings[first], rings[~first]])
+    is_ext = np.r_[np.ones(first.sum(), bool), np.zeros((~first).sum(), bool)]
+    ccw = shapely.is_ccw(rings)
+    flip = (is_ext & ccw) | (~is_ext & ~ccw)
+    rings[flip] = shapely.reverse(rings[flip])
+    lines = shapely.intersection(rings, local_patch)
+    multi = shapely.get_type_id(lines) == shapely.GeometryType.MULTILINESTRING
+    if multi.any():
+        lines[multi] = shapely.line_merge(lines[multi])
+    return _lines(lines)
+
+
+def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms) -> Geoms:
+    """MapTRv2's ``union_centerline``: the lane graph of the clipped centrelines, every root-to-leaf path."""
+    if not len(idx):
+        return _EMPTY
+    parts, owner = shapely.get_parts(clipped, return_index=True)
+    is_line = shapely.get_type_id(parts) == shapely.GeometryType.LINESTRING
+    parts, owner = parts[is_line], owner[is_line]
+    coords, part_of = shapely.get_coordinates(parts, return_index=True)
+    pts = list(map(tuple, coords.round(GRAPH_DECIMALS).tolist()))
+    bounds = np.r_[0, np.cumsum(np.bincount(part_of, minlength=len(parts)))].tolist()
+    # per selected centreline: its parts' point ranges
+    ranges: dict[int, list[tuple[int, int]]] = {}
+    for p, o in enumerate(owner.tolist()):
+        ranges.setdefault(int(idx[o]), []).append((bounds[p], bounds[p + 1]))
+    start = {k: pts[r[0][0]] for k, r in ranges.items()}
+    end = {k: pts[r[-1][1] - 1] for k, r in ranges.items()}
+    edges: list[tuple[Any, Any]] = []
+    for k, rs in ranges.items():
+        for s, t in rs:
+            edges.extend(zip(pts[s : t - 1], pts[s + 1 : t], strict=True))
+        edges.extend((end[p], start[k]) for p in city.incoming[k] if p in ranges)
+        edges.extend((end[k], start[q]) for q in city.outgoing[k] if q in ranges)
+    graph = nx.DiGraph()
+    graph.add_edges_from(edges)
+    roots = [v for v, deg in graph.in_degree() if deg == 0]
+    leaves = [v for v, deg in graph.out_degree() if deg == 0]
+    paths: list[list[Any]] = []
+    for root in roots:
+        paths.extend(nx.all_simple_paths(graph, root, leaves))
+    if not paths:
+        return _EMPTY
+    flat = np.asarray([pt for path in paths for pt in path], np.float64)
+    which = np.repeat(np.arange(len(paths)), [len(p) for p in paths])
+    out: Geoms = shapely.simplify(
+        shapely.linestrings(flat, indices=which), CENTERLINE_SIMPLIFY_M, preserve_topology=True
+    )
+    return out
+
+
+def _arrays(geoms: Geoms) -> list[F64]:
+    """Each geometry's coordinates as its own (N, 2) float64 array (``np.array(g.coords)``)."""
+    if not len(geoms):
+        return []
+    coords, which = shapely.get_coordinates(geoms, return_index=True)
+    cuts = np.cumsum(np.bincount(which, minlength=len(geoms)))[:-1]
+    return [a.copy() for a in np.split(coords, cuts)]
+
+
+def maptr_vectors(
+    city_map: CityVectorMap,
+    lidar2global_translation: ArrayLike,
+    lidar2global_rotation: ArrayLike,
+    pc_range: Sequence[float] = MAPTR_PC_RANGE,
+) -> dict[str, list[F64]]:
+    """One keyframe's GT vectors as MapTRv2's converter stores them in ``info["annotation"]``.
+
+    ``lidar2global_translation`` (3,) and ``lidar2global_rotation`` (w, x, y, z) (4,) are the
+    LIDAR_TOP pose in the map frame (:func:`lidar2global` forms them from a sample's calibration and
+    ego pose as MapTRv2 does). Returns ``{"divider", "ped_crossing", "boundary", "centerline"}``:
+    lists of (N, 2) float64 arrays, metres, LiDAR patch frame (x right, y forward), raw vertices (not
+    resampled to a fixed count: MapTRv2's dataset does that when it loads them), in MapTRv2's order.
+    The patch is ``pc_range``'s extent (y by x) centred on the LiDAR.
+    """
+    t = np.asarray(lidar2global_translation, np.float64)
+    x0, y0 = float(t[0]), float(t[1])
+    angle = patch_angle_deg(lidar2global_rotation)
+    patch_h = pc_range[4] - pc_range[1]
+    patch_w = pc_range[3] - pc_range[0]
+    patch = affinity.rotate(
+        shapely.box(x0 - patch_w / 2.0, y0 - patch_h / 2.0, x0 + patch_w / 2.0, y0 + patch_h / 2.0),
+        angle,
+        origin=(x0, y0),
+        use_radians=False,
+    )
+    max_x, max_y = patch_w / 2, patch_h / 2
+    m = RING_MARGIN_M
+
+    dividers = [
+        _to_patch(layer.clip(patch)[1], angle, x0, y0)
+        for layer in (city_map.road_divider, city_map.lane_divider)
+    ]
+    divider = _lines(np.concatenate(dividers))
+
+    peds = _to_patch(city_map.ped_crossing.clip(patch)[1], angle, x0, y0)
+    ped = _ring_instances(peds, shapely.box(-max_x - m, -max_y - m, max_x + m, max_y + m))
+
+    roads = _to_patch(city_map.road_segment.clip(patch)[1], angle, x0, y0)
+    lanes = _to_patch(city_map.lane.clip(patch)[1], angle, x0, y0)
+    union_roads = shapely.union_all(roads) if len(roads) else shapely.GeometryCollection()
+    union_lanes = shapely.union_all(lanes) if len(lanes) else shapely.GeometryCollection()
+    surface = np.array([shapely.union_all([union_roads, union_lanes])], dtype=object)
+    boundary = _ring_instances(surface, shapely.box(-max_x + m, -max_y + m, max_x - m, max_y - m))
+
+    idx = city_map.centre_polygons.under(patch)
+    centre = _EMPTY
+    if len(idx):
+        lines = shapely.intersection(city_map.centre_lines[idx], patch)
+        keep = ~shapely.is_empty(lines)
+        centre = _centerline_paths(city_map, idx[keep], _to_patch(lines[keep], angle, x0, y0))
+
+    return {
+        "divider": _arrays(divider),
+        "ped_crossing": _arrays(ped),
+        "boundary": _arrays(boundary),
+        "centerline": _arrays(centre),
+    }
