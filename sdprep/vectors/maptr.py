@@ -212,7 +212,10 @@ def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms
     """MapTRv2's ``union_centerline``: the lane graph of the clipped centrelines, every root-to-leaf path."""
     if not len(idx):
         return _EMPTY
-    parts, owner = shapely.get_parts(clipped, return_index=True)
+    # a clip may be a collection holding multi-part lines: flatten twice, keep each part's owner
+    members, member_of = shapely.get_parts(clipped, return_index=True)
+    parts, part_of_member = shapely.get_parts(members, return_index=True)
+    owner = member_of[part_of_member]
     is_line = shapely.get_type_id(parts) == shapely.GeometryType.LINESTRING
     parts, owner = parts[is_line], owner[is_line]
     coords, part_of = shapely.get_coordinates(parts, return_index=True)
