@@ -23,13 +23,12 @@ reads a missing link list as empty.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 from math import cos, pi, sin
 from pathlib import Path
-from typing import Any, Final
+from typing import Final
 
-import networkx as nx
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
@@ -54,6 +53,7 @@ CENTERLINE_SIMPLIFY_M: Final[float] = 0.2
 GRAPH_DECIMALS: Final[int] = 3
 
 _EMPTY: Final[Geoms] = np.empty(0, dtype=object)
+_STOP: Final = object()
 
 
 @dataclass(frozen=True)
@@ -227,19 +227,13 @@ def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms
         ranges.setdefault(int(idx[o]), []).append((bounds[p], bounds[p + 1]))
     start = {k: pts[r[0][0]] for k, r in ranges.items()}
     end = {k: pts[r[-1][1] - 1] for k, r in ranges.items()}
-    edges: list[tuple[Any, Any]] = []
+    edges: list[tuple[Hashable, Hashable]] = []
     for k, rs in ranges.items():
         for s, t in rs:
             edges.extend(zip(pts[s : t - 1], pts[s + 1 : t], strict=True))
         edges.extend((end[p], start[k]) for p in city.incoming[k] if p in ranges)
         edges.extend((end[k], start[q]) for q in city.outgoing[k] if q in ranges)
-    graph = nx.DiGraph()
-    graph.add_edges_from(edges)
-    roots = [v for v, deg in graph.in_degree() if deg == 0]
-    leaves = [v for v, deg in graph.out_degree() if deg == 0]
-    paths: list[list[Any]] = []
-    for root in roots:
-        paths.extend(nx.all_simple_paths(graph, root, leaves))
+    paths = simple_paths(edges)
     if not paths:
         return _EMPTY
     flat = np.asarray([pt for path in paths for pt in path], np.float64)
@@ -248,6 +242,74 @@ def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms
         shapely.linestrings(flat, indices=which), CENTERLINE_SIMPLIFY_M, preserve_topology=True
     )
     return out
+
+
+def simple_paths(edges: Sequence[tuple[Hashable, Hashable]]) -> list[list[Hashable]]:
+    """Every simple path from a node without predecessor to one without successor, in networkx's order.
+
+    What MapTRv2 gets from a ``networkx.DiGraph`` built with ``add_edge`` in the order of ``edges``
+    and ``all_simple_paths(G, root, leaves)`` for each root in node order: the same depth-first
+    walk, successors in insertion order, but over chains (runs of nodes with one predecessor and one
+    successor are walked once and stepped over whole), not node by node.
+    """
+    succ: dict[Hashable, dict[Hashable, None]] = {}
+    indeg: dict[Hashable, int] = {}
+    for u, v in edges:
+        su = succ.get(u)
+        if su is None:
+            su = succ[u] = {}
+            indeg[u] = 0
+        if v not in succ:
+            succ[v] = {}
+            indeg[v] = 0
+        if v not in su:
+            su[v] = None
+            indeg[v] += 1
+    leaves = {n for n, s in succ.items() if not s}
+    if not leaves:
+        return []
+    chains: dict[Hashable, list[Hashable] | None] = {}
+
+    def chain(start: Hashable) -> list[Hashable] | None:
+        """``start`` and the nodes after it up to the first with another in- or out-degree than 1."""
+        if start in chains:
+            return chains[start]
+        out: list[Hashable] | None = [start]
+        node = start
+        while indeg[node] == 1 and len(succ[node]) == 1:
+            node = next(iter(succ[node]))
+            if node == start:  # a closed run: it leads back to itself only
+                out = None
+                break
+            out.append(node)  # type: ignore[union-attr]
+        chains[start] = out
+        return out
+
+    paths: list[list[Hashable]] = []
+    for root in [n for n, d in indeg.items() if d == 0]:
+        path, on = [root], {root}
+        stack = [(iter(succ[root]), 1)]
+        while stack:
+            it, size = stack[-1]
+            if len(path) > size:
+                on.difference_update(path[size:])
+                del path[size:]
+            nxt = next(it, _STOP)
+            if nxt is _STOP:
+                stack.pop()
+                continue
+            if nxt in on:
+                continue
+            run = chain(nxt)
+            if run is None or run[-1] in on:
+                continue
+            if run[-1] in leaves:
+                paths.append(path + run)
+                continue
+            path.extend(run)
+            on.update(run)
+            stack.append((iter(succ[run[-1]]), len(path)))
+    return paths
 
 
 def _arrays(geoms: Geoms) -> list[F64]:
