@@ -7,6 +7,7 @@ nuScenes JSON, the av2 log map archive and the camera renderer.
 from __future__ import annotations
 
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,7 +17,14 @@ import shapely.ops
 from numpy.typing import NDArray
 from shapely.geometry import LineString, Polygon, box
 
-from sdprep.synthetic.network import Road, RoadNetwork, intersection_regions, offset_polyline, strip_polygon
+from sdprep.synthetic.network import (
+    LANE_WIDTH_M,
+    Road,
+    RoadNetwork,
+    intersection_regions,
+    offset_polyline,
+    strip_polygon,
+)
 
 F64 = NDArray[np.float64]
 MIN_AREA_M2 = 2.0
@@ -43,6 +51,13 @@ class HdGeometry:
     road_dividers: list[LineString] = field(default_factory=list)
     drivable: list[Polygon] = field(default_factory=list)
     lane_paths: list[LanePath] = field(default_factory=list)
+    #: each lane's centreline in its direction of travel (parallel to ``lanes``; None: too short)
+    lane_centres: list[LineString | None] = field(default_factory=list)
+    #: the road each lane belongs to (parallel to ``lanes``)
+    lane_roads: list[str] = field(default_factory=list)
+    #: lane connectors across the junctions: (centreline, polygon, incoming lane, outgoing lane)
+    connectors: list[tuple[LineString, Polygon, int, int]] = field(default_factory=list)
+    ped_crossings: list[Polygon] = field(default_factory=list)
 
 
 def _polygons(geom: Any) -> list[Polygon]:
@@ -69,7 +84,60 @@ def build_hd_geometry(network: RoadNetwork) -> HdGeometry:
             geom.road_segments.append((poly, True))
     surface = shapely.union_all([p for p, _ in geom.road_segments])
     geom.drivable = _polygons(surface)
+    _add_junction_layers(geom, roads, junctions)
     return geom
+
+
+#: Lane ends within this of a junction region join it (the lanes stop at its edge).
+JUNCTION_SNAP_M = 1.0
+#: Pedestrian crossings: bands this far (inner, outer) from each junction's edge, across the roads.
+CROSSING_BAND_M = (1.0, 4.0)
+CONNECTOR_POINTS = 16
+
+
+def _add_junction_layers(geom: HdGeometry, roads: tuple[Road, ...], junctions: list[Polygon]) -> None:
+    """Lane connectors and pedestrian crossings of each junction.
+
+    A connector joins every lane that ends at the junction to every lane that starts there (but no
+    U-turn back onto the same road); crossings are the bands around the junction across the roads.
+    """
+    carriageways = shapely.union_all([r.carriageway() for r in roads]) if roads else Polygon()
+    for region in junctions:
+        centres = {i: c for i, c in enumerate(geom.lane_centres) if c is not None}
+        ends = [
+            i for i, c in centres.items() if region.distance(shapely.Point(c.coords[-1])) < JUNCTION_SNAP_M
+        ]
+        starts = [
+            i for i, c in centres.items() if region.distance(shapely.Point(c.coords[0])) < JUNCTION_SNAP_M
+        ]
+        for i in ends:
+            for o in starts:
+                a, b = centres[i], centres[o]
+                ta, tb = _tangent(np.asarray(a.coords), -1), _tangent(np.asarray(b.coords), 0)
+                if geom.lane_roads[i] == geom.lane_roads[o] and float(ta @ tb) < 0.0:  # a U-turn
+                    continue
+                line = _bezier(np.asarray(a.coords[-1]), ta, np.asarray(b.coords[0]), tb)
+                poly = line.buffer(0.5 * LANE_WIDTH_M, cap_style="flat")
+                if poly.geom_type == "Polygon" and poly.is_valid and line.is_simple:
+                    geom.connectors.append((line, poly, i, o))
+        inner, outer = CROSSING_BAND_M
+        band = region.buffer(outer).difference(region.buffer(inner))
+        geom.ped_crossings.extend(_polygons(band.intersection(carriageways)))
+
+
+def _tangent(pts: F64, at: int) -> F64:
+    d = pts[-1] - pts[-2] if at == -1 else pts[1] - pts[0]
+    out: F64 = d / max(float(np.hypot(*d)), 1e-9)
+    return out
+
+
+def _bezier(p0: F64, t0: F64, p3: F64, t3: F64) -> LineString:
+    """The cubic Bezier from ``p0`` leaving along ``t0`` to ``p3`` arriving along ``t3``."""
+    d = float(np.hypot(*(p3 - p0)))
+    p1, p2 = p0 + t0 * d / 3.0, p3 - t3 * d / 3.0
+    u = np.linspace(0.0, 1.0, CONNECTOR_POINTS)[:, None]
+    pts = (1 - u) ** 3 * p0 + 3 * (1 - u) ** 2 * u * p1 + 3 * (1 - u) * u**2 * p2 + u**3 * p3
+    return LineString(pts)
 
 
 def _add_road(geom: HdGeometry, road: Road, extent: Polygon, junctions: Any) -> None:
@@ -85,9 +153,12 @@ def _add_road(geom: HdGeometry, road: Road, extent: Polygon, junctions: Any) -> 
         forward = road.oneway or k < road.lanes_forward
         right_m, left_m = float(offs[k]), float(offs[k + 1])
         lane = strip_polygon(cl, right_m, left_m).intersection(extent).difference(junctions)
-        geom.lanes.extend(_polygons(lane))
         mid = offset_polyline(cl, 0.5 * (right_m + left_m))
         path = mid if forward else mid[::-1]
+        for piece in _polygons(lane):
+            geom.lanes.append(piece)
+            geom.lane_centres.append(_centre_in(LineString(path), piece))
+            geom.lane_roads.append(road.name)
         inside = LineString(path).intersection(extent.buffer(-2.0))
         for piece in _lines(inside):
             geom.lane_paths.append(LanePath(road.name, np.asarray(piece.coords, dtype=np.float64)))
@@ -104,6 +175,17 @@ def _add_road(geom: HdGeometry, road: Road, extent: Polygon, junctions: Any) -> 
         line = LineString(offset_polyline(cl, float(off))).intersection(extent).difference(junctions)
         is_road_divider = not road.oneway and abs(off) < 1e-9
         (geom.road_dividers if is_road_divider else geom.lane_dividers).extend(_lines(line))
+
+
+def _centre_in(path: LineString, piece: Polygon) -> LineString | None:
+    """The longest part of the directed ``path`` inside ``piece``, in the path's direction."""
+    parts = _lines(path.intersection(piece))
+    if not parts:
+        return None
+    best = max(parts, key=lambda g: g.length)
+    if path.project(shapely.Point(best.coords[0])) > path.project(shapely.Point(best.coords[-1])):
+        best = best.reverse()
+    return best
 
 
 def _mark_type(road: Road, offset_m: float, offs: F64) -> str:
@@ -125,6 +207,37 @@ class _Tokens:
         return str(uuid.UUID(bytes=self._rng.bytes(16), version=4))
 
 
+class _NamedTokens:
+    """UUID tokens named by a map's own token and a counter (uuid5): deterministic, no generator."""
+
+    def __init__(self, seed: str) -> None:
+        self._seed, self._n = seed, 0
+
+    def __call__(self) -> str:
+        self._n += 1
+        return str(uuid.uuid5(uuid.NAMESPACE_OID, f"{self._seed}/{self._n}"))
+
+
+def _straight_arclines(pts: F64) -> list[dict[str, Any]]:
+    """A polyline as map-expansion arcline paths: one straight piece (shape LSR, L = R = 0) per segment."""
+    out = []
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        length = float(np.hypot(*(b - a)))
+        if length <= 0.0:
+            continue
+        yaw = float(np.arctan2(b[1] - a[1], b[0] - a[0]))
+        out.append(
+            {
+                "start_pose": [float(a[0]), float(a[1]), yaw],
+                "end_pose": [float(b[0]), float(b[1]), yaw],
+                "shape": "LSR",
+                "radius": 999.999,
+                "segment_length": [0.0, length, 0.0],
+            }
+        )
+    return out
+
+
 def nuscenes_map_json(
     geom: HdGeometry, canvas_edge: tuple[float, float], rng: np.random.Generator
 ) -> dict[str, Any]:
@@ -134,7 +247,7 @@ def nuscenes_map_json(
     polygons: list[dict[str, Any]] = []
     lines: list[dict[str, Any]] = []
 
-    def node_tokens(coords: Any) -> list[str]:
+    def node_tokens(coords: Any, token: Callable[[], str] = token) -> list[str]:
         out = []
         for x, y in np.asarray(coords, dtype=np.float64)[:, :2]:
             t = token()
@@ -142,7 +255,7 @@ def nuscenes_map_json(
             out.append(t)
         return out
 
-    def add_polygon(poly: Polygon) -> str:
+    def add_polygon(poly: Polygon, token: Callable[[], str] = token) -> str:
         # Snap to the 0.1 mm grid the JSON is written at, keeping the polygon valid there.
         poly = shapely.set_precision(poly, NODE_GRID_M)
         if poly.geom_type != "Polygon":  # snapping split a sliver off: keep the polygon, drop the sliver
@@ -150,9 +263,10 @@ def nuscenes_map_json(
         t = token()
         ext = np.asarray(poly.exterior.coords)[:-1]
         holes = [
-            {"token": token(), "node_tokens": node_tokens(np.asarray(r.coords)[:-1])} for r in poly.interiors
+            {"token": token(), "node_tokens": node_tokens(np.asarray(r.coords)[:-1], token)}
+            for r in poly.interiors
         ]
-        polygons.append({"token": t, "exterior_node_tokens": node_tokens(ext), "holes": holes})
+        polygons.append({"token": t, "exterior_node_tokens": node_tokens(ext, token), "holes": holes})
         return t
 
     def add_line(line: LineString) -> str:
@@ -191,6 +305,27 @@ def nuscenes_map_json(
         {"token": token(), "line_token": add_line(ln), "lane_divider_segments": []}
         for ln in geom.lane_dividers
     ]
+    # The junction layers take name-based tokens (uuid5), not the generator's: the records above and
+    # everything a world draws from ``rng`` after the map stay as they were before these layers.
+    named = _NamedTokens(drivable_token)
+    ped_crossing = [
+        {"token": named(), "polygon_token": add_polygon(p, named), "road_segment_token": None}
+        for p in geom.ped_crossings
+    ]
+    lane_connector = [
+        {"token": named(), "polygon_token": add_polygon(poly, named)} for _, poly, _, _ in geom.connectors
+    ]
+    arcline_path_3: dict[str, Any] = {}
+    connectivity: dict[str, dict[str, list[str]]] = {}
+    for rec, centre in zip(lane, geom.lane_centres, strict=True):
+        connectivity[rec["token"]] = {"incoming": [], "outgoing": []}
+        if centre is not None:
+            arcline_path_3[rec["token"]] = _straight_arclines(np.asarray(centre.coords))
+    for rec, (line, _, i, o) in zip(lane_connector, geom.connectors, strict=True):
+        arcline_path_3[rec["token"]] = _straight_arclines(np.asarray(line.coords))
+        connectivity[rec["token"]] = {"incoming": [lane[i]["token"]], "outgoing": [lane[o]["token"]]}
+        connectivity[lane[i]["token"]]["outgoing"].append(rec["token"])
+        connectivity[lane[o]["token"]]["incoming"].append(rec["token"])
     return {
         "version": "1.3",
         "canvas_edge": [float(canvas_edge[0]), float(canvas_edge[1])],
@@ -201,16 +336,16 @@ def nuscenes_map_json(
         "road_segment": road_segment,
         "road_block": [],
         "lane": lane,
-        "ped_crossing": [],
+        "ped_crossing": ped_crossing,
         "walkway": [],
         "stop_line": [],
         "carpark_area": [],
         "road_divider": road_divider,
         "lane_divider": lane_divider,
         "traffic_light": [],
-        "lane_connector": [],
-        "arcline_path_3": {},
-        "connectivity": {},
+        "lane_connector": lane_connector,
+        "arcline_path_3": arcline_path_3,
+        "connectivity": connectivity,
     }
 
 
