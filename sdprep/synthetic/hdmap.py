@@ -101,15 +101,17 @@ def _add_junction_layers(geom: HdGeometry, roads: tuple[Road, ...], junctions: l
     A connector joins every lane that ends at the junction to every lane that starts there (but no
     U-turn back onto the same road); crossings are the bands around the junction across the roads.
     """
-    carriageways = shapely.union_all([r.carriageway() for r in roads]) if roads else Polygon()
+    carriageways = np.array([r.carriageway() for r in roads], dtype=object)
+    road_tree = shapely.STRtree(carriageways)
+    centres = {i: c for i, c in enumerate(geom.lane_centres) if c is not None}
+    ids = list(centres)
+    end_tree = shapely.STRtree([shapely.Point(centres[i].coords[-1]) for i in ids])
+    start_tree = shapely.STRtree([shapely.Point(centres[i].coords[0]) for i in ids])
     for region in junctions:
-        centres = {i: c for i, c in enumerate(geom.lane_centres) if c is not None}
-        ends = [
-            i for i, c in centres.items() if region.distance(shapely.Point(c.coords[-1])) < JUNCTION_SNAP_M
-        ]
-        starts = [
-            i for i, c in centres.items() if region.distance(shapely.Point(c.coords[0])) < JUNCTION_SNAP_M
-        ]
+        near_end = end_tree.query(region, predicate="dwithin", distance=JUNCTION_SNAP_M)
+        near_start = start_tree.query(region, predicate="dwithin", distance=JUNCTION_SNAP_M)
+        ends = sorted(ids[k] for k in near_end.tolist())
+        starts = sorted(ids[k] for k in near_start.tolist())
         for i in ends:
             for o in starts:
                 a, b = centres[i], centres[o]
@@ -122,7 +124,8 @@ def _add_junction_layers(geom: HdGeometry, roads: tuple[Road, ...], junctions: l
                     geom.connectors.append((line, poly, i, o))
         inner, outer = CROSSING_BAND_M
         band = region.buffer(outer).difference(region.buffer(inner))
-        geom.ped_crossings.extend(_polygons(band.intersection(carriageways)))
+        near = carriageways[np.sort(road_tree.query(band, predicate="intersects"))]
+        geom.ped_crossings.extend(_polygons(band.intersection(shapely.union_all(near))))
 
 
 def _tangent(pts: F64, at: int) -> F64:

@@ -24,7 +24,6 @@ reads a missing link list as empty.
 from __future__ import annotations
 
 from collections.abc import Hashable, Sequence
-from dataclasses import dataclass
 from math import cos, pi, sin
 from pathlib import Path
 from typing import Final
@@ -56,34 +55,10 @@ _EMPTY: Final[Geoms] = np.empty(0, dtype=object)
 _STOP: Final = object()
 
 
-@dataclass(frozen=True)
-class _Layer:
-    """Geometries of one record layer (map frame) and their STRtree."""
-
-    geoms: Geoms
-    tree: shapely.STRtree
-
-    @classmethod
-    def of(cls, geoms: Sequence[shapely.Geometry]) -> _Layer:
-        arr = np.empty(len(geoms), dtype=object)
-        arr[:] = list(geoms)
-        return cls(arr, shapely.STRtree(arr))
-
-    def under(self, patch: shapely.Polygon) -> NDArray[np.intp]:
-        """Indices (record order) of the geometries that intersect ``patch``."""
-        if not len(self.geoms):
-            return np.empty(0, np.intp)
-        out: NDArray[np.intp] = np.sort(self.tree.query(patch, predicate="intersects"))
-        return out
-
-    def clip(self, patch: shapely.Polygon) -> tuple[NDArray[np.intp], Geoms]:
-        """Indices (record order) of the geometries under ``patch`` and their non-empty intersections."""
-        idx = self.under(patch)
-        if not len(idx):
-            return idx, _EMPTY
-        out = shapely.intersection(self.geoms[idx], patch)
-        keep = ~shapely.is_empty(out)
-        return idx[keep], out[keep]
+def _objects(geoms: Sequence[shapely.Geometry]) -> Geoms:
+    out = np.empty(len(geoms), dtype=object)
+    out[:] = list(geoms)
+    return out
 
 
 class CityVectorMap:
@@ -97,16 +72,23 @@ class CityVectorMap:
     def __init__(self, records: VectorMapRecords) -> None:
         self.map_name = records.map_name
         self.records = records
-        self.road_divider = _Layer.of(records.road_divider)
-        self.lane_divider = _Layer.of(records.lane_divider)
-        self.ped_crossing = _Layer.of(records.ped_crossing)
-        self.road_segment = _Layer.of(records.road_segment)
-        self.lane = _Layer.of(records.lane)
         cls = records.centrelines
-        self.centre_polygons = _Layer.of([c.polygon for c in cls])
-        lines = np.empty(len(cls), dtype=object)
-        lines[:] = [c.line for c in cls]
-        self.centre_lines: Geoms = lines
+        layers: list[tuple[Sequence[shapely.Geometry], Sequence[shapely.Geometry]]] = [
+            (records.road_divider, records.road_divider),
+            (records.lane_divider, records.lane_divider),
+            (records.ped_crossing, records.ped_crossing),
+            (records.road_segment, records.road_segment),
+            (records.lane, records.lane),
+            # a centreline is taken where its lane's polygon meets the patch, then clipped itself
+            ([c.polygon for c in cls], [c.line for c in cls]),
+        ]
+        n = [len(select) for select, _ in layers]
+        #: what the STRtree is queried with, and what is clipped, one entry per record, layer by layer
+        self.select: Geoms = _objects([g for select, _ in layers for g in select])
+        self.clipped: Geoms = _objects([g for _, clip in layers for g in clip])
+        self.layer_of: NDArray[np.intp] = np.repeat(np.arange(len(layers)), n)
+        self.first_of: NDArray[np.intp] = np.r_[0, np.cumsum(n)][:-1]
+        self.tree = shapely.STRtree(self.select)
         # connectivity as indices into centrelines; a token the map has no centreline for never joins
         index = {c.token: i for i, c in enumerate(cls)}
         self.incoming: list[list[int]] = [[index[t] for t in c.incoming if t in index] for c in cls]
@@ -350,28 +332,22 @@ def maptr_vectors(
     max_x, max_y = patch_w / 2, patch_h / 2
     m = RING_MARGIN_M
 
-    dividers = [
-        _to_patch(layer.clip(patch)[1], angle, x0, y0)
-        for layer in (city_map.road_divider, city_map.lane_divider)
-    ]
-    divider = _lines(np.concatenate(dividers))
+    # every record under the patch (record order within each layer), clipped and rotated at once
+    idx = np.sort(city_map.tree.query(patch, predicate="intersects"))
+    clipped = shapely.intersection(city_map.clipped[idx], patch)
+    keep = ~shapely.is_empty(clipped)
+    idx, clipped = idx[keep], _to_patch(clipped[keep], angle, x0, y0)
+    cuts = np.searchsorted(city_map.layer_of[idx], np.arange(1, len(city_map.first_of)))
+    road_div, lane_div, peds, roads, lanes, centres = np.split(clipped, cuts)
 
-    peds = _to_patch(city_map.ped_crossing.clip(patch)[1], angle, x0, y0)
+    divider = _lines(np.concatenate([road_div, lane_div]))
     ped = _ring_instances(peds, shapely.box(-max_x - m, -max_y - m, max_x + m, max_y + m))
-
-    roads = _to_patch(city_map.road_segment.clip(patch)[1], angle, x0, y0)
-    lanes = _to_patch(city_map.lane.clip(patch)[1], angle, x0, y0)
     union_roads = shapely.union_all(roads) if len(roads) else shapely.GeometryCollection()
     union_lanes = shapely.union_all(lanes) if len(lanes) else shapely.GeometryCollection()
     surface = np.array([shapely.union_all([union_roads, union_lanes])], dtype=object)
     boundary = _ring_instances(surface, shapely.box(-max_x + m, -max_y + m, max_x - m, max_y - m))
-
-    idx = city_map.centre_polygons.under(patch)
-    centre = _EMPTY
-    if len(idx):
-        lines = shapely.intersection(city_map.centre_lines[idx], patch)
-        keep = ~shapely.is_empty(lines)
-        centre = _centerline_paths(city_map, idx[keep], _to_patch(lines[keep], angle, x0, y0))
+    centre_idx = idx[cuts[-1] :] - city_map.first_of[-1]
+    centre = _centerline_paths(city_map, centre_idx, centres)
 
     return {
         "divider": _arrays(divider),
