@@ -37,11 +37,13 @@ bench: install
 	$(BIN)/python bench/bench_rasterize.py
 	$(BIN)/python bench/bench_bev.py
 	$(BIN)/python bench/bench_cameras.py
+	$(BIN)/python bench/bench_vectors.py --keyframes 4000
 
 # Every stage at the real dataset sizes (34,850 nuScenes samples on the four maps' real extents, a 10 M-node
 # PBF, a 700-log av2 city): wall time, samples/s and peak RSS per process; tens of minutes, several GB of disk.
 bench-scale: install
 	$(BIN)/python bench/bench_scale.py
+	$(BIN)/python bench/bench_vectors.py
 
 # The paper's model on CUDA: train (AMP), torchrun over every GPU (NCCL) for train and evaluate, AMP
 # training samples/s, per-variant FPS at batch 1 and peak memory beside the paper's V100 figures (an
