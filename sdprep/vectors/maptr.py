@@ -169,9 +169,23 @@ def _lines(geoms: Geoms) -> Geoms:
     return out
 
 
-def _ring_instances(polygons: Geoms, local_patch: shapely.Polygon) -> Geoms:
+def _union(polygons: Geoms) -> shapely.Geometry:
+    """MapTRv2's ``ops.unary_union`` of its clipped polygons, each a MultiPolygon (as it wraps them).
+
+    The wrapping is kept so that GEOS gets the very collection MapTRv2 gives it (the rings' start
+    vertices and order are those of the union: the equality test holds them, not only their shape).
+    """
+    if not len(polygons):
+        return shapely.GeometryCollection()
+    single = shapely.get_type_id(polygons) == shapely.GeometryType.POLYGON
+    wrapped = polygons.copy()
+    if single.any():
+        wrapped[single] = shapely.multipolygons(polygons[single], indices=np.arange(int(single.sum())))
+    return shapely.union_all(wrapped)
+
+
+def _ring_instances(union: shapely.Geometry, local_patch: shapely.Polygon) -> Geoms:
     """MapTRv2's rings of a union: exteriors clockwise, then interiors counter-clockwise; clipped, merged."""
-    union = shapely.union_all(polygons) if len(polygons) else shapely.MultiPolygon()
     polys = shapely.get_parts(union)
     polys = polys[shapely.get_type_id(polys) == shapely.GeometryType.POLYGON]
     if not len(polys):
@@ -341,10 +355,10 @@ def maptr_vectors(
     road_div, lane_div, peds, roads, lanes, centres = np.split(clipped, cuts)
 
     divider = _lines(np.concatenate([road_div, lane_div]))
-    ped = _ring_instances(peds, shapely.box(-max_x - m, -max_y - m, max_x + m, max_y + m))
-    union_roads = shapely.union_all(roads) if len(roads) else shapely.GeometryCollection()
-    union_lanes = shapely.union_all(lanes) if len(lanes) else shapely.GeometryCollection()
-    surface = np.array([shapely.union_all([union_roads, union_lanes])], dtype=object)
+    ped = _ring_instances(_union(peds), shapely.box(-max_x - m, -max_y - m, max_x + m, max_y + m))
+    union_roads = _union(roads)
+    union_lanes = _union(lanes)
+    surface = shapely.union_all([union_roads, union_lanes])
     boundary = _ring_instances(surface, shapely.box(-max_x + m, -max_y + m, max_x - m, max_y - m))
     centre_idx = idx[cuts[-1] :] - city_map.first_of[-1]
     centre = _centerline_paths(city_map, centre_idx, centres)

@@ -42,6 +42,18 @@ def match_worst_m(ours: list[np.ndarray], theirs: list[np.ndarray]) -> float:
     return float(cost[rows, cols].max())
 
 
+def same_in_order(ours: list[np.ndarray], theirs: list[np.ndarray]) -> bool:
+    """The same instances in the same order, each with the same vertices in the same direction (1 nm).
+
+    Stronger than the acceptance's matching (Hausdorff is blind to direction and order): MapTRv2's
+    rings run clockwise round a surface, and its models read the vertex order.
+    """
+    return len(ours) == len(theirs) and all(
+        a.shape == b.shape and np.allclose(a, b, rtol=0.0, atol=1e-9)
+        for a, b in zip(ours, theirs, strict=True)
+    )
+
+
 def keyframe_infos(dataroot: Path, version: str) -> list[dict[str, Any]]:
     """Every keyframe's map and LIDAR_TOP poses, read with the devkit as MapTRv2's converter does."""
     from nuscenes.nuscenes import NuScenes
@@ -100,6 +112,7 @@ def compare(dataroot: Path, version: str, maps: tuple[str, ...]) -> dict[str, An
                 assert a.dtype == np.float64 and a.ndim == 2 and a.shape[1] == 2
             worst[cls] = max(worst[cls], match_worst_m(ours[cls], theirs[cls]))
             assert worst[cls] <= TOLERANCE_M[cls], (info["token"], cls, worst[cls])
+            assert same_in_order(ours[cls], theirs[cls]), (info["token"], cls)
             totals[cls] += len(ours[cls])
     return {"keyframes": len(infos), "totals": totals, "worst": worst, "ours_s": t_ours, "theirs_s": t_theirs}
 
