@@ -211,12 +211,22 @@ def _worker(job: tuple[str, list[tuple[str, np.ndarray]]]) -> dict[str, Any]:
 
 
 def part_trainval(dataroot: Path, poses: dict[str, np.ndarray], workers: int) -> dict[str, Any]:
-    """All keyframes in ``workers`` processes: each process takes whole maps' shares (its maps once)."""
-    # split every map's keyframes into `workers` contiguous shares, and give worker w share w of each
-    jobs: list[tuple[str, list[tuple[str, np.ndarray]]]] = []
-    for w in range(workers):
-        share = [(city, np.array_split(p, workers)[w]) for city, p in poses.items()]
-        jobs.append((str(dataroot), [(c, p) for c, p in share if len(p)]))
+    """All keyframes in ``workers`` processes, each preparing only the maps of its keyframes.
+
+    With at least as many maps as processes, whole maps are dealt to the processes (largest share of
+    keyframes first, each to the least loaded process), so that each map is prepared once; else
+    every map's keyframes are split between the processes.
+    """
+    jobs: list[tuple[str, list[tuple[str, np.ndarray]]]] = [(str(dataroot), []) for _ in range(workers)]
+    if len(poses) >= workers:
+        load = [0] * workers
+        for city, p in sorted(poses.items(), key=lambda kv: -len(kv[1])):
+            w = load.index(min(load))
+            jobs[w][1].append((city, p))
+            load[w] += len(p)
+    else:
+        for w in range(workers):
+            jobs[w][1].extend((city, np.array_split(p, workers)[w]) for city, p in poses.items())
     t = time.perf_counter()
     with mp.get_context("spawn").Pool(workers) as pool:
         results = pool.map(_worker, jobs)
