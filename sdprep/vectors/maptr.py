@@ -215,7 +215,10 @@ def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms
     is_line = shapely.get_type_id(parts) == shapely.GeometryType.LINESTRING
     parts, owner = parts[is_line], owner[is_line]
     coords, part_of = shapely.get_coordinates(parts, return_index=True)
-    pts = list(map(tuple, coords.round(GRAPH_DECIMALS).tolist()))
+    # the graph's nodes are the rounded points (as MapTRv2's tuples): numbered, equal points one node
+    rounded = np.ascontiguousarray(coords.round(GRAPH_DECIMALS))
+    nodes, node_of = np.unique(rounded.view(np.complex128).ravel(), return_inverse=True)
+    pts: list[int] = node_of.tolist()
     bounds = np.r_[0, np.cumsum(np.bincount(part_of, minlength=len(parts)))].tolist()
     # per selected centreline: its parts' point ranges
     ranges: dict[int, list[tuple[int, int]]] = {}
@@ -223,7 +226,7 @@ def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms
         ranges.setdefault(int(idx[o]), []).append((bounds[p], bounds[p + 1]))
     start = {k: pts[r[0][0]] for k, r in ranges.items()}
     end = {k: pts[r[-1][1] - 1] for k, r in ranges.items()}
-    edges: list[tuple[Hashable, Hashable]] = []
+    edges: list[tuple[int, int]] = []
     for k, rs in ranges.items():
         for s, t in rs:
             edges.extend(zip(pts[s : t - 1], pts[s + 1 : t], strict=True))
@@ -232,10 +235,11 @@ def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms
     paths = simple_paths(edges)
     if not paths:
         return _EMPTY
-    flat = np.asarray([pt for path in paths for pt in path], np.float64)
+    flat = np.fromiter((n for path in paths for n in path), np.intp)
+    xy = np.stack([nodes.real, nodes.imag], axis=1)[flat]
     which = np.repeat(np.arange(len(paths)), [len(p) for p in paths])
     out: Geoms = shapely.simplify(
-        shapely.linestrings(flat, indices=which), CENTERLINE_SIMPLIFY_M, preserve_topology=True
+        shapely.linestrings(xy, indices=which), CENTERLINE_SIMPLIFY_M, preserve_topology=True
     )
     return out
 
