@@ -252,7 +252,10 @@ def main() -> None:
     """Run the parts asked for and print their figures (JSON at the end)."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
-        "--workdir", type=Path, default=None, help="where the maps are written (default: a temp dir)"
+        "--workdir",
+        type=Path,
+        default=None,
+        help="where the maps are written and kept for later runs (default: a temporary folder, removed)",
     )
     ap.add_argument("--keyframes", type=int, default=TRAINVAL_KEYFRAMES, help="keyframes of part trainval")
     ap.add_argument("--workers", type=int, default=2, help="processes of part trainval")
@@ -296,6 +299,8 @@ def main() -> None:
             print("  trainval:", tv, flush=True)
     report["load_after"] = os.getloadavg()[0]
     print(json.dumps(report, indent=1, default=float))
+    if ns.workdir is None:  # a temporary folder of ~150 MB of maps: not left behind
+        shutil.rmtree(work, ignore_errors=True)
 
 
 if __name__ == "__main__":
