@@ -19,6 +19,7 @@ What differs, each where MapTRv2 cannot run under shapely 2 or raises:
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import networkx as nx
@@ -60,8 +61,16 @@ def _lines_of(geom: Any) -> list[Any]:
 class OracleVectorizedLocalMap:
     """``VectorizedLocalMap`` of the converter over a devkit ``NuScenesMap``."""
 
-    def __init__(self, nusc_map: Any, explorer: Any, patch_size: tuple[float, float]) -> None:
+    def __init__(
+        self, nusc_map: Any, explorer: Any, patch_size: tuple[float, float], cache_records: bool = False
+    ) -> None:
         self.nusc_map = nusc_map
+        # MapTRv2 rebuilds every record's geometry per keyframe (the bench times that); the tests may
+        # keep what the devkit returns, the same objects, to run in seconds
+        wrap = functools.lru_cache(maxsize=None) if cache_records else (lambda f: f)
+        self.extract_polygon = wrap(nusc_map.extract_polygon)
+        self.extract_line = wrap(nusc_map.extract_line)
+        self.discretize = wrap(lambda token: list(nusc_map.discretize_lanes([token], 0.5).values())[0])
         self.map_explorer = explorer
         self.patch_size = patch_size
         self.line_classes = ["road_divider", "lane_divider"]
@@ -109,7 +118,7 @@ class OracleVectorizedLocalMap:
         patch = self.map_explorer.get_patch_coord(patch_box, patch_angle)
         line_list = []
         for record in getattr(self.nusc_map, layer_name):
-            line = self.nusc_map.extract_line(record["line_token"])
+            line = self.extract_line(record["line_token"])
             if line.is_empty:
                 continue
             new_line = line.intersection(patch)
@@ -126,7 +135,7 @@ class OracleVectorizedLocalMap:
         patch = self.map_explorer.get_patch_coord(patch_box, patch_angle)
         polygon_list = []
         for record in getattr(self.nusc_map, layer_name):
-            polygon = self.nusc_map.extract_polygon(record["polygon_token"])
+            polygon = self.extract_polygon(record["polygon_token"])
             if polygon.is_valid:
                 new_polygon = polygon.intersection(patch)
                 if not new_polygon.is_empty:
@@ -210,11 +219,11 @@ class OracleVectorizedLocalMap:
         for record in getattr(self.nusc_map, layer_name):
             if record["polygon_token"] is None:
                 continue
-            polygon = self.nusc_map.extract_polygon(record["polygon_token"])
+            polygon = self.extract_polygon(record["polygon_token"])
             if polygon.is_valid:
                 new_polygon = polygon.intersection(patch)
                 if not new_polygon.is_empty:
-                    poses = list(self.nusc_map.discretize_lanes([record["token"]], 0.5).values())[0]
+                    poses = self.discretize(record["token"])
                     if len(poses) < 2:  # MapTRv2 raises here
                         continue
                     centerline = LineString(np.array(poses)[:, :2].round(3))
@@ -268,9 +277,16 @@ class OracleVectorizedLocalMap:
         return [LineString(path).simplify(0.2, preserve_topology=True) for path in all_paths]
 
 
-def oracle_for(nusc_map: Any, pc_range: tuple[float, ...] = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)) -> Any:
-    """The oracle's vector map of a devkit map, as ``obtain_vectormap`` sizes the patch."""
+def oracle_for(
+    nusc_map: Any,
+    pc_range: tuple[float, ...] = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0),
+    cache_records: bool = False,
+) -> Any:
+    """The oracle's vector map of a devkit map, as ``obtain_vectormap`` sizes the patch.
+
+    ``cache_records`` keeps the devkit's record geometry between keyframes (the tests; same results).
+    """
     from nuscenes.map_expansion.map_api import NuScenesMapExplorer
 
     patch_size = (pc_range[4] - pc_range[1], pc_range[3] - pc_range[0])
-    return OracleVectorizedLocalMap(nusc_map, NuScenesMapExplorer(nusc_map), patch_size)
+    return OracleVectorizedLocalMap(nusc_map, NuScenesMapExplorer(nusc_map), patch_size, cache_records)

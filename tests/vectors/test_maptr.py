@@ -85,7 +85,7 @@ def compare(dataroot: Path, version: str, maps: tuple[str, ...]) -> dict[str, An
 
     devkit = {m: NuScenesMap(dataroot=str(dataroot), map_name=m) for m in maps}
     ours_maps = {m: CityVectorMap.from_records(vector_map_records_of(devkit[m], m)) for m in maps}
-    oracles = {m: oracle_for(devkit[m]) for m in maps}
+    oracles = {m: oracle_for(devkit[m], cache_records=True) for m in maps}
     totals = dict.fromkeys(MAPTR_CLASSES, 0)
     worst = dict.fromkeys(MAPTR_CLASSES, 0.0)
     t_ours = t_theirs = 0.0

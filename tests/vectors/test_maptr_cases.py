@@ -199,7 +199,7 @@ def test_the_general_cases_equal_maptrv2(case_map: Any) -> None:
     assert records.invalid_polygons == 1  # the bow-tie
     assert records.dropped_centrelines == 1  # the lane without an arcline path
     ours_map = CityVectorMap.from_records(records)
-    oracle = oracle_for(case_map)
+    oracle = oracle_for(case_map, cache_records=True)
     seen = dict.fromkeys(MAPTR_CLASSES, 0)
     rings_with_holes = multi_part_centre = 0
     for pose in POSES:
