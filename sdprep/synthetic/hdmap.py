@@ -84,7 +84,7 @@ def build_hd_geometry(network: RoadNetwork) -> HdGeometry:
             geom.road_segments.append((poly, True))
     surface = shapely.union_all([p for p, _ in geom.road_segments])
     geom.drivable = _polygons(surface)
-    _add_junction_layers(geom, roads, junctions)
+    _add_junction_layers(geom, roads, junctions, extent)
     return geom
 
 
@@ -95,11 +95,14 @@ CROSSING_BAND_M = (1.0, 4.0)
 CONNECTOR_POINTS = 16
 
 
-def _add_junction_layers(geom: HdGeometry, roads: tuple[Road, ...], junctions: list[Polygon]) -> None:
+def _add_junction_layers(
+    geom: HdGeometry, roads: tuple[Road, ...], junctions: list[Polygon], extent: Polygon
+) -> None:
     """Lane connectors and pedestrian crossings of each junction.
 
     A connector joins every lane that ends at the junction to every lane that starts there (but no
     U-turn back onto the same road); crossings are the bands around the junction across the roads.
+    Both stay inside the HD extent, as the other layers do.
     """
     carriageways = np.array([r.carriageway() for r in roads], dtype=object)
     road_tree = shapely.STRtree(carriageways)
@@ -120,12 +123,12 @@ def _add_junction_layers(geom: HdGeometry, roads: tuple[Road, ...], junctions: l
                     continue
                 line = _bezier(np.asarray(a.coords[-1]), ta, np.asarray(b.coords[0]), tb)
                 poly = line.buffer(0.5 * LANE_WIDTH_M, cap_style="flat")
-                if poly.geom_type == "Polygon" and poly.is_valid and line.is_simple:
+                if poly.geom_type == "Polygon" and poly.is_valid and line.is_simple and extent.contains(poly):
                     geom.connectors.append((line, poly, i, o))
         inner, outer = CROSSING_BAND_M
         band = region.buffer(outer).difference(region.buffer(inner))
         near = carriageways[np.sort(road_tree.query(band, predicate="intersects"))]
-        geom.ped_crossings.extend(_polygons(band.intersection(shapely.union_all(near))))
+        geom.ped_crossings.extend(_polygons(band.intersection(shapely.union_all(near)).intersection(extent)))
 
 
 def _tangent(pts: F64, at: int) -> F64:
