@@ -20,6 +20,7 @@ LIBRARY_MODULES = (
     "sdprep.verify",
     "sdprep.bev.dataset",
     "sdprep.bev.train",
+    "sdprep.vectors",
 )
 
 _PROBE = """
