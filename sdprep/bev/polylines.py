@@ -5,7 +5,9 @@ same SD noise as its tile (:func:`sdprep.bev.noise.perturb_sd` samples the sourc
 ``R(yaw) p + (dx, dy)`` for an output point ``p``, so a stored vertex ``q`` moves to
 ``R(yaw)^T (q - (dx, dy))``), clipped to the margin-free tile the Dataset returns (shapely's
 ``clip_by_rect``, all of a sample's polylines in one call; a piece that leaves and re-enters gives
-two), and optionally resampled to a fixed number of points each (MapTR-style models).
+two; the rasterizer's own move and clip, :func:`sdprep.raster.vectors.to_ego` and
+:func:`~sdprep.raster.vectors.clip_lines`), and optionally resampled to a fixed number of points
+each (MapTR-style models).
 
 Batches pack them (:func:`pack`): ``sd_polylines`` float32 (V, 2), every polyline's vertices one
 after the other, and ``sd_polyline_offsets`` int64 (L + 1,) (polyline l is
@@ -25,8 +27,9 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
-from sdprep.raster.vectors import PolylineShard, resample
+from sdprep.raster.vectors import PolylineShard, clip_lines, resample, to_ego
 
 #: The per-polyline attributes a sample carries, as int64 (L,) each (key suffixes of the batch).
 ATTRIBUTES: Final[tuple[str, ...]] = ("class", "osm_id", "oneway", "lanes")
@@ -61,22 +64,11 @@ def sample_polylines(
     attrs = {k: np.asarray(getattr(shard, _FIELD[k])[a:b], np.int64) for k in ATTRIBUTES}
     if shift is not None:
         dx, dy, yaw = shift
-        c, s = np.cos(yaw), np.sin(yaw)
-        px, py = xy[:, 0] - dx, xy[:, 1] - dy
-        xy = np.stack([c * px + s * py, -s * px + c * py], axis=1)
+        xy = to_ego(xy, np.array([dx, dy]), rotation_2d(yaw))
     if b == a:
         lines: list[NDArray[np.float32]] = []
     elif clip or shift is not None:
-        idx = np.repeat(np.arange(b - a), counts)
-        geoms = shapely.linestrings(xy, indices=idx)
-        pieces, src = shapely.get_parts(
-            shapely.clip_by_rect(geoms, tile.x_min_m, tile.y_min_m, tile.x_max_m, tile.y_max_m),
-            return_index=True,
-        )
-        keep = (shapely.get_type_id(pieces) == shapely.GeometryType.LINESTRING) & (
-            shapely.get_num_coordinates(pieces) >= 2
-        )
-        pieces, src = pieces[keep], src[keep]
+        pieces, src = clip_lines(xy, np.repeat(np.arange(b - a), counts), b - a, tile)
         lines = [np.asarray(shapely.get_coordinates(g), np.float32) for g in pieces]
         attrs = {k: v[src] for k, v in attrs.items()}
     else:

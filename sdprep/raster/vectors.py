@@ -3,10 +3,12 @@
 ``rasterize`` writes them beside the ``sd`` tiles (docs/contract.md section 6, docs/rasterize.md),
 from the same skeleton and the same pose: for a shard of poses at a time, the tiles' footprints
 (the SD tile range, margin included) query one STRtree over the skeleton's line parts (shapely's
-vectorised query), every candidate part is moved into its tile's ego frame in one numpy pass, and
-``shapely.clip_by_rect`` clips them all in one call to the SD tile range; a way that leaves and
-re-enters the tile gives one polyline per piece. Each polyline keeps its way's ``road_class``
-(an index into :data:`VECTOR_CLASSES`), ``osm_id``, ``oneway`` and ``lanes``.
+vectorised query), every candidate part is moved into its tile's ego frame in one numpy pass
+(:func:`to_ego`), and ``shapely.clip_by_rect`` clips them all in one call to the SD tile range
+(:func:`clip_lines`); a way that leaves and re-enters the tile gives one polyline per piece. The
+Dataset moves and clips a sample's stored polylines with the same two functions. Each polyline
+keeps its way's ``road_class`` (an index into :data:`VECTOR_CLASSES`), ``osm_id``, ``oneway`` and
+``lanes``.
 
 A shard's polylines are one :class:`PolylineShard`: ragged arrays packed with offsets (polylines
 per sample, vertices per polyline), written into the store as one element of the ``sd_polylines``
@@ -126,12 +128,6 @@ class PolylineShard:
         """Samples in the shard."""
         return len(self.sample_offsets) - 1
 
-    def sample(self, i: int) -> tuple[list[NDArray[np.float32]], NDArray[np.int8]]:
-        """Sample ``i``'s polylines ((n_k, 2) float32 each) and their road-class codes."""
-        a, b = int(self.sample_offsets[i]), int(self.sample_offsets[i + 1])
-        v = self.vertex_offsets
-        return [self.xy_m[v[k] : v[k + 1]] for k in range(a, b)], self.road_class[a:b]
-
     @classmethod
     def concat(cls, shards: list[PolylineShard]) -> PolylineShard:
         """The shards' samples one after the other (runs of one city each, into one shard)."""
@@ -167,6 +163,37 @@ class PolylineShard:
         )
 
 
+def to_ego(
+    xy: NDArray[np.floating], origin_m: NDArray[np.floating], rot: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Points ``xy`` (V, 2) into the frame at ``origin_m`` rotated by ``rot``: ``rot^T (xy - origin)``.
+
+    ``origin_m`` (2,) or (V, 2) and ``rot`` (2, 2) or (V, 2, 2) (:func:`sdprep.frames.poses.rotation_2d`
+    of the frame's yaw) hold one frame for all points or one per point: the skeleton's vertices into
+    each tile's ego frame (``ego = ego_R_map (map - t)``), a stored vertex ``q`` under the SD noise
+    (``R(yaw)^T (q - (dx, dy))``).
+    """
+    d = np.asarray(xy, np.float64) - np.asarray(origin_m, np.float64)
+    out: NDArray[np.float64] = np.matmul(d[:, None, :], rot)[:, 0]  # row d @ R = (R^T d)^T
+    return out
+
+
+def clip_lines(
+    xy: NDArray[np.floating], line_of: NDArray[np.int64], n_lines: int, tile: TileSpec
+) -> tuple[NDArray[np.object_], NDArray[np.int64]]:
+    """The ``n_lines`` polylines of vertices ``xy`` (V, 2) clipped to ``tile`` in one ``clip_by_rect``.
+
+    ``line_of``: each vertex's line (0 .. n_lines - 1, grouped). Returns the pieces (LineStrings of
+    at least 2 vertices; a line that leaves and re-enters gives two) and the line each came from.
+    """
+    lines = _lines(np.asarray(xy, np.float64), line_of, n_lines)
+    clipped = shapely.clip_by_rect(lines, tile.x_min_m, tile.y_min_m, tile.x_max_m, tile.y_max_m)
+    pieces, src = shapely.get_parts(clipped, return_index=True)
+    is_line = shapely.get_type_id(pieces) == shapely.GeometryType.LINESTRING
+    keep = is_line & (shapely.get_num_coordinates(pieces) >= 2)
+    return np.asarray(pieces[keep], dtype=object), np.asarray(src[keep], dtype=np.int64)
+
+
 class SdVectorizer:
     """Clips a city's skeleton to the SD tile of any ego pose: :meth:`shard` for a shard of poses."""
 
@@ -191,18 +218,9 @@ class SdVectorizer:
         order = np.lexsort((hits, which))
         which, hits = which[order], hits[order]
         xy, idx = shapely.get_coordinates(ways.parts[hits], return_index=True)
-        # ego = ego_R_map (map - t), per vertex with its tile's pose (elementwise, no matmul)
-        t_of = which[idx]
-        c, s = np.cos(p[t_of, 2]), np.sin(p[t_of, 2])
-        dx, dy = xy[:, 0] - p[t_of, 0], xy[:, 1] - p[t_of, 1]
-        ego = np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
-        lines = _lines(ego, idx, len(hits))
-        t = self.tile
-        clipped = shapely.clip_by_rect(lines, t.x_min_m, t.y_min_m, t.x_max_m, t.y_max_m)
-        pieces, src = shapely.get_parts(clipped, return_index=True)
-        is_line = shapely.get_type_id(pieces) == shapely.GeometryType.LINESTRING
-        keep = is_line & (shapely.get_num_coordinates(pieces) >= 2)
-        pieces, src = pieces[keep], src[keep]
+        t_of = which[idx]  # each vertex moves with its tile's pose
+        ego = to_ego(xy, p[t_of, :2], rot[t_of])
+        pieces, src = clip_lines(ego, idx, len(hits), self.tile)
         vxy, vidx = shapely.get_coordinates(pieces, return_index=True)
         counts = np.bincount(vidx, minlength=len(pieces)).astype(np.int64)
         per_sample = np.bincount(which[src], minlength=n).astype(np.int64)
@@ -262,8 +280,10 @@ __all__ = [
     "PolylineShard",
     "SdVectorizer",
     "WayTable",
+    "clip_lines",
     "decode_shard",
     "encode_shard",
     "read_shard",
     "resample",
+    "to_ego",
 ]

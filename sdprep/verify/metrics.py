@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdprep.datasets.base import get_adapter
+from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import DISTANCE_BANDS_M, TileSpec
 from sdprep.records import StoreManifest
 
@@ -312,8 +313,7 @@ def _section_terms(
     r, c = np.nonzero(line_on & (coherence >= MIN_COHERENCE))
     ex, ey = nx[r, c].astype(np.float64), ny[r, c].astype(np.float64)
     pixel, lo, hi = cross_sections(road, r, c, ex, ey, res_m)
-    cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
-    normal = np.column_stack([cy * ex - sy * ey, sy * ex + cy * ey])
+    normal = np.column_stack([ex, ey]) @ rotation_2d(yaw_rad).T  # ego -> map
     return SectionTerms(normal, pixel, lo, hi), c
 
 

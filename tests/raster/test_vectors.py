@@ -12,10 +12,13 @@ import pytest
 
 from sdprep.align.io import read_alignments
 from sdprep.align.skeleton import read_skeleton
+from sdprep.bev.polylines import sample_polylines
 from sdprep.datasets import get_adapter
+from sdprep.frames.poses import rotation_2d
+from sdprep.frames.tile import TileSpec
 from sdprep.raster import RasterConfig, rasterize
 from sdprep.raster.manifest import AXIS_CONVENTION, build_manifest
-from sdprep.raster.vectors import VECTOR_CLASSES, read_shard, resample
+from sdprep.raster.vectors import VECTOR_CLASSES, PolylineShard, SdVectorizer, WayTable, read_shard, resample
 from sdprep.store import open_store, read_done
 from sdprep.store.location import StoreLocation
 from sdprep.store.zarr_store import create_store
@@ -68,7 +71,8 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def test_polylines_drawn_match_the_sd_tile_of_every_sample(stores):
-    """Drawn independently (cv2.polylines at the store's SD width on the SD tile grid): IoU >= 0.95 each."""
+    """Read as the Dataset reads them (``sample_polylines``, clipped to the margin-free tile) and drawn
+    independently (cv2.polylines at the store's SD width): IoU >= 0.95 with each sample's SD tile."""
     root, m = open_store(stores["with"])
     assert m.schema_version == 2 and m.sd_vectors is not None
     assert m.axis_convention.endswith("(docs/contract.md section 3)")
@@ -79,7 +83,7 @@ def test_polylines_drawn_match_the_sd_tile_of_every_sample(stores):
         "y_min": tile.y_min_m,
         "y_max": tile.y_max_m,
     }
-    sd = np.asarray(root["sd"][:])
+    sd = np.asarray(root["sd"][:])[:, :, MARGIN_PX:-MARGIN_PX, MARGIN_PX:-MARGIN_PX]  # the Dataset's crop
     n_shards = root["sd_polylines"].shape[0]
     assert n_shards == -(-m.n_samples // m.shard_size)
     scores, n_lines = [], 0
@@ -87,13 +91,14 @@ def test_polylines_drawn_match_the_sd_tile_of_every_sample(stores):
         shard = read_shard(root["sd_polylines"], k, "test")
         assert shard.n_samples == min(m.shard_size, m.n_samples - k * m.shard_size)
         for j in range(shard.n_samples):
-            lines, classes = shard.sample(j)
+            lines = sample_polylines(shard, j, m.tile, clip=True).lines  # StoreDataset's call
             n_lines += len(lines)
-            for line in lines:  # clipped to the SD tile, ego frame, float32
+            for line in lines:  # clipped to the tile, ego frame, float32
                 assert line.dtype == np.float32 and line.shape[1] == 2 and len(line) >= 2
-                assert line[:, 0].min() >= tile.x_min_m - 1e-3 and line[:, 0].max() <= tile.x_max_m + 1e-3
-                assert line[:, 1].min() >= tile.y_min_m - 1e-3 and line[:, 1].max() <= tile.y_max_m + 1e-3
-            scores.append(iou(draw(lines, tile, m.line_widths_m["sd"]), sd[k * m.shard_size + j].max(axis=0)))
+                assert line[:, 0].min() >= m.tile.x_min_m - 1e-3 and line[:, 0].max() <= m.tile.x_max_m + 1e-3
+                assert line[:, 1].min() >= m.tile.y_min_m - 1e-3 and line[:, 1].max() <= m.tile.y_max_m + 1e-3
+            drawn = draw(lines, m.tile, m.line_widths_m["sd"])
+            scores.append(iou(drawn, sd[k * m.shard_size + j].max(axis=0)))
     assert len(scores) == m.n_samples and n_lines > m.n_samples
     assert min(scores) >= 0.95, scores
 
@@ -174,9 +179,6 @@ def test_clipping_in_the_ego_frame_and_shards_of_two_cities():
     """A way crossing the tile is cut at its edges, in the ego frame; a shard of two cities concatenates."""
     import shapely
 
-    from sdprep.frames.tile import TileSpec
-    from sdprep.raster.vectors import PolylineShard, SdVectorizer, WayTable
-
     geoms = np.array(
         [
             shapely.LineString([(0, 0), (10, 0)]),
@@ -193,11 +195,37 @@ def test_clipping_in_the_ego_frame_and_shards_of_two_cities():
     assert a.sample_offsets.tolist() == [0, 0, 1] and b.sample_offsets.tolist() == [0, 2]
     c, s = np.cos(0.3), np.sin(0.3)
     assert np.allclose(a.xy_m, [[0, 0], [10 * c, -10 * s]], atol=1e-5)
-    lines, classes = b.sample(0)
+    got = sample_polylines(b, 0, TileSpec(), clip=False)  # as the Dataset reads a margin-free store
+    lines = got.lines
     # the part 500-520 m lies 130-150 m ahead; the part 600-700 m is cut to the tile's x in [-200, 200]
     assert [sorted(ln[:, 0].round(3).tolist()) for ln in lines] == [[130.0, 150.0], [-50.0, 50.0]]
-    assert classes.tolist() == [VECTOR_CLASSES.index("minor")] * 2 and b.osm_id.tolist() == [12, 12]
+    assert got.attrs["class"].tolist() == [VECTOR_CLASSES.index("minor")] * 2
+    assert got.attrs["osm_id"].tolist() == [12, 12]
     both = PolylineShard.concat([a, b])
     assert both.n_samples == 3 and both.sample_offsets.tolist() == [0, 0, 1, 3]
-    assert [x.tolist() for x in both.sample(2)[0]] == [x.tolist() for x in lines]
+    assert [x.tolist() for x in sample_polylines(both, 2, TileSpec(), clip=False).lines] == [
+        x.tolist() for x in lines
+    ]
+    assert sample_polylines(both, 0, TileSpec(), clip=False).lines == []
     assert both.osm_id.tolist() == [11, 12, 12]
+
+
+def test_the_dataset_s_noise_shift_equals_rasterizing_at_the_moved_pose(stores, boston_align):
+    """A stored sample's polylines moved by an SD-noise draw (dx, dy, yaw) and clipped to the tile are
+    the skeleton vectorized at the ego pose moved by that draw: the Dataset and the rasterizer move
+    and clip alike (vertices to 1 cm). The draws stay within the store's 6 m margin (a
+    larger one reaches past the stored range)."""
+    root, m = open_store(stores["with"])
+    w = read_skeleton(boston_align / "skeleton" / "boston-seaport.parquet").ways
+    ways = WayTable.from_skeleton(w.geometry, w.road_class, w.osm_id, w.oneway, w.lanes)
+    pose = np.asarray(root["pose"][:], np.float64)
+    shard = read_shard(root["sd_polylines"], 0, "test")
+    for j, (dx, dy, yaw) in enumerate([(2.5, -1.5, 0.01), (-3.0, 0.5, -0.01), (0.0, 0.0, 0.0)]):
+        moved = sample_polylines(shard, j, m.tile, clip=True, shift=(dx, dy, yaw))
+        x, y, h = pose[j, :3]
+        t = np.array([x, y]) + rotation_2d(h) @ np.array([dx, dy])
+        ref = SdVectorizer(m.tile, ways).shard(np.array([[t[0], t[1], h + yaw]]))
+        assert len(moved.lines) == len(ref.road_class) > 0
+        got = np.concatenate(moved.lines)
+        assert sorted(np.round(got, 2).tolist()) == sorted(np.round(ref.xy_m, 2).tolist())
+        assert sorted(moved.attrs["osm_id"].tolist()) == sorted(ref.osm_id.tolist())
