@@ -6,10 +6,12 @@ alignment) rasterized with the defaults (camera cache on); one minute of ``sdpre
 cuda`` (AMP: autocast + GradScaler); one epoch under ``torchrun --nproc_per_node <every GPU> -m
 sdprep_cli train`` (NCCL); ``sdprep evaluate`` of the checkpoint in one process and under torchrun
 (the ranks' summed counts against the one process's); AMP training samples/s of ``concat`` for a
-minute in this process (batch 4, peak memory); and each variant's inference latency / FPS by the
-paper's protocol (batch 1, forward only, fp32, after warm-up, CUDA-synchronised; six 128 x 352
-images, 400 x 96 output at 1 m) with its peak GPU memory, beside the paper's V100 figures. Writes one
-JSON (``--out``) and exits 1 on any failure. Without CUDA it says so in one line and exits 0.
+minute in this process (the library's own training step, :class:`sdprep.bev.train.TrainStep`, of the
+paper's recipe: Adam, its lr, weight decay and gradient clipping, batch 4; peak memory); and each
+variant's inference latency / FPS by the paper's protocol (batch 1, forward only, fp32, after
+warm-up, CUDA-synchronised; six 128 x 352 images, 400 x 96 output at 1 m) with its peak GPU memory,
+beside the paper's V100 figures. Writes one JSON (``--out``) and exits 1 on any failure. Without
+CUDA it says so in one line and exits 0.
 ``--device cpu`` runs the same steps at tiny sizes with the small trunk (the test suite runs it so the
 script cannot rot); ``--quick`` shortens the CUDA check to a few minutes (the suite's CUDA test).
 docs/model.md ("GPU check").
@@ -217,26 +219,45 @@ def latency(store: Path, device: str, sizes: Sizes) -> dict[str, Any]:
     return out
 
 
-def train_throughput(store: Path, device: str, sizes: Sizes, variant: Variant = "concat") -> dict[str, Any]:
-    """AMP training samples/s of one model in this process (batch 4, Adam; data loading excluded)."""
-    import torch
+def paper_step(ds: Any, work: Path, device: str, sizes: Sizes, variant: Variant = "concat") -> Any:
+    """The library's training step of the paper's recipe on ``ds`` (:class:`sdprep.bev.train.TrainStep`).
 
+    Built by :func:`sdprep.bev.train.model_and_step` from the recipe's :class:`TrainConfig`, as
+    ``sdprep train`` builds it: its optimizer, lr, weight decay and gradient clipping, AMP on CUDA; the
+    model at ``sizes``' width and trunk, in training mode.
+    """
+    from sdprep.bev.config import TrainConfig
+    from sdprep.bev.train import model_and_step
+
+    cfg = TrainConfig.from_recipe(
+        "paper",
+        ds.store,
+        work,
+        variant=variant,
+        device=device,
+        batch_size=TRAIN_BATCH,
+        width=sizes.width,
+        image_trunk=sizes.image_trunk,
+    )
+    step, _, _ = model_and_step(cfg, ds, device, print)
+    step.model.train()
+    return step
+
+
+def train_throughput(store: Path, device: str, sizes: Sizes, variant: Variant = "concat") -> dict[str, Any]:
+    """AMP training samples/s of the library's training step in this process (data loading excluded).
+
+    The step is the paper recipe's (:func:`paper_step`: Adam, its lr, weight decay and clipping,
+    batch 4), the one ``sdprep train`` runs for every batch.
+    """
     from sdprep.bev.dataset import StoreDataset
-    from sdprep.bev.model import BlosBev
 
     ds = StoreDataset(store, cameras=True)
     batch = {k: v.to(device) for k, v in ds.batch(list(range(min(TRAIN_BATCH, len(ds))))).items()}
-    model = BlosBev(_config(ds, variant, sizes)).to(device).train()
-    opt = torch.optim.Adam(model.parameters(), lr=1e-3, weight_decay=1e-7)
-    scaler = torch.amp.GradScaler("cuda", enabled=device == "cuda")
+    train_step = paper_step(ds, store.parent, device, sizes, variant)
 
     def step() -> None:
-        with torch.autocast("cuda", enabled=device == "cuda"):
-            loss = model.loss(model(batch), batch["gt"])
-        opt.zero_grad(set_to_none=True)
-        scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
-        scaler.step(opt)
-        scaler.update()
+        train_step(batch)
 
     _reset_peak(device)
     for _ in range(max(1, sizes.warmup_iters)):

@@ -6,14 +6,17 @@ import dataclasses
 import functools
 import logging
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, Final, TypeVar
 
 import click
 
-from sdprep.datasets.base import DATASET_NAMES
+from sdprep.bev.config import SD_NOISE_MAX_SHIFT_M, SD_NOISE_MAX_YAW_DEG
+from sdprep.datasets.names import DATASET_NAMES
 from sdprep.errors import SdprepError
 
 F = TypeVar("F", bound=Callable[..., Any])
+#: The SD noise's bounds as train's and evaluate's --noise help states them.
+NOISE_BOUNDS: Final = f"shift <= {SD_NOISE_MAX_SHIFT_M:g} m, yaw <= {SD_NOISE_MAX_YAW_DEG:g} deg"
 
 
 def default_of(config: type[Any], name: str) -> Any:

@@ -1,19 +1,20 @@
-"""``sdprep train`` and ``sdprep evaluate``: BLOS-BEV from stores, the paper's IoU tables.
+"""``sdprep train``: BLOS-BEV from a store.
 
-Model names, choices and defaults come from :mod:`sdprep.bev.config` (importable without torch) and
-the SD noise's bounds from :class:`sdprep.bev.noise.SdNoise`; nothing here keeps its own copy.
+Model names, choices and defaults, the recipes and the SD noise's bounds come from
+:mod:`sdprep.bev.config` (importable without torch, so ``--help`` loads no torch); nothing here keeps
+its own copy. The run itself, its warnings and its ranks are :func:`sdprep.bev.train.train`'s.
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any, cast
 
 import click
-from sdprep_cli.options import handle_errors
+from sdprep_cli.options import NOISE_BOUNDS, handle_errors
 
 from sdprep.bev.config import (
+    B0_IMAGENET_FILE,
     DEVICES,
     FINAL_LR_FRACTION,
     IMAGE_TRUNKS,
@@ -23,19 +24,11 @@ from sdprep.bev.config import (
     RECIPES,
     SCHEDULES,
     VARIANTS,
-    EvalOptions,
     Recipe,
     TrainConfig,
 )
-from sdprep.bev.noise import SdNoise, sd_margin_warning
-from sdprep.errors import ConfigError
-from sdprep.frames.tile import DISTANCE_BANDS_M
 
-_NOISE = SdNoise()
-_NOISE_HELP = f"shift <= {_NOISE.max_shift_m:g} m, yaw <= {_NOISE.max_yaw_deg:g} deg"
-_BANDS = ", ".join(f"{lo:g}-{hi:g}" for lo, hi in DISTANCE_BANDS_M) + " m"
 _D = TrainConfig.default
-_B0_FILE = "efficientnet-b0-355c32eb.pth"  # efficientnet-pytorch's ImageNet B0 (docs/model.md)
 
 
 def _by_recipe(name: str, text: str = "") -> str:
@@ -132,7 +125,7 @@ def _by_recipe(name: str, text: str = "") -> str:
     "--noise/--no-noise",
     default=_D("noise"),
     show_default=True,
-    help=f"SD-position augmentation ({_NOISE_HELP}, new draw each epoch).",
+    help=f"SD-position augmentation ({NOISE_BOUNDS}, new draw each epoch).",
 )
 @click.option("--seed", type=int, default=_D("seed"), show_default=True)
 @click.option("--resume", is_flag=True, default=_D("resume"), help="Continue from OUT/checkpoint.pt.")
@@ -162,8 +155,8 @@ def _by_recipe(name: str, text: str = "") -> str:
     "--image-weights",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help=f"efficientnet-pytorch's ImageNet B0 file ({_B0_FILE}, fetched by you: sdprep never downloads;"
-    " docs/model.md says where) into the efficientnet-b0 trunk; every trunk tensor must be in it.",
+    help=f"efficientnet-pytorch's ImageNet B0 file ({B0_IMAGENET_FILE}, fetched by you: sdprep never"
+    " downloads; docs/model.md says where) into the efficientnet-b0 trunk; every trunk tensor must be in it.",
 )
 @click.option(
     "--init-weights",
@@ -189,10 +182,8 @@ def train(store: str, val_store: str | None, out_dir: Path, recipe: str, **optio
       sdprep train --store sdprep-demo/mini_train.zarr --val-store sdprep-demo/mini_val.zarr \\
         --recipe cpu-miniature --model concat --max-minutes 5 --out runs/concat
     """
-    from sdprep.bev.checkpoint import CHECKPOINT_NAME
-    from sdprep.bev.train import LOG_NAME
+    # deferred: torch is an optional extra (the data-prep commands and every --help run without it)
     from sdprep.bev.train import train as run
-    from sdprep.store import open_store
 
     ctx = click.get_current_context()
     explicit = {
@@ -201,135 +192,4 @@ def train(store: str, val_store: str | None, out_dir: Path, recipe: str, **optio
         if name not in RECIPE_FIELDS or ctx.get_parameter_source(name) != click.core.ParameterSource.DEFAULT
     }
     cfg = TrainConfig.from_recipe(cast(Recipe, recipe), store, out_dir, val_store=val_store, **explicit)
-    if cfg.noise and (margin_warning := sd_margin_warning(open_store(store).manifest, store)) is not None:
-        click.echo(margin_warning, err=True)
     run(cfg, log=click.echo)
-    if int(os.environ.get("RANK", "0")) == 0:  # under torchrun only rank 0 writes
-        click.echo(f"wrote {out_dir / CHECKPOINT_NAME} and {out_dir / LOG_NAME}")
-
-
-@click.command(
-    help=f"IoU per class and distance band ({_BANDS}) and the mean, with the pixel counts behind them."
-)
-@click.argument(
-    "merge_files", metavar="[EVAL.json ...]", nargs=-1, type=click.Path(dir_okay=False, path_type=Path)
-)
-@click.option("--store", metavar="PATH|URL", default=None, help="Store to evaluate on (path or URL).")
-@click.option(
-    "--checkpoint",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="checkpoint.pt of `sdprep train` (read as data only: a file holding code is refused).",
-)
-@click.option(
-    "--samples",
-    metavar="START:STOP",
-    default=None,
-    help="Evaluate samples START..STOP-1 of the store only (START: or :STOP for open ends), e.g. to "
-    "split a store over machines and --merge the parts. Default: every sample.",
-)
-@click.option(
-    "--noise",
-    is_flag=True,
-    help=f"Fixed, seeded per-sample SD shifts ({_NOISE_HELP}; the paper's robustness test).",
-)
-@click.option("--seed", type=int, default=_NOISE.seed, show_default=True, help="Seed of the SD noise.")
-@click.option(
-    "--device",
-    type=click.Choice(DEVICES),
-    default=EvalOptions.device,
-    show_default=True,
-    help="Under torchrun each rank evaluates its shards on its GPU; the counts are summed over ranks.",
-)
-@click.option(
-    "--batch-size",
-    type=int,
-    default=EvalOptions.batch_size,
-    show_default=True,
-    help="Samples per forward pass (per rank).",
-)
-@click.option(
-    "--workers",
-    type=int,
-    default=EvalOptions.workers,
-    show_default=True,
-    help="DataLoader workers (per rank).",
-)
-@click.option(
-    "--merge",
-    is_flag=True,
-    help="Merge the evaluation JSONs given as arguments (of disjoint parts, one checkpoint): their pixel "
-    "counts are added and the IoU recomputed; no --store or --checkpoint.",
-)
-@click.option(
-    "--out",
-    "out_file",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Also write the table and counts as JSON (schema evaluate.schema.json).",
-)
-@handle_errors
-def evaluate(
-    merge_files: tuple[Path, ...],
-    store: str | None,
-    checkpoint: Path | None,
-    samples: str | None,
-    noise: bool,
-    seed: int,
-    device: str,
-    batch_size: int,
-    workers: int,
-    merge: bool,
-    out_file: Path | None,
-) -> None:
-    """IoU per class and distance band and the mean (the help text, with the bands, is set above).
-
-    \b
-    Examples:
-      sdprep evaluate --store val.zarr --checkpoint runs/concat/checkpoint.pt --out eval.json
-      sdprep evaluate --store val.zarr --checkpoint C.pt --samples :3000 --out a.json   # machine 1
-      sdprep evaluate --store val.zarr --checkpoint C.pt --samples 3000: --out b.json   # machine 2
-      sdprep evaluate --merge a.json b.json --out eval.json
-    """
-    from sdprep.bev.evaluate import SampleRange
-    from sdprep.bev.evaluate import evaluate as run
-    from sdprep.bev.evaluate import merge_files as merge_json
-    from sdprep.bev.metrics import format_table
-
-    if merge:
-        if store is not None or checkpoint is not None or samples is not None:
-            raise ConfigError(
-                "evaluate --merge takes evaluation JSONs only, no --store / --checkpoint / --samples"
-            )
-        result = merge_json(list(merge_files), out_file)
-        click.echo(
-            f"{result['variant']}: {len(merge_files)} evaluations merged, {result['n_samples']} samples"
-        )
-        click.echo(format_table(result["iou"]))
-        return
-    if merge_files:
-        raise ConfigError(
-            f"evaluate: unexpected arguments {' '.join(map(str, merge_files))} (they need --merge)"
-        )
-    if store is None or checkpoint is None:
-        raise ConfigError("evaluate needs --store and --checkpoint (or --merge EVAL.json ...)")
-    part = SampleRange.parse(samples) if samples is not None else None
-    result = run(
-        store,
-        checkpoint,
-        out_file,
-        noise=noise,
-        seed=seed,
-        batch_size=batch_size,
-        workers=workers,
-        device=device,
-        samples=part,
-    )
-    if int(os.environ.get("RANK", "0")) != 0:  # under torchrun rank 0 alone prints
-        return
-    lo, hi = result["parts"][0]["samples"]
-    where = f"{store} samples {lo}:{hi}" + (
-        f" on {result['world_size']} ranks" if result["world_size"] > 1 else ""
-    )
-    click.echo(f"{result['variant']} on {where}" + (f" with SD noise (seed {seed})" if noise else ""))
-    click.echo(format_table(result["iou"]))

@@ -24,7 +24,7 @@ from typing import Any
 import torch
 
 from sdprep.atomic import atomic_path, sha256_of
-from sdprep.bev.config import ModelConfig, TrainConfig
+from sdprep.bev.config import B0_IMAGENET_FILE, B0_IMAGENET_SHA256_PREFIX, ModelConfig, TrainConfig
 from sdprep.bev.model import B0_UNUSED, BlosBev, load_weights_into
 from sdprep.bev.weights import read_state
 from sdprep.errors import ConfigError, InputFileError
@@ -38,13 +38,6 @@ _LAYOUTS = {
     1: "C at H/2, 4C at H/8, a 3-block SD encoder, the small image trunk",
     2: "the paper's channel plan: 2C at H/2, 8C at H/8, VGG-16 blocks 1-4, the image trunk named",
 }
-# efficientnet-pytorch's ImageNet B0 file (its utils.url_map; sdprep never downloads it) and the
-# 8 hex digits in its name, by torch.hub's naming convention the start of the file's sha256.
-B0_IMAGENET_FILE = "efficientnet-b0-355c32eb.pth"
-B0_IMAGENET_URL = (
-    "https://github.com/lukemelas/EfficientNet-PyTorch/releases/download/1.0/" + B0_IMAGENET_FILE
-)
-B0_IMAGENET_SHA256_PREFIX = "355c32eb"
 Log = Callable[[str], object]
 
 
@@ -222,8 +215,6 @@ def init_from(model: BlosBev, path: Path, log: Log | None = None) -> tuple[int, 
     return copied, total
 
 
-
-
 def load_image_weights(model: BlosBev, path: Path, log: Log | None = None) -> tuple[int, int]:
     """efficientnet-pytorch's ImageNet B0 state dict (a local file) into the model's B0 trunk.
 
@@ -298,9 +289,6 @@ def load_checkpoint(path: Path, what: str = "checkpoint", log: Log | None = prin
 
 
 __all__ = [
-    "B0_IMAGENET_FILE",
-    "B0_IMAGENET_SHA256_PREFIX",
-    "B0_IMAGENET_URL",
     "CHECKPOINT_NAME",
     "MODEL_LAYOUT",
     "Checkpoint",

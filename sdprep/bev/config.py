@@ -32,6 +32,18 @@ SCHEDULES: Final = ("cosine", "constant")
 DEVICES: Final = ("cpu", "cuda")
 # The cosine schedule decays the learning rate to this fraction of its peak (docs/model.md).
 FINAL_LR_FRACTION: Final = 0.02
+# efficientnet-pytorch's ImageNet B0 file (its utils.url_map; sdprep never downloads it) and the
+# 8 hex digits in its name, by torch.hub's naming convention the start of the file's sha256.
+B0_IMAGENET_FILE: Final = "efficientnet-b0-355c32eb.pth"
+B0_IMAGENET_URL: Final = (
+    "https://github.com/lukemelas/EfficientNet-PyTorch/releases/download/1.0/" + B0_IMAGENET_FILE
+)
+B0_IMAGENET_SHA256_PREFIX: Final = "355c32eb"
+# The SD noise's bounds and seed (:class:`sdprep.bev.noise.SdNoise`'s defaults; the paper's robustness
+# test: a shift in a 10 m disc, a yaw within +-10 deg).
+SD_NOISE_MAX_SHIFT_M: Final = 10.0
+SD_NOISE_MAX_YAW_DEG: Final = 10.0
+SD_NOISE_SEED: Final = 0
 
 
 @dataclass(frozen=True)
@@ -221,6 +233,32 @@ class EvalOptions:
                 raise ConfigError("evaluate --device cuda: no CUDA device is available to torch here")
 
 
+def check_evaluate_mode(
+    merge: bool,
+    merge_files: tuple[Path, ...],
+    store: str | None,
+    checkpoint: Path | None,
+    samples: str | None,
+) -> None:
+    """That ``evaluate`` is asked for one of its two modes: a store and a checkpoint, or a merge.
+
+    ``merge``: merge the evaluation JSONs ``merge_files`` (then no ``store``, ``checkpoint`` or
+    ``samples``); else evaluate ``checkpoint`` on ``store`` (then no files to merge).
+    """
+    if merge:
+        if store is not None or checkpoint is not None or samples is not None:
+            raise ConfigError(
+                "evaluate --merge takes evaluation JSONs only, no --store / --checkpoint / --samples"
+            )
+        return
+    if merge_files:
+        raise ConfigError(
+            f"evaluate: unexpected arguments {' '.join(map(str, merge_files))} (they need --merge)"
+        )
+    if store is None or checkpoint is None:
+        raise ConfigError("evaluate needs --store and --checkpoint (or --merge EVAL.json ...)")
+
+
 # The fields a recipe sets (the rest, e.g. --store or --seed, are the run's own).
 RECIPE_FIELDS: Final = (
     "optimizer",
@@ -259,6 +297,9 @@ assert all(tuple(r) == RECIPE_FIELDS for r in RECIPES.values()) and tuple(RECIPE
 
 
 __all__ = [
+    "B0_IMAGENET_FILE",
+    "B0_IMAGENET_SHA256_PREFIX",
+    "B0_IMAGENET_URL",
     "DEVICES",
     "EvalOptions",
     "IMAGE_TRUNKS",
@@ -268,6 +309,9 @@ __all__ = [
     "RECIPE_NAMES",
     "FINAL_LR_FRACTION",
     "SCHEDULES",
+    "SD_NOISE_MAX_SHIFT_M",
+    "SD_NOISE_MAX_YAW_DEG",
+    "SD_NOISE_SEED",
     "VARIANTS",
     "ImageTrunkName",
     "ModelConfig",
@@ -275,4 +319,5 @@ __all__ = [
     "Recipe",
     "TrainConfig",
     "Variant",
+    "check_evaluate_mode",
 ]

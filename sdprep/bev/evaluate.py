@@ -11,6 +11,7 @@ the IoU from them, so the merge of the parts equals one evaluation of the whole.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -23,7 +24,7 @@ from sdprep.bev.checkpoint import load_checkpoint
 from sdprep.bev.config import EvalOptions
 from sdprep.bev.dataset import StoreDataset, make_loader
 from sdprep.bev.distributed import Ranks, rank_share
-from sdprep.bev.metrics import Counts, IouMeter, add_counts, iou_table
+from sdprep.bev.metrics import Counts, IouMeter, add_counts, format_table, iou_table
 from sdprep.bev.model import BlosBev
 from sdprep.bev.noise import SdNoise
 from sdprep.errors import ConfigError, InputFileError
@@ -70,8 +71,6 @@ class SampleRange:
         return start, stop
 
 
-
-
 def _to(batch: dict[str, torch.Tensor], device: str) -> dict[str, torch.Tensor]:
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
@@ -116,12 +115,14 @@ def evaluate(
     workers: int = EvalOptions.workers,
     device: str = EvalOptions.device,
     samples: SampleRange | None = None,
+    log: Callable[[str], object] | None = None,
 ) -> dict[str, Any]:
     """The evaluation document of a checkpoint on (part of) a store; rank 0 writes it to ``out``.
 
     ``samples`` picks a part of the store (default: all of it); ``noise`` applies the fixed per-sample
     SD shifts of ``seed``. Under torchrun (WORLD_SIZE > 1) each rank evaluates every WORLD_SIZE-th
     shard of the part on its device and the counts are summed over the ranks before the IoU is taken.
+    ``log``: rank 0 reports there what was evaluated and the IoU table (``sdprep evaluate`` prints it).
     """
     EvalOptions(batch_size, workers, device)  # validated: one line naming the option
     ranks = Ranks.start(device)
@@ -153,6 +154,13 @@ def evaluate(
     validate(SCHEMA, result, "the evaluation")
     if out is not None and ranks.writes:
         write_json_atomic(Path(out), result)
+    if log is not None and ranks.writes:
+        on = f" on {ranks.world_size} ranks" if ranks.distributed else ""
+        log(
+            f"{result['variant']} on {store} samples {start}:{stop}{on}"
+            + (f" with SD noise (seed {seed})" if noise else "")
+        )
+        log(format_table(result["iou"]))
     return result
 
 

@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from sdprep.bev.config import SD_NOISE_MAX_SHIFT_M, SD_NOISE_MAX_YAW_DEG, SD_NOISE_SEED
 from sdprep.errors import ConfigError
 from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
@@ -20,9 +21,9 @@ from sdprep.records import StoreManifest
 class SdNoise:
     """Shift uniform in a disc of ``max_shift_m``, yaw in +-``max_yaw_deg``; fixed per (seed, index)."""
 
-    max_shift_m: float = 10.0
-    max_yaw_deg: float = 10.0
-    seed: int = 0
+    max_shift_m: float = SD_NOISE_MAX_SHIFT_M
+    max_yaw_deg: float = SD_NOISE_MAX_YAW_DEG
+    seed: int = SD_NOISE_SEED
 
     def __post_init__(self) -> None:
         for name, value in (("max_shift_m", self.max_shift_m), ("max_yaw_deg", self.max_yaw_deg)):
@@ -109,9 +110,7 @@ def required_margin_px(noise: SdNoise, tile: TileSpec) -> int:
     return math.ceil(required_margin_m(noise, tile) / tile.res_m_per_px - 1e-9)
 
 
-def sd_margin_warning(
-    manifest: StoreManifest, store: str | Path, noise: SdNoise | None = None
-) -> str | None:
+def sd_margin_warning(manifest: StoreManifest, store: str | Path, noise: SdNoise | None = None) -> str | None:
     """One line when the SD margin of ``store`` (its ``manifest``) is smaller than ``noise`` needs.
 
     None where the margin is enough.

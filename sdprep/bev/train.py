@@ -15,7 +15,7 @@ import math
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +36,7 @@ from sdprep.bev.dataset import StoreDataset, StoreLoader, make_loader
 from sdprep.bev.distributed import Ranks, rank_share, shares_of
 from sdprep.bev.evaluate import evaluate, evaluate_model
 from sdprep.bev.model import BlosBev
-from sdprep.bev.noise import SdNoise
+from sdprep.bev.noise import SdNoise, sd_margin_warning
 
 Log = Callable[[str], object]
 LOG_NAME = "log.jsonl"
@@ -105,10 +105,8 @@ class _Run:
     cfg: TrainConfig
     ranks: Ranks
     val: StoreDataset | None
-    model: BlosBev
+    step: TrainStep
     ddp: DistributedDataParallel | None
-    opt: torch.optim.Optimizer
-    scaler: torch.amp.GradScaler
     loader: StoreLoader
     start_epoch: int
     start_step: int
@@ -117,9 +115,14 @@ class _Run:
     epoch_samples: int = 0  # samples this rank trained on in the epoch just ended
 
     @property
-    def net(self) -> torch.nn.Module:
-        """What the forward pass runs through: the model, or its DDP wrapper."""
-        return self.model if self.ddp is None else self.ddp
+    def model(self) -> BlosBev:
+        """The model being trained."""
+        return self.step.model
+
+    @property
+    def opt(self) -> torch.optim.Optimizer:
+        """Its optimizer."""
+        return self.step.opt
 
     def elapsed_s(self) -> float:
         """Seconds since training started."""
@@ -144,16 +147,58 @@ class _Run:
         return self.cfg.steps is not None and step >= self.cfg.steps
 
 
-def _optimizer(cfg: TrainConfig, model: BlosBev) -> torch.optim.Optimizer:
-    """Adam (the paper's, weight decay as an L2 term, as LSS) or AdamW (decoupled weight decay)."""
+def optimizer_for(cfg: TrainConfig, model: BlosBev) -> torch.optim.Optimizer:
+    """Adam (the paper's, weight decay as an L2 term, as LSS) or AdamW (decoupled weight decay).
+
+    The recipe's ``lr`` and ``weight_decay``; the schedule sets each step's rate in :func:`train`.
+    """
     kind = torch.optim.Adam if cfg.optimizer == "adam" else torch.optim.AdamW
     return kind(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
 
 
-def _model_and_optimizer(
-    cfg: TrainConfig, ds: StoreDataset, device: str, log: Log
-) -> tuple[BlosBev, torch.optim.Optimizer, int, int]:
-    """The model (ImageNet trunk, ``--init-weights``, or resumed), its optimizer, first epoch and step.
+@dataclass
+class TrainStep:
+    """One optimizer step of training, as :func:`train` runs it for every batch.
+
+    Forward and loss under autocast on CUDA (mixed precision), the backward through the GradScaler,
+    the recipe's gradient clipping (``max_grad_norm``, on the unscaled gradients), the optimizer's
+    step. ``bench/gpu_check.py`` times this object, so the throughput it reports is the library's.
+    """
+
+    model: BlosBev
+    opt: torch.optim.Optimizer
+    device: str  # where batches go: cpu, cuda:N
+    amp: bool  # autocast + loss scaling (CUDA)
+    max_grad_norm: float | None
+    net: torch.nn.Module | None = None  # the DDP wrapper the forward runs through, if any
+    scaler: torch.amp.GradScaler = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp)
+
+    @classmethod
+    def of(cls, cfg: TrainConfig, model: BlosBev, device: str) -> TrainStep:
+        """The step of ``cfg`` (its optimizer, lr, weight decay, clipping, AMP on CUDA) for ``model``."""
+        return cls(model, optimizer_for(cfg, model), device, cfg.device == "cuda", cfg.max_grad_norm)
+
+    def __call__(self, batch: dict[str, torch.Tensor]) -> tuple[float, int]:
+        """One step on ``batch``: (its mean loss, its size)."""
+        batch = _to(batch, self.device)
+        net = self.model if self.net is None else self.net
+        with torch.autocast("cuda", enabled=self.amp):
+            loss = self.model.loss(net(batch), batch["gt"])
+        self.opt.zero_grad(set_to_none=True)
+        self.scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
+        if self.max_grad_norm is not None:
+            self.scaler.unscale_(self.opt)
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.max_grad_norm)
+        self.scaler.step(self.opt)
+        self.scaler.update()
+        return float(loss.detach()), len(batch["gt"])
+
+
+def model_and_step(cfg: TrainConfig, ds: StoreDataset, device: str, log: Log) -> tuple[TrainStep, int, int]:
+    """The model (ImageNet trunk, ``--init-weights``, or resumed), its training step, first epoch and step.
 
     The step is -1 for a resumed checkpoint that predates step budgets (whole epochs then).
     """
@@ -164,12 +209,12 @@ def _model_and_optimizer(
         for path in cfg.init_weights:
             init_from(model, Path(path), log)
     model = model.to(device)
-    opt = _optimizer(cfg, model)
+    stepper = TrainStep.of(cfg, model, device)
     start, step = 0, 0
     if cfg.resume:
-        start, resumed_step = resume_into(model, opt, Path(cfg.out) / CHECKPOINT_NAME, device)
+        start, resumed_step = resume_into(model, stepper.opt, Path(cfg.out) / CHECKPOINT_NAME, device)
         step = -1 if resumed_step is None else resumed_step
-    return model, opt, start, step
+    return stepper, start, step
 
 
 def settings(run: _Run) -> dict[str, Any]:
@@ -204,19 +249,22 @@ def _settings_line(run: _Run) -> str:
 def _prepare(cfg: TrainConfig, ranks: Ranks, log: Log) -> _Run:
     """Datasets (each rank takes every WORLD_SIZE-th shard), model, optimizer and loader of a run."""
     cams = _needs_cameras(cfg.variant)
-    ds = StoreDataset(cfg.store, cameras=cams, noise=SdNoise(seed=cfg.seed) if cfg.noise else None)
+    noise = SdNoise(seed=cfg.seed) if cfg.noise else None
+    ds = StoreDataset(cfg.store, cameras=cams, noise=noise)
     shares = shares_of(ds.indices, ds.shard, ranks.world_size)
     ds.indices = rank_share(ds.indices, ds.shard, ranks.rank, ranks.world_size)
     val = StoreDataset(cfg.val_store, cameras=cams) if cfg.val_store else None
-    model, opt, start, step = _model_and_optimizer(cfg, ds, ranks.device, log)
+    stepper, start, step = model_and_step(cfg, ds, ranks.device, log)
     if ranks.writes:  # once the inputs have been read: a bad one is the only line printed
+        if noise is not None and (warning := sd_margin_warning(ds.manifest, cfg.store, noise)) is not None:
+            log(warning)
         log(run_summary(cfg, ranks, shares, ds.shard))
     ddp = None
     if ranks.distributed:
         ddp = DistributedDataParallel(
-            model, device_ids=[torch.device(ranks.device)] if cfg.device == "cuda" else None
+            stepper.model, device_ids=[torch.device(ranks.device)] if cfg.device == "cuda" else None
         )
-    scaler = torch.amp.GradScaler("cuda", enabled=cfg.device == "cuda")
+        stepper.net = ddp
     loader = make_loader(
         ds, cfg.batch_size, cfg.workers, shuffle=True, seed=cfg.seed, pin_memory=cfg.device == "cuda"
     )
@@ -225,22 +273,7 @@ def _prepare(cfg: TrainConfig, ranks: Ranks, log: Log) -> _Run:
     if step < 0:  # a checkpoint from before step budgets: whole epochs
         step = start * steps_per_epoch
     t0 = time.perf_counter()
-    return _Run(cfg, ranks, val, model, ddp, opt, scaler, loader, start, step, steps_per_epoch, t0)
-
-
-def _optimizer_step(run: _Run, batch: dict[str, torch.Tensor]) -> tuple[float, int]:
-    """One step on ``batch``: (its mean loss, its size)."""
-    batch = _to(batch, run.ranks.device)
-    with torch.autocast("cuda", enabled=run.cfg.device == "cuda"):
-        loss = run.model.loss(run.net(batch), batch["gt"])
-    run.opt.zero_grad(set_to_none=True)
-    run.scaler.scale(loss).backward()  # type: ignore[no-untyped-call]
-    if run.cfg.max_grad_norm is not None:
-        run.scaler.unscale_(run.opt)
-        torch.nn.utils.clip_grad_norm_(run.model.parameters(), run.cfg.max_grad_norm)
-    run.scaler.step(run.opt)
-    run.scaler.update()
-    return float(loss.detach()), len(batch["gt"])
+    return _Run(cfg, ranks, val, stepper, ddp, loader, start, step, steps_per_epoch, t0)
 
 
 def _train_epoch(run: _Run, epoch: int, step: int) -> tuple[float, int]:
@@ -256,7 +289,7 @@ def _train_epoch(run: _Run, epoch: int, step: int) -> tuple[float, int]:
             for group in run.opt.param_groups:
                 group["lr"] = lr
             step += 1
-            loss, size = _optimizer_step(run, batch)
+            loss, size = run.step(batch)
             total += loss * size
             n += size
             if run.past_time_budget() or run.past_step_budget(step):
@@ -312,7 +345,12 @@ def _budget_used(run: _Run, step: int) -> bool:
 
 
 def train(cfg: TrainConfig, log: Log = print) -> dict[str, Any]:
-    """Train; returns the last epoch's log entry (loss, learning rate, seconds, validation table)."""
+    """Train; returns the last epoch's log entry (loss, learning rate, seconds, validation table).
+
+    Rank 0 alone logs (``log``): a warning when the store's SD margin is smaller than ``--noise``
+    needs (:func:`sdprep.bev.noise.sd_margin_warning`), the run's summary and settings, each epoch,
+    and the files written.
+    """
     ranks = Ranks.start(cfg.device)
     torch.manual_seed(cfg.seed)
     run = _prepare(cfg, ranks, log)
@@ -328,19 +366,24 @@ def train(cfg: TrainConfig, log: Log = print) -> dict[str, Any]:
         epoch += 1
         ended = _budget_used(run, step)
     ranks.close()
+    if ranks.writes:
+        log(f"wrote {Path(cfg.out) / CHECKPOINT_NAME} and {Path(cfg.out) / LOG_NAME}")
     return last
 
 
 __all__ = [
     "Ranks",
     "TrainConfig",
+    "TrainStep",
     "run_summary",
     "evaluate",
     "evaluate_model",
     "init_from",
     "learning_rate",
     "load_checkpoint",
+    "model_and_step",
     "model_config_for",
+    "optimizer_for",
     "settings",
     "train",
 ]

@@ -9,18 +9,20 @@ An adapter owns its dataset's files and HD map. The stages ask it for
 
 Adapters are looked up by name (:func:`get_adapter`); nothing outside :mod:`sdprep.datasets` branches
 on the dataset's name or reads a dataset's files. A new dataset is one module with one class
-registered in ``ADAPTERS``.
+registered in :data:`sdprep.datasets.names.ADAPTERS` (modules imported on first use: each pulls in
+its dataset's API).
 """
 
 from __future__ import annotations
 
 import importlib
 from pathlib import Path
-from typing import TYPE_CHECKING, Final, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from sdprep.core.layers import CityLayers
 from sdprep.core.samples import KeyframeTable, Sample, SampleSource
 from sdprep.core.surface import RoadSurface
+from sdprep.datasets.names import ADAPTERS, DATASET_NAMES
 from sdprep.errors import ConfigError
 from sdprep.frames.cities import City
 
@@ -85,13 +87,6 @@ class DatasetAdapter(Protocol):
         """The map-frame box (x0, y0, x1, y1) of ``city`` grown by ``margin_m``: where OSM ways are kept."""
         ...
 
-
-# name -> "module:class"; modules are imported on first use (each pulls in its dataset's API).
-ADAPTERS: Final[dict[str, str]] = {
-    "nuscenes": "sdprep.datasets.nuscenes:NuScenesAdapter",
-    "av2": "sdprep.datasets.av2:Av2Adapter",
-}
-DATASET_NAMES: Final[tuple[str, ...]] = tuple(ADAPTERS)
 
 _INSTANCES: dict[str, DatasetAdapter] = {}
 

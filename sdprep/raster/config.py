@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final, Literal, NamedTuple
 
-from sdprep.datasets.base import DATASET_NAMES
+from sdprep.datasets.names import DATASET_NAMES
 from sdprep.errors import ConfigError
 from sdprep.frames.tile import TileSpec
 from sdprep.osm.classes import ROAD_CLASSES

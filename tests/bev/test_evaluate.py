@@ -161,7 +161,7 @@ def test_samples_and_evaluate_options(bev_stores, checkpoint, tmp_path):
 
 
 def test_the_schema_knows_every_variant_and_the_cli_takes_the_librarys_defaults():
-    from sdprep_cli.train import evaluate as command
+    from sdprep_cli.evaluate import evaluate as command
 
     from sdprep.bev.config import EvalOptions
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -10,7 +11,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from sdprep.bev.config import VARIANTS
+from sdprep.bev.config import RECIPES, VARIANTS, TrainConfig
+from sdprep.bev.dataset import StoreDataset
+from sdprep.bev.train import TrainStep, train
 
 pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
 SCRIPT = Path(__file__).resolve().parents[2] / "bench" / "gpu_check.py"
@@ -72,3 +75,50 @@ def test_without_cuda_it_says_so_in_one_line_and_exits_0(tmp_path):
     )
     assert run.returncode == 0 and run.stdout.strip().count("\n") == 0
     assert "no CUDA device" in run.stdout and not (tmp_path / "r.json").exists()
+
+
+def _gpu_check_module(monkeypatch):
+    """bench/gpu_check.py imported as a module (registered, as its dataclasses need)."""
+    spec = importlib.util.spec_from_file_location("gpu_check", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "gpu_check", module)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_throughput_is_timed_on_the_librarys_training_step(bev_stores, tmp_path, monkeypatch):
+    """The GPU check's step is train()'s TrainStep with the paper recipe's optimizer, lr, wd and clip."""
+    gpu_check = _gpu_check_module(monkeypatch)
+    ds = StoreDataset(bev_stores["mini_train"], cameras=True)
+    step = gpu_check.paper_step(ds, tmp_path, "cpu", gpu_check.sizes_for("cpu"))
+    paper = RECIPES["paper"]
+    assert type(step) is TrainStep and paper["optimizer"] == "adam" and type(step.opt) is torch.optim.Adam
+    group = step.opt.param_groups[0]
+    assert (group["lr"], group["weight_decay"]) == (paper["lr"], paper["weight_decay"]) == (1e-3, 1e-7)
+    assert step.max_grad_norm == paper["max_grad_norm"] == 5.0
+    # the clipping runs: after a step on a batch, the gradients' norm is at most the recipe's
+    step(ds.batch([0, 1]))
+    norm = torch.linalg.vector_norm(
+        torch.stack([p.grad.norm() for p in step.model.parameters() if p.grad is not None])
+    )
+    assert float(norm) <= 5.0 + 1e-4
+    # and train() runs this very step for every batch
+    calls = []
+    original = TrainStep.__call__
+    monkeypatch.setattr(TrainStep, "__call__", lambda self, batch: calls.append(1) or original(self, batch))
+    cfg = TrainConfig.from_recipe(
+        "paper",
+        ds.store,
+        tmp_path / "run",
+        variant="sd_only",
+        width=4,
+        image_trunk="small",
+        steps=2,
+        workers=0,
+    )
+    train(cfg, log=lambda s: None)
+    assert len(calls) == 2
+    # the throughput the check reports is timed on it: one warm-up step and one timed at the CPU sizes
+    report = gpu_check.train_throughput(Path(ds.store), "cpu", gpu_check.sizes_for("cpu"))
+    assert len(calls) == 2 + 1 + report["steps"] and report["steps"] >= 1

@@ -57,3 +57,38 @@ def test_train_noise_warns_when_the_store_margin_is_too_small(bev_stores):
     assert line is not None and "needs 45 px" in line and "--sd-margin 45" in line
     assert "\n" not in line
     assert sd_margin_warning(manifest, store, SdNoise(2.0, 1.0)) is None
+
+
+@pytest.mark.parametrize("rank", [0, 1])
+def test_train_itself_warns_of_the_margin_on_rank_0_only(bev_stores, tmp_path, monkeypatch, rank):
+    """The library's train (not only the CLI) logs the margin warning, once, and only on rank 0."""
+    pytest.importorskip("torch")
+    from sdprep.bev.config import TrainConfig
+    from sdprep.bev.distributed import Ranks
+    from sdprep.bev.train import train
+
+    class OtherRank(Ranks):
+        """One process that is not rank 0 (what a torchrun rank > 0 is to the rank-0 checks)."""
+
+        @property
+        def writes(self) -> bool:
+            return False
+
+    if rank:
+        monkeypatch.setattr(Ranks, "start", classmethod(lambda cls, device: OtherRank(0, 1, "cpu")))
+    cfg = TrainConfig.from_recipe(
+        "cpu-miniature",
+        bev_stores["mini_train"],
+        tmp_path / "run",
+        variant="sd_only",
+        width=4,
+        steps=1,
+        batch_size=2,
+        workers=0,
+        noise=True,
+    )
+    lines: list[str] = []
+    train(cfg, log=lines.append)
+    warned = [ln for ln in lines if "needs 45 px" in ln and "--sd-margin 45" in ln]
+    assert len(warned) == (0 if rank else 1), lines
+    assert (not rank) == any(ln.startswith("wrote ") for ln in lines)

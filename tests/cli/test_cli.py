@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import click
 import pytest
 from click.testing import CliRunner
 from sdprep_cli.main import cli
@@ -26,7 +27,7 @@ COMMANDS = ("align", "rasterize", "verify", "split", "train", "evaluate", "demo"
 def test_help_lists_every_command(runner):
     result = runner.invoke(cli, ["--help"])
     assert result.exit_code == 0
-    assert sorted(cli.commands) == sorted(COMMANDS)
+    assert sorted(cli.list_commands(click.Context(cli))) == sorted(COMMANDS)
     for name in COMMANDS:
         assert f"  {name}" in result.output
 
