@@ -148,7 +148,7 @@ def evaluate(
         "parts": [{"store": str(store), "samples": [start, stop]}],
         "n_samples": stop - start,
         "world_size": ranks.world_size,
-        "iou": iou_table(counts),
+        "iou": (table := iou_table(counts)),
         "counts": counts,
     }
     validate(SCHEMA, result, "the evaluation")
@@ -157,10 +157,10 @@ def evaluate(
     if log is not None and ranks.writes:
         on = f" on {ranks.world_size} ranks" if ranks.distributed else ""
         log(
-            f"{result['variant']} on {store} samples {start}:{stop}{on}"
+            f"{model.cfg.variant} on {store} samples {start}:{stop}{on}"
             + (f" with SD noise (seed {seed})" if noise else "")
         )
-        log(format_table(result["iou"]))
+        log(format_table(table))
     return result
 
 
