@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 from sdprep_cli.options import dataset_option, default_of, handle_errors
 
-from sdprep.splits.run import SplitConfig
+from sdprep.splits.config import SplitConfig
 
 
 @click.command()

@@ -1,8 +1,9 @@
 """Geographic leakage of a train / val pair, and geographically disjoint pairs (docs/splits.md).
 
 Leakage (after Lilja et al., CVPR 2024): per city, the share of val keyframes whose nearest train
-keyframe lies within each radius (default 5, 10 and 50 m), from one ``scipy.spatial.cKDTree`` of the
-city's train keyframes.
+keyframe lies within each radius (default 5, 10 and 50 m), from one ``shapely.STRtree`` of the
+city's train keyframes (``query_nearest``; the buffer of a disjoint pair is a ``dwithin`` query of the
+same kind of tree).
 
 A disjoint pair keeps every unit (nuScenes scene, av2 log) whole and has no val keyframe within
 ``min_distance_m`` of a train keyframe. Per city: a start unit is drawn (seeded); val grows from it,
@@ -16,16 +17,13 @@ single unit goes to train.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Final
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree  # type: ignore[import-untyped]
 
 from sdprep.core.samples import KeyframeTable
-
-#: The radii of the leakage report (metres): Lilja et al. report 5 m.
-RADII_M: Final[tuple[float, ...]] = (5.0, 10.0, 50.0)
+from sdprep.splits.config import RADII_M
 
 
 @dataclass(frozen=True)
@@ -37,6 +35,19 @@ class CityLeakage:
     n_val: int
     within: dict[float, float]  # radius_m -> share of val keyframes
     nearest_median_m: float  # median distance of a val keyframe to the nearest train keyframe
+
+
+def _nearest_m(train_xy: NDArray[np.float64], val_xy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(V,) distance of each val keyframe to its nearest train keyframe (inf without any)."""
+    if not len(train_xy):
+        return np.full(len(val_xy), np.inf)
+    if not len(val_xy):
+        return np.zeros(0)
+    tree = shapely.STRtree(shapely.points(train_xy))
+    (which, _), dist = tree.query_nearest(shapely.points(val_xy), return_distance=True, all_matches=False)
+    out = np.full(len(val_xy), np.inf)
+    out[which] = dist
+    return out
 
 
 def _shares(d: NDArray[np.float64], radii: tuple[float, ...]) -> dict[float, float]:
@@ -59,7 +70,7 @@ def leakage(
     for city in sorted(set(cities[is_val].tolist())):
         tr = table.xy_m[is_train & (cities == city)]
         va = table.xy_m[is_val & (cities == city)]
-        d = cKDTree(tr).query(va)[0] if len(tr) else np.full(len(va), np.inf)
+        d = _nearest_m(tr, va)
         all_d.append(d)
         median = float(np.median(d)) if len(d) else float("nan")
         out.append(CityLeakage(city, len(tr), len(va), _shares(d, radii), median))
@@ -97,7 +108,7 @@ def disjoint_split(
             shares[city], lost[city] = 0.0, 0.0
             continue
         xy, unit_of = table.xy_m[rows], np.searchsorted(names, units[rows])
-        tree = cKDTree(xy)
+        tree = shapely.STRtree(shapely.points(xy))
         rng = np.random.default_rng([seed, c])
         starts = rng.choice(len(names), size=min(tries, len(names)), replace=False)
         best: tuple[int, int, NDArray[np.int64]] | None = None
@@ -123,7 +134,7 @@ def _grow(
     start: int,
     val_share: float,
     min_distance_m: float,
-    tree: cKDTree,
+    tree: shapely.STRtree,
 ) -> NDArray[np.int64]:
     """Per unit 0 (train), 1 (val) or 2 (dropped): val grown from unit ``start`` (module docstring)."""
     centre = xy[unit_of == start].mean(axis=0)
@@ -141,15 +152,11 @@ def _grow(
         taken += int(size[u])
     val_rows = np.flatnonzero(assign[unit_of] == 1)
     # every keyframe within min_distance_m of a val keyframe: its unit cannot be train
-    hits = tree.query_ball_point(xy[val_rows], r=min_distance_m)
-    close = (
-        np.unique(np.concatenate([np.asarray(h, np.int64) for h in hits]))
-        if len(hits)
-        else np.zeros(0, np.int64)
-    )
+    pairs = tree.query(shapely.points(xy[val_rows]), predicate="dwithin", distance=min_distance_m)
+    close = np.unique(np.asarray(pairs[1], np.int64))
     blocked = np.unique(unit_of[close])
     assign[blocked[assign[blocked] == 0]] = 2
     return assign
 
 
-__all__ = ["RADII_M", "CityLeakage", "DisjointSplit", "disjoint_split", "leakage"]
+__all__ = ["CityLeakage", "DisjointSplit", "disjoint_split", "leakage"]

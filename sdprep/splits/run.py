@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -10,8 +9,9 @@ from typing import Any
 from sdprep.core.samples import KeyframeTable
 from sdprep.datasets import get_adapter
 from sdprep.datasets.split_files import SplitDoc, read_lilja, read_split_file, write_split_file
-from sdprep.errors import ConfigError, InputFileError
-from sdprep.splits.leakage import RADII_M, CityLeakage, disjoint_split, leakage
+from sdprep.errors import InputFileError
+from sdprep.splits.config import SplitConfig
+from sdprep.splits.leakage import CityLeakage, disjoint_split, leakage
 
 #: The official pair reported by default, per nuScenes version (av2: its split folders).
 DEFAULT_PAIR = {
@@ -19,43 +19,6 @@ DEFAULT_PAIR = {
     "v1.0-trainval": ("train", "val"),
     None: ("train", "val"),
 }
-
-
-@dataclass(frozen=True)
-class SplitConfig:
-    """One ``sdprep split`` run.
-
-    ``train`` / ``val``: the pair to report (official split names; default: the version's pair);
-    ``pair_file``: report this split file's train / val instead; ``lilja``: Lilja et al.'s files
-    (reported, and written to ``out`` as an sdprep split file); ``out``: where the disjoint pair
-    (or the Lilja pair) is written; ``frame_stride``: av2 poses kept (5: 2 Hz, nuScenes' keyframe rate).
-    """
-
-    dataset: str
-    dataroot: Path
-    version: str | None = "v1.0-mini"
-    train: str | None = None
-    val: str | None = None
-    pair_file: Path | None = None
-    lilja: tuple[Path, ...] = ()
-    out: Path | None = None
-    min_distance_m: float = 50.0
-    val_share: float = 0.2
-    seed: int = 0
-    frame_stride: int = 5
-    radii_m: tuple[float, ...] = RADII_M
-
-    def __post_init__(self) -> None:
-        if not (self.min_distance_m >= 0 and math.isfinite(self.min_distance_m)):
-            raise ConfigError(
-                f"min_distance_m (--min-distance) must be a number >= 0 m, got {self.min_distance_m!r}"
-            )
-        if not 0 < self.val_share < 1:
-            raise ConfigError(f"val_share (--val-share) must lie in (0, 1), got {self.val_share!r}")
-        if self.frame_stride < 1:
-            raise ConfigError(
-                f"frame_stride (--stride) must be a whole number >= 1, got {self.frame_stride!r}"
-            )
 
 
 @dataclass
@@ -202,4 +165,4 @@ def _disjoint(cfg: SplitConfig, version: str | None, table: KeyframeTable, rep: 
     )
 
 
-__all__ = ["SplitConfig", "SplitReport", "run_split"]
+__all__ = ["SplitReport", "run_split"]

@@ -14,9 +14,10 @@ from scipy.spatial import cKDTree
 from sdprep.core.samples import KeyframeTable
 from sdprep.datasets import get_adapter
 from sdprep.datasets.split_files import read_lilja, read_split_file
-from sdprep.errors import InputFileError
+from sdprep.errors import InputFileError, SchemaError
+from sdprep.splits.config import SplitConfig
 from sdprep.splits.leakage import disjoint_split, leakage
-from sdprep.splits.run import SplitConfig, run_split
+from sdprep.splits.run import run_split
 
 
 def nearest_val_to_train_m(
@@ -131,12 +132,34 @@ def test_lilja_pickle_and_txt_are_read_and_code_is_refused(tmp_path):
     assert not marker.exists()
 
 
-def test_split_file_errors_are_one_line(tmp_path):
+def test_split_file_errors_are_one_line(boston_world, tmp_path):
+    """A bad split file given to a valid dataroot: one line naming the file and what is wrong, exit 2."""
     from sdprep_cli.main import cli
 
     bad = tmp_path / "s.json"
     bad.write_text(json.dumps({"sdprep_split": 1, "dataset": "nuscenes"}))
-    with pytest.raises(Exception, match="split.schema.json"):
+    with pytest.raises(SchemaError, match="split.schema.json"):
         read_split_file(bad)
-    res = CliRunner().invoke(cli, ["split", "--dataroot", str(tmp_path), "--out", str(tmp_path / "o.json")])
-    assert res.exit_code == 2 and "sdprep: error:" in res.output and "Traceback" not in res.output
+    res = CliRunner().invoke(cli, ["split", "--dataroot", str(boston_world.dataroot), "--pair", str(bad)])
+    lines = res.output.strip().splitlines()
+    assert res.exit_code == 2 and len(lines) == 1, res.output
+    assert lines[0].startswith("sdprep: error: ") and str(bad) in lines[0] and "split.schema.json" in lines[0]
+
+
+def test_pair_reports_the_leakage_of_a_split_file(boston_world, tmp_path):
+    """--pair FILE: the leakage of that file's train / val beside the official pair's (none: disjoint)."""
+    from sdprep_cli.main import cli
+
+    root, geo = str(boston_world.dataroot), tmp_path / "geo.json"
+    res = CliRunner().invoke(cli, ["split", "--dataroot", root, "--out", str(geo), "--min-distance", "50"])
+    assert res.exit_code == 0, res.output
+    res = CliRunner().invoke(cli, ["split", "--dataroot", root, "--pair", str(geo)])
+    assert res.exit_code == 0, res.output
+    assert "leakage of the official mini_train / mini_val" in res.output
+    table = res.output.split(f"leakage of {geo} train / val")[1]
+    doc = read_split_file(geo, dataset="nuscenes")
+    units = {u: s for s in ("train", "val") for u in doc.splits[s]}
+    n_val = sum(1 for s in get_adapter("nuscenes").load_samples(Path(root), "val", "v1.0-mini", geo, 1))
+    all_row = next(ln for ln in table.splitlines() if ln.startswith("all"))
+    assert all_row.split()[2] == str(n_val) and set(units.values()) == {"train", "val"}
+    assert all_row.split()[3:6] == ["0.0%", "0.0%", "0.0%"]  # no val keyframe within 50 m of a train one
