@@ -129,7 +129,8 @@ def stage_import(a: dict[str, Any]) -> dict[str, Any]:
 
 def stage_align(a: dict[str, Any]) -> dict[str, Any]:
     """``sdprep align --refine`` of one city from the big PBF."""
-    from sdprep.align.pipeline import AlignConfig, align_city
+    from sdprep.align.config import AlignConfig
+    from sdprep.align.pipeline import align_city
 
     cfg = AlignConfig(
         dataset=a["dataset"],

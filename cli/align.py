@@ -7,9 +7,7 @@ from pathlib import Path
 import click
 from sdprep_cli.options import city_option, config_option, dataset_option, handle_errors
 
-from sdprep.align.local import CORRECTIONS
-from sdprep.align.pipeline import AlignConfig
-from sdprep.align.register import Bounds
+from sdprep.align.config import CORRECTIONS, AlignConfig, Bounds
 from sdprep.frames.projection import METHODS
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 from sdprep_cli.options import city_option, config_option, dataset_option, handle_errors
 
-from sdprep.align.pipeline import AlignConfig
+from sdprep.align.config import AlignConfig
 
 
 @click.command(name="osm-bbox")

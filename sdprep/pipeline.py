@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sdprep.align.pipeline import AlignConfig, AlignResult, align_city
+from sdprep.align.config import AlignConfig
+from sdprep.align.pipeline import AlignResult, align_city
 from sdprep.errors import InputFileError
 from sdprep.raster.config import RasterConfig
 from sdprep.raster.job import RasterSummary, rasterize

@@ -13,19 +13,20 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from sdprep.align.local import GridField, LocalConfig
-    from sdprep.align.pipeline import AlignConfig, AlignResult, align_city
-    from sdprep.align.register import Bounds, Residual
+    from sdprep.align.config import AlignConfig, Bounds, LocalConfig
+    from sdprep.align.local import GridField
+    from sdprep.align.pipeline import AlignResult, align_city
+    from sdprep.align.register import Residual
     from sdprep.align.skeleton import Skeleton, read_skeleton
     from sdprep.frames.similarity import Similarity
 
 _EXPORTS = {
     "GridField": "sdprep.align.local",
-    "LocalConfig": "sdprep.align.local",
-    "AlignConfig": "sdprep.align.pipeline",
+    "LocalConfig": "sdprep.align.config",
+    "AlignConfig": "sdprep.align.config",
     "AlignResult": "sdprep.align.pipeline",
     "align_city": "sdprep.align.pipeline",
-    "Bounds": "sdprep.align.register",
+    "Bounds": "sdprep.align.config",
     "Residual": "sdprep.align.register",
     "Skeleton": "sdprep.align.skeleton",
     "read_skeleton": "sdprep.align.skeleton",

@@ -28,22 +28,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Final, Literal
+from typing import Any, Final
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from sdprep.align.config import LocalConfig
 from sdprep.align.register import Residual, Samples, measure, residual_of
 from sdprep.align.surface import CentreField
-from sdprep.errors import ConfigError
 from sdprep.frames.similarity import Similarity
 from sdprep.records import LocalCandidate, LocalCells, LocalCorrection, LocalGrid, ResidualStats
 
 F64 = NDArray[np.float64]
 
-Correction = Literal["similarity", "local"]
-CORRECTIONS: Final[tuple[str, ...]] = ("similarity", "local")
 MODEL: Final = "grid_bilinear"
 WEAK_PULL: Final = 0.01  # a pull of every control point towards 0 (OSM-point units): bounds empty cells
 OFF_MAP_WEIGHT: Final = 0.02  # weight of "d = 0" per component at each OSM point outside the HD map
@@ -54,33 +52,6 @@ START_TRIM_M: Final = 6.0  # offsets beyond this are not fitted in the first ite
 # best of a dozen candidates beats the city-wide fit by a few per cent by chance (real av2 data: PIT's
 # best is 0.833 m against 0.850 m with 100 m pieces, and worse than 0.850 m with 200 m pieces).
 ACCEPT_FRACTION: Final = 0.95
-
-
-@dataclass(frozen=True)
-class LocalConfig:
-    """How the local correction is fitted; candidates of cell size and smoothness are searched."""
-
-    cell_sizes_m: tuple[float, ...] = (50.0, 100.0, 200.0, 400.0)
-    smoothness: tuple[float, ...] = (0.01, 0.1, 1.0)
-    iterations: int = 4
-    huber_m: float = 0.5
-    max_shift_m: float = 10.0
-    holdout_piece_m: float = 200.0
-    max_segment_m: float = 10.0
-    min_points: int = 200
-
-    def __post_init__(self) -> None:
-        if not self.cell_sizes_m or min(self.cell_sizes_m) < 10:
-            raise ConfigError(
-                f"local cell_sizes_m must be one or more sizes >= 10 m, got {self.cell_sizes_m}"
-            )
-        if not self.smoothness or min(self.smoothness) <= 0:
-            raise ConfigError(f"local smoothness must be one or more values > 0, got {self.smoothness}")
-        for name in ("huber_m", "max_shift_m", "holdout_piece_m", "max_segment_m"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"local {name} must be > 0, got {getattr(self, name)!r}")
-        if self.iterations < 1:
-            raise ConfigError(f"local iterations must be >= 1, got {self.iterations}")
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ Outputs, under the align folder ``OUT``:
 from __future__ import annotations
 
 import datetime as dt
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,11 +21,11 @@ import shapely
 from numpy.typing import NDArray
 
 from sdprep import __version__
+from sdprep.align.config import AlignConfig, Bounds
 from sdprep.align.divider import DIVIDER_REACH_M, divider_offsets, divider_stats
-from sdprep.align.local import CORRECTIONS, Correction, GridField, LocalConfig, LocalFit, fit_local, skipped
+from sdprep.align.local import GridField, LocalFit, fit_local, skipped
 from sdprep.align.register import (
     IDENTITY,
-    Bounds,
     Residual,
     Samples,
     coarse_search,
@@ -39,9 +39,9 @@ from sdprep.align.surface import CentreField
 from sdprep.atomic import sha256_of, write_json_atomic
 from sdprep.core.surface import RoadSurface
 from sdprep.datasets import get_adapter
-from sdprep.errors import AlignmentError, ConfigError
+from sdprep.errors import AlignmentError
 from sdprep.frames.cities import City
-from sdprep.frames.projection import METHODS, CityProjection, Method, projection_for
+from sdprep.frames.projection import CityProjection, projection_for
 from sdprep.frames.similarity import Similarity
 from sdprep.osm.reader import ImportStats, RoadWays, read_road_ways
 from sdprep.records import (
@@ -55,41 +55,6 @@ from sdprep.records import (
 )
 
 MIN_POINTS_ON_MAP = 30
-
-
-@dataclass(frozen=True)
-class AlignConfig:
-    """One ``sdprep align`` run. ``margin_m``: how far beyond the map OSM ways are kept.
-
-    ``correction`` says what ``refine`` fits: ``similarity`` (one per city) or ``local`` (that, then a
-    smooth field on top, configured by ``local``).
-    """
-
-    dataset: str
-    city: str
-    dataroot: Path
-    osm: Path
-    out: Path
-    method: Method = "mercator"
-    refine: bool = False
-    bounds: Bounds = field(default_factory=Bounds)
-    margin_m: float = 300.0
-    spacing_m: float = 2.0
-    # 1.5 x the worst residual median of a real city after --refine (av2 PIT: 0.85 m; MIA 0.28 m), so an
-    # aligned real city stays quiet and one left as projected (PIT: 1.34 m) is told to --refine
-    warn_residual_m: float = 1.25
-    correction: Correction = "local"
-    local: LocalConfig = field(default_factory=LocalConfig)
-
-    def __post_init__(self) -> None:
-        if self.correction not in CORRECTIONS:
-            raise ConfigError(f"unknown correction {self.correction!r}; known: {', '.join(CORRECTIONS)}")
-        if self.method not in METHODS:
-            raise ConfigError(f"unknown method {self.method!r}; known: {', '.join(METHODS)}")
-        if not self.margin_m >= 0:
-            raise ConfigError(f"margin_m must be >= 0, got {self.margin_m!r}")
-        if not self.spacing_m > 0:
-            raise ConfigError(f"spacing_m must be > 0, got {self.spacing_m!r}")
 
 
 @dataclass

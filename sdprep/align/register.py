@@ -18,6 +18,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from sdprep.align.config import Bounds
 from sdprep.align.surface import CentreField, CrossSections
 from sdprep.frames.poses import rotation_2d
 from sdprep.frames.similarity import Similarity
@@ -108,25 +109,6 @@ def residual_of(offsets_m: F64) -> Residual:
     if d.size == 0:
         return Residual(float("nan"), float("nan"), 0)
     return Residual(float(np.median(d)), float(np.percentile(d, 90)), int(d.size))
-
-
-@dataclass(frozen=True)
-class Bounds:
-    """The accepted range of a refinement (docs/align.md: |t| <= 30 m, |yaw| <= 2 deg, |scale - 1| <= 1 %)."""
-
-    max_shift_m: float = 30.0
-    max_yaw_deg: float = 2.0
-    max_scale_dev: float = 0.01
-
-    def violation(self, sim: Similarity) -> str | None:
-        """Why ``sim`` is outside the bounds, or None."""
-        if math.hypot(sim.dx_m, sim.dy_m) > self.max_shift_m:
-            return f"|t| = {math.hypot(sim.dx_m, sim.dy_m):.1f} m > {self.max_shift_m} m"
-        if abs(sim.yaw_deg) > self.max_yaw_deg:
-            return f"|yaw| = {abs(sim.yaw_deg):.2f} deg > {self.max_yaw_deg} deg"
-        if abs(sim.scale - 1) > self.max_scale_dev:
-            return f"|scale - 1| = {abs(sim.scale - 1):.4f} > {self.max_scale_dev}"
-        return None
 
 
 def coarse_search(

@@ -4,9 +4,34 @@ A world is one road network rendered as a nuScenes dataroot (13 tables, keyframe
 six cameras, map expansion v1.3) or Argoverse 2 logs (poses, calibration, log map archive), plus an
 OSM extract (XML / PBF) of the same streets with a recorded, optionally injected misalignment and
 smooth non-linear deformation.
+
+The names are loaded on first use (PEP 562), so importing one module of the package (its light
+configuration, say) does not load the others' dependencies.
 """
 
-from sdprep.synthetic.deform import Deformation, DeformationField
-from sdprep.synthetic.world import Misalignment, World, WorldConfig, build_world
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from sdprep.synthetic.deform import Deformation, DeformationField
+    from sdprep.synthetic.world import Misalignment, World, WorldConfig, build_world
+
+_EXPORTS = {
+    "Deformation": "sdprep.synthetic.deform",
+    "DeformationField": "sdprep.synthetic.deform",
+    "Misalignment": "sdprep.synthetic.world",
+    "World": "sdprep.synthetic.world",
+    "WorldConfig": "sdprep.synthetic.world",
+    "build_world": "sdprep.synthetic.world",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["Deformation", "DeformationField", "Misalignment", "World", "WorldConfig", "build_world"]

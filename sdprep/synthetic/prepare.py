@@ -12,7 +12,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from sdprep.align.pipeline import AlignConfig, AlignResult
+from sdprep.align.config import AlignConfig
+from sdprep.align.pipeline import AlignResult
 from sdprep.pipeline import PreparedStores, align_and_rasterize
 from sdprep.synthetic.world import World, WorldConfig, build_world
 
