@@ -11,8 +11,9 @@ from typing import Any, Final, TypeVar
 import click
 
 from sdprep.bev.config import SD_NOISE_MAX_SHIFT_M, SD_NOISE_MAX_YAW_DEG
-from sdprep.datasets.names import DATASET_NAMES
+from sdprep.datasets.names import DATASET_NAMES, DEFAULT_DATASET
 from sdprep.errors import SdprepError
+from sdprep.frames.cities import DEFAULT_CITY
 
 F = TypeVar("F", bound=Callable[..., Any])
 #: The SD noise's bounds as train's and evaluate's --noise help states them.
@@ -75,7 +76,7 @@ def city_option(fn: F) -> F:
     """``--city``: a city name or alias (boston, onenorth, PIT ...)."""
     return click.option(
         "--city",
-        default="boston-seaport",
+        default=DEFAULT_CITY,
         show_default=True,
         help="City: nuScenes map name or alias (boston, onenorth, hollandvillage, queenstown) "
         "or an av2 city code (ATX, DTW, MIA, PAO, PIT, WDC).",
@@ -87,7 +88,7 @@ def dataset_option(fn: F) -> F:
     return click.option(
         "--dataset",
         type=click.Choice(DATASET_NAMES),
-        default="nuscenes",
+        default=DEFAULT_DATASET,
         show_default=True,
         help="Dataset whose map frame and HD map to use.",
     )(fn)

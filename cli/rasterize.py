@@ -1,4 +1,9 @@
-"""``sdprep rasterize``: ego-centred SD tiles and GT masks into a zarr v3 store."""
+"""``sdprep rasterize``: ego-centred SD tiles and GT masks into a zarr v3 store.
+
+Each option's parameter is named after the :class:`~sdprep.raster.config.RasterConfig` field it sets
+and takes that field's default; :meth:`RasterConfig.from_options` builds the run from them (the tile
+from ``--range`` and ``--resolution``), so the mapping lives in the library.
+"""
 
 from __future__ import annotations
 
@@ -10,11 +15,10 @@ from typing import Any
 import click
 from sdprep_cli.options import config_option, dataset_option, default_of, handle_errors
 
-from sdprep.frames.tile import TileSpec
 from sdprep.raster.config import CAMERA_DECODES, CAMERA_STORAGES, SD_CLASS_CHANNELS, RasterConfig
 
 Decorator = Callable[[Any], Any]
-_DEFAULT_TILE = TileSpec()  # the default tile grid (TileSpec's field defaults)
+_DEFAULT_TILE = default_of(RasterConfig, "tile")  # the default tile grid
 
 
 def _channel_list(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
@@ -72,6 +76,7 @@ _SOURCE_OPTIONS: list[Decorator] = [
     click.option(
         "--allow-missing-sd",
         is_flag=True,
+        default=default_of(RasterConfig, "allow_missing_sd"),
         help="Write empty SD tiles for cities without an alignment instead of failing (recorded in the "
         "manifest and printed).",
     ),
@@ -112,6 +117,7 @@ _TILE_OPTIONS: list[Decorator] = [
     ),
     config_option(
         "--sd-width",
+        "sd_width_m",
         config=RasterConfig,
         field="sd_width_m",
         type=float,
@@ -119,6 +125,7 @@ _TILE_OPTIONS: list[Decorator] = [
     ),
     config_option(
         "--divider-width",
+        "divider_width_m",
         config=RasterConfig,
         field="divider_width_m",
         type=float,
@@ -126,6 +133,7 @@ _TILE_OPTIONS: list[Decorator] = [
     ),
     config_option(
         "--sd-margin",
+        "sd_margin_px",
         config=RasterConfig,
         field="sd_margin_px",
         type=int,
@@ -143,6 +151,7 @@ _RUN_OPTIONS: list[Decorator] = [
     ),
     config_option(
         "--stride",
+        "frame_stride",
         config=RasterConfig,
         field="frame_stride",
         type=int,
@@ -163,7 +172,12 @@ _RUN_OPTIONS: list[Decorator] = [
         "object-store URL (s3://...) needs no shared disk, only the same endpoint and credentials on "
         "every worker; the HD-map and OSM layers are sent to each worker once.",
     ),
-    click.option("--resume", is_flag=True, help="Complete an interrupted store of the same configuration."),
+    click.option(
+        "--resume",
+        is_flag=True,
+        default=default_of(RasterConfig, "resume"),
+        help="Complete an interrupted store of the same configuration.",
+    ),
     click.option(
         "--camera-cache/--no-camera-cache",
         default=default_of(RasterConfig, "camera_cache"),
@@ -205,31 +219,7 @@ _RUN_OPTIONS: list[Decorator] = [
 @_options(_TILE_OPTIONS)
 @_options(_RUN_OPTIONS)
 @handle_errors
-def rasterize(
-    dataset: str,
-    dataroot: Path,
-    version: str,
-    split: str,
-    split_file: Path | None,
-    align_dir: Path | None,
-    allow_missing_sd: bool,
-    store: str,
-    tile_range: tuple[float, float, float, float],
-    resolution: float,
-    sd_channels: tuple[str, ...],
-    sd_width: float,
-    divider_width: float,
-    sd_margin: int,
-    shard_size: int,
-    stride: int,
-    workers: int,
-    scheduler: str | None,
-    resume: bool,
-    camera_cache: bool | None,
-    sd_vectors: bool,
-    camera_decode: str,
-    camera_storage: str,
-) -> None:
+def rasterize(**options: Any) -> None:
     """Rasterize ego-centred SD tiles (OSM) and GT masks (HD map) of a split into a zarr v3 store.
 
     \b
@@ -247,31 +237,7 @@ def rasterize(
 
     from sdprep.raster import rasterize as run
 
-    tile = TileSpec(tile_range[0], tile_range[1], tile_range[2], tile_range[3], resolution)
-    cfg = RasterConfig(
-        dataset=dataset,  # type: ignore[arg-type]
-        dataroot=dataroot,
-        align_dir=align_dir,
-        store=store,
-        version=version,
-        split=split,
-        split_file=split_file,
-        tile=tile,
-        sd_channels=sd_channels,
-        sd_width_m=sd_width,
-        divider_width_m=divider_width,
-        sd_margin_px=sd_margin,
-        shard_size=shard_size,
-        frame_stride=stride,
-        workers=workers,
-        scheduler=scheduler,
-        resume=resume,
-        allow_missing_sd=allow_missing_sd,
-        camera_cache=camera_cache,
-        camera_decode=camera_decode,
-        sd_vectors=sd_vectors,
-        camera_storage=camera_storage,
-    )
+    cfg = RasterConfig.from_options(**options)
     with tqdm(unit="sample", desc="rasterize", disable=not sys.stderr.isatty(), file=sys.stderr) as bar:
 
         def _progress(n: int) -> None:

@@ -9,7 +9,7 @@ import click
 from sdprep_cli.options import F, default_of, handle_errors
 
 from sdprep.errors import ConfigError
-from sdprep.verify.checks import Thresholds, check_threshold
+from sdprep.verify.checks import DRAWN_SAMPLES, METRIC_SAMPLES, Thresholds, check_threshold
 
 # option -> (the Thresholds field it sets, help); the defaults are the fields' defaults.
 THRESHOLD_OPTIONS: Final[tuple[tuple[str, str, str], ...]] = (
@@ -76,11 +76,11 @@ def threshold_options(fn: F) -> F:
     required=True,
     help="Writes verify.json, samples/*.png, contact_sheet.png, overview_<city>.png.",
 )
-@click.option("--samples", type=int, default=8, show_default=True, help="Samples to draw.")
+@click.option("--samples", type=int, default=DRAWN_SAMPLES, show_default=True, help="Samples to draw.")
 @click.option(
     "--metric-samples",
     type=int,
-    default=500,
+    default=METRIC_SAMPLES,
     show_default=True,
     help="Samples (seeded random) the metrics are computed on.",
 )

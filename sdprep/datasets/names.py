@@ -16,5 +16,7 @@ ADAPTERS: Final[dict[str, str]] = {
 }
 #: The known dataset names, in the registry's order.
 DATASET_NAMES: Final[tuple[str, ...]] = tuple(ADAPTERS)
+#: The dataset a command reads unless told otherwise (``--dataset``).
+DEFAULT_DATASET: Final = DATASET_NAMES[0]
 
-__all__ = ["ADAPTERS", "DATASET_NAMES"]
+__all__ = ["ADAPTERS", "DATASET_NAMES", "DEFAULT_DATASET"]

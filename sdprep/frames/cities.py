@@ -83,6 +83,8 @@ NUSCENES_CITIES: Final[tuple[NuScenesCity, ...]] = (
         "singapore-queenstown", ("queenstown",), 1.2782562240223188, 103.76741409301758, (3228.6, 3687.1), 1.0
     ),
 )
+#: The city a command (``--city``) and a generated world use unless told otherwise.
+DEFAULT_CITY: Final = NUSCENES_CITIES[0].name
 
 # City codes of av2.geometry.utm.CityName (a tuple here so that errors can list them without av2).
 AV2_CITY_CODES: Final[tuple[str, ...]] = ("ATX", "DTW", "MIA", "PAO", "PIT", "WDC")

@@ -11,7 +11,7 @@ import math
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Final, Literal, NamedTuple
+from typing import Any, Final, Literal, NamedTuple
 
 from sdprep.datasets.names import DATASET_NAMES
 from sdprep.errors import ConfigError
@@ -94,6 +94,17 @@ class RasterConfig:
                 raise ConfigError(f"{name} ({option}) must be a whole number >= 1, got {count!r}")
         if self.sd_margin_px < 0:
             raise ConfigError(f"sd_margin_px (--sd-margin) must be >= 0 px, got {self.sd_margin_px!r}")
+
+    @classmethod
+    def from_options(
+        cls, tile_range: tuple[float, float, float, float], resolution: float, **fields: Any
+    ) -> RasterConfig:
+        """The run of ``sdprep rasterize``'s options: every option sets the field of its name.
+
+        The tile is built from ``--range XMIN XMAX YMIN YMAX`` (``tile_range``) and ``--resolution``.
+        """
+        x_min, x_max, y_min, y_max = tile_range
+        return cls(tile=TileSpec(x_min, x_max, y_min, y_max, resolution), **fields)
 
 
 def _check_sd_channels(channels: tuple[str, ...]) -> None:

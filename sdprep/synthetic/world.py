@@ -20,7 +20,7 @@ import numpy as np
 
 from sdprep import __version__
 from sdprep.errors import ConfigError, InputFileError
-from sdprep.frames.cities import Av2City, NuScenesCity, get_city
+from sdprep.frames.cities import DEFAULT_CITY, Av2City, NuScenesCity, get_city
 from sdprep.frames.projection import projection_for
 from sdprep.frames.similarity import Similarity
 from sdprep.schema import validate
@@ -60,7 +60,7 @@ class WorldConfig:
     """
 
     dataset: Literal["nuscenes", "av2"] = "nuscenes"
-    city: str = "boston-seaport"
+    city: str = DEFAULT_CITY
     seed: int = 0
     n_scenes: int = 10
     keyframes_per_scene: int = 12

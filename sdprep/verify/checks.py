@@ -16,6 +16,11 @@ from typing import Any, Final, Literal
 from sdprep.errors import ConfigError
 from sdprep.records import ResidualStats
 
+#: Samples verify draws as overlay PNGs (``--samples``) and samples (seeded random) its metrics are
+#: computed on (``--metric-samples``).
+DRAWN_SAMPLES: Final = 8
+METRIC_SAMPLES: Final = 500
+
 # Thresholds that are fractions in [0, 1]; the others are distances in metres.
 FRACTION_THRESHOLDS: Final[frozenset[str]] = frozenset(
     {"min_gt_centre_covered", "min_sd_on_road", "max_empty_fraction"}

@@ -30,7 +30,7 @@ from sdprep.records import AlignmentRecord, DividerOffsets, StoreManifest
 from sdprep.schema import validate
 from sdprep.store.location import StoreLocation
 from sdprep.store.zarr_store import open_store, read_done
-from sdprep.verify.checks import Check, Thresholds, city_checks
+from sdprep.verify.checks import DRAWN_SAMPLES, METRIC_SAMPLES, Check, Thresholds, city_checks
 from sdprep.verify.figures import draw_all
 from sdprep.verify.metrics import BandAccumulator, accumulate, band_accumulators, road_channel_indices
 
@@ -291,8 +291,8 @@ def write_report(out: Path, report: VerifyReport) -> VerifyReport:
 def verify_store(
     store: str | Path,
     out: Path,
-    samples: int = 8,
-    metric_samples: int = 500,
+    samples: int = DRAWN_SAMPLES,
+    metric_samples: int = METRIC_SAMPLES,
     thresholds: Thresholds | None = None,
     seed: int = 0,
     draw: bool = True,

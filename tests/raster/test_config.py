@@ -115,3 +115,28 @@ def test_two_runs_of_one_config_get_different_run_keys():
     a, b = RenderJob.for_run(cfg, "b" * 64), RenderJob.for_run(cfg, "b" * 64)
     assert a.key != b.key and a.key.config_hash == b.key.config_hash == "b" * 64
     assert a.key.store == "s.zarr" and a.key.dataroot == "d" and a.key.align_dir is None
+
+
+def test_every_option_is_the_field_of_its_name_with_the_fields_default():
+    """rasterize's options map onto RasterConfig by name (the tile from --range / --resolution): no
+    hand-kept mapping or default in the CLI, and a new field without an option fails here."""
+    from dataclasses import MISSING, fields
+
+    from sdprep_cli.rasterize import rasterize as command
+
+    params = {p.name: p for p in command.params if p.name != "help"}
+    config = {f.name: f for f in fields(RasterConfig)}
+    assert set(params) == (set(config) - {"tile"}) | {"tile_range", "resolution"}
+    for name, f in config.items():
+        if name != "tile" and f.default is not MISSING:
+            shown = params[name].default
+            # --sd-channels takes "a,b" (its callback splits it)
+            assert (tuple(shown.split(",")) if name == "sd_channels" else shown) == f.default, name
+    tile = TileSpec()
+    assert params["tile_range"].default == (tile.x_min_m, tile.x_max_m, tile.y_min_m, tile.y_max_m)
+    assert params["resolution"].default == tile.res_m_per_px
+    # the options' defaults make the config's defaults
+    given = {"dataset": "nuscenes", "dataroot": Path("d"), "store": "s.zarr"}
+    defaults = {n: p.default for n, p in params.items() if n not in given}
+    defaults["sd_channels"] = tuple(defaults["sd_channels"].split(","))  # the option's callback's work
+    assert RasterConfig.from_options(**given, **defaults) == make(store="s.zarr")
