@@ -15,10 +15,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from sdprep.pipeline import build_and_prepare
+from sdprep.bev.polylines import sample_polylines
 from sdprep.raster.vectors import VECTOR_CLASSES, read_shard
 from sdprep.store import open_store
 from sdprep.synthetic import Misalignment, WorldConfig
+from sdprep.synthetic.prepare import build_and_prepare
 
 OUT = Path(__file__).with_name("sd_polylines.png")
 WORLD = WorldConfig(
@@ -58,7 +59,8 @@ def draw(store: Path, picks: tuple[int, ...]) -> plt.Figure:
     )
     for ax, (i, (x0, x1, y0, y1)) in zip(np.atleast_1d(axes), views, strict=True):
         shard = read_shard(root["sd_polylines"], i // m.shard_size, str(store))
-        lines, classes = shard.sample(i % m.shard_size)
+        polylines = sample_polylines(shard, i % m.shard_size, t, clip=False)  # as stored (SD tile range)
+        lines, classes = polylines.lines, polylines.attrs["class"]
         sd = np.asarray(root["sd"][i]).max(axis=0)
         # rows grow to the left (+y): origin="lower" puts +y up, forward (+x) to the right
         ax.imshow(

@@ -8,9 +8,9 @@ and no numpy.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from sdprep import lazy_exports
 from sdprep.datasets.names import ADAPTERS, DATASET_NAMES
 
 if TYPE_CHECKING:
@@ -24,11 +24,7 @@ _EXPORTS = {
     "get_adapter": "sdprep.datasets.base",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module 'sdprep.datasets' has no attribute {name!r}")
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = ["ADAPTERS", "DATASET_NAMES", "CameraCalib", "DatasetAdapter", "Sample", "get_adapter"]

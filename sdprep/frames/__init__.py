@@ -6,8 +6,9 @@ the others' dependencies.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from sdprep import lazy_exports
 
 if TYPE_CHECKING:
     from sdprep.frames.cities import (
@@ -46,11 +47,7 @@ _EXPORTS = {
     "TileSpec": "sdprep.frames.tile",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = [

@@ -7,8 +7,9 @@ loaded on first use, so a worker that imports :mod:`sdprep.raster.worker` (or a 
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from sdprep import lazy_exports
 
 if TYPE_CHECKING:
     from sdprep.raster.config import RasterConfig
@@ -20,11 +21,7 @@ _EXPORTS = {
     "rasterize": "sdprep.raster.job",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module 'sdprep.raster' has no attribute {name!r}")
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = ["RasterConfig", "RasterSummary", "rasterize"]

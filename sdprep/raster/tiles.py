@@ -363,15 +363,15 @@ class CityRasterizer:
         """(C, H, W) uint8 0/1 for the ego pose (x_m, y_m, yaw_rad) in the map frame."""
         t = self.tile
         x, y, yaw = (float(v) for v in pose)
-        c, s = math.cos(yaw), math.sin(yaw)
+        (c, ms), (s, _) = rotation_2d(yaw).tolist()  # map_R_ego = [[c, -s], [s, c]]
         k = float(self.oversample)
         # tile pixel (j, i), centre (x_min + (j + 0.5) res, y_min + (i + 0.5) res) in the ego frame,
         # -> map frame -> city-raster pixel coordinates (OpenCV: centres on integers)
         ex, ey = t.x_min_m + 0.5 * t.res_m_per_px, t.y_min_m + 0.5 * t.res_m_per_px
-        mx, my = x + c * ex - s * ey, y + s * ex + c * ey
+        mx, my = x + c * ex + ms * ey, y + s * ex + c * ey
         m = np.array(
             [
-                [c * k, -s * k, (mx - self.origin_m[0]) / self.res_m_per_px - 0.5],
+                [c * k, ms * k, (mx - self.origin_m[0]) / self.res_m_per_px - 0.5],
                 [s * k, c * k, (my - self.origin_m[1]) / self.res_m_per_px - 0.5],
             ]
         )

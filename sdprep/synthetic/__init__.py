@@ -11,8 +11,9 @@ configuration, say) does not load the others' dependencies.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from sdprep import lazy_exports
 
 if TYPE_CHECKING:
     from sdprep.synthetic.deform import Deformation, DeformationField
@@ -27,11 +28,7 @@ _EXPORTS = {
     "build_world": "sdprep.synthetic.world",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = ["Deformation", "DeformationField", "Misalignment", "World", "WorldConfig", "build_world"]

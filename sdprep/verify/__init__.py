@@ -6,8 +6,9 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from sdprep import lazy_exports
 from sdprep.verify.checks import Check, Thresholds
 
 if TYPE_CHECKING:
@@ -16,11 +17,7 @@ if TYPE_CHECKING:
 __all__ = ["Check", "Thresholds", "VerifyReport", "verify_store"]
 
 
-def __getattr__(name: str) -> Any:
-    if name in ("VerifyReport", "verify_store"):
-        # deferred: the package face stays light (the CLI reads the thresholds); the run loads the store
-        # (zarr) and the figures (matplotlib) on first use
-        from sdprep.verify import run
-
-        return getattr(run, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# the run loads the store (zarr) and the figures (matplotlib) on first use; the thresholds are light
+__getattr__ = lazy_exports(
+    __name__, {"VerifyReport": "sdprep.verify.run", "verify_store": "sdprep.verify.run"}
+)
