@@ -114,3 +114,20 @@ def test_dataset_and_city_defaults_are_the_librarys():
     params = {p.name: p.default for p in command.params}
     assert params["dataset"] == DEFAULT_DATASET == DATASET_NAMES[0]
     assert params["city"] == DEFAULT_CITY == WorldConfig().city
+
+
+def test_evaluate_s_two_modes_are_checked_by_the_library():
+    """A script calling the library gets the same one-line refusals as `sdprep evaluate`."""
+    from pathlib import Path
+
+    from sdprep.bev.config import check_evaluate_mode
+    from sdprep.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="JSONs only"):
+        check_evaluate_mode(True, (Path("a.json"),), "val.zarr", None, None)
+    with pytest.raises(ConfigError, match=r"unexpected arguments a.json \(they need --merge\)"):
+        check_evaluate_mode(False, (Path("a.json"),), "val.zarr", Path("c.pt"), None)
+    with pytest.raises(ConfigError, match="needs --store and --checkpoint"):
+        check_evaluate_mode(False, (), "val.zarr", None, None)
+    check_evaluate_mode(True, (Path("a.json"), Path("b.json")), None, None, None)
+    check_evaluate_mode(False, (), "val.zarr", Path("c.pt"), "0:10")
