@@ -6,14 +6,18 @@ import dataclasses
 import functools
 import logging
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, Final, TypeVar
 
 import click
 
-from sdprep.datasets.base import DATASET_NAMES
+from sdprep.bev.config import SD_NOISE_MAX_SHIFT_M, SD_NOISE_MAX_YAW_DEG
+from sdprep.datasets.names import DATASET_NAMES, DEFAULT_DATASET
 from sdprep.errors import SdprepError
+from sdprep.frames.cities import DEFAULT_CITY
 
 F = TypeVar("F", bound=Callable[..., Any])
+#: The SD noise's bounds as train's and evaluate's --noise help states them.
+NOISE_BOUNDS: Final = f"shift <= {SD_NOISE_MAX_SHIFT_M:g} m, yaw <= {SD_NOISE_MAX_YAW_DEG:g} deg"
 
 
 def default_of(config: type[Any], name: str) -> Any:
@@ -72,7 +76,7 @@ def city_option(fn: F) -> F:
     """``--city``: a city name or alias (boston, onenorth, PIT ...)."""
     return click.option(
         "--city",
-        default="boston-seaport",
+        default=DEFAULT_CITY,
         show_default=True,
         help="City: nuScenes map name or alias (boston, onenorth, hollandvillage, queenstown) "
         "or an av2 city code (ATX, DTW, MIA, PAO, PIT, WDC).",
@@ -84,7 +88,7 @@ def dataset_option(fn: F) -> F:
     return click.option(
         "--dataset",
         type=click.Choice(DATASET_NAMES),
-        default="nuscenes",
+        default=DEFAULT_DATASET,
         show_default=True,
         help="Dataset whose map frame and HD map to use.",
     )(fn)

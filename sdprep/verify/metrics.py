@@ -44,6 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdprep.datasets.base import get_adapter
+from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import DISTANCE_BANDS_M, TileSpec
 from sdprep.records import StoreManifest
 
@@ -421,8 +422,7 @@ def _section_terms(
     r, c = np.nonzero(line_on & (coherence >= MIN_COHERENCE))
     ex, ey = nx[r, c].astype(np.float64), ny[r, c].astype(np.float64)
     pixel, lo, hi = cross_sections(road, r, c, ex, ey, res_m)
-    cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
-    normal = np.column_stack([cy * ex - sy * ey, sy * ex + cy * ey])
+    normal = np.column_stack([ex, ey]) @ rotation_2d(yaw_rad).T  # ego -> map
     heading = None
     if travel is not None:
         du, dv = travel[r, c, 0].astype(np.float64), travel[r, c, 1].astype(np.float64)
@@ -473,8 +473,7 @@ def _divider_terms(
         & (cos >= np.cos(np.radians(DIVIDER_MAX_ANGLE_DEG)))
         & (d_coh[mr, mc] >= MIN_COHERENCE)
     )
-    cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
-    normal = np.column_stack([cy * ex - sy * ey, sy * ex + cy * ey])
+    normal = np.column_stack([ex, ey]) @ rotation_2d(yaw_rad).T  # ego -> map
     return SectionTerms(normal, pixel[keep], lo[keep], hi[keep]), c
 
 

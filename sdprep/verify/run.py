@@ -32,7 +32,14 @@ from sdprep.records import AlignmentRecord, DividerOffsets, StoreManifest
 from sdprep.schema import validate
 from sdprep.store.location import StoreLocation
 from sdprep.store.zarr_store import open_store, read_done
-from sdprep.verify.checks import Check, Thresholds, city_checks, shift_decision
+from sdprep.verify.checks import (
+    DRAWN_SAMPLES,
+    METRIC_SAMPLES,
+    Check,
+    Thresholds,
+    city_checks,
+    shift_decision,
+)
 from sdprep.verify.figures import draw_all
 from sdprep.verify.metrics import (
     BandAccumulator,
@@ -400,8 +407,8 @@ def sample_records(
 def verify_store(
     store: str | Path,
     out: Path,
-    samples: int = 8,
-    metric_samples: int = 500,
+    samples: int = DRAWN_SAMPLES,
+    metric_samples: int = METRIC_SAMPLES,
     thresholds: Thresholds | None = None,
     seed: int = 0,
     draw: bool = True,
