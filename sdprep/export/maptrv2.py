@@ -1,0 +1,379 @@
+"""``sdprep export maptrv2``: MapTRv2's info file of a split, with the aligned SD prior beside the GT.
+
+The file is what MapTRv2's converter writes (``{"infos": [...], "metadata": {"version": V}}``;
+:mod:`sdprep.datasets.maptr_infos` fills each frame's keys), each info with
+
+- ``annotation``: {divider, ped_crossing, boundary, centerline}, lists of float64 arrays in MapTRv2's
+  frame: nuScenes (N, 2) in the LiDAR patch frame (x right, y forward; :func:`sdprep.vectors.maptr_vectors`),
+  av2 (N, 3) in the ego frame (x forward, y left; :class:`sdprep.vectors.av2.Av2VectorMap`);
+- ``sd_map``: the aligned OSM ways of the frame's city (the align folder's skeleton, every correction
+  applied) moved into the same frame and clipped to the SD range (:class:`sdprep.raster.vectors.SdVectorizer`,
+  the clip ``rasterize`` stores): ``polylines`` ((N, 2) float64 arrays), ``road_class`` (names),
+  ``osm_id``, ``oneway`` (+1 / -1 / 0), ``lanes`` (0 unknown), one entry per piece, plus ``frame``,
+  ``range_m`` [x0, y0, x1, y1], ``city`` and the city's alignment residual ``residual_m``
+  {median, p90, n} (the record's ``residual_after_m``).
+
+av2 files carry the list under ``samples`` too (the key MapTRv2's av2 dataset reads; one list, not a
+copy). The pickle is written by :func:`sdprep.export.safe_pickle.dump` (numpy 1 names, nothing that
+runs code) after its structure is checked against ``schemas/maptrv2_infos.schema.json``; with
+``write_json`` the same document is written as JSON beside it.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdprep import __version__
+from sdprep.align.io import read_alignments, skeleton_path
+from sdprep.align.skeleton import read_skeleton
+from sdprep.atomic import write_json_atomic
+from sdprep.datasets.av2 import log_city
+from sdprep.datasets.base import DATASET_NAMES
+from sdprep.datasets.maptr_infos import Av2Frames, Frame, NuScenesFrames, av2_static_map
+from sdprep.errors import ConfigError
+from sdprep.export.safe_pickle import dump, safe_load_path
+from sdprep.frames.tile import TileSpec
+from sdprep.raster.vectors import VECTOR_CLASSES, SdVectorizer, WayTable
+from sdprep.records import AlignmentRecord
+from sdprep.schema import validate
+from sdprep.vectors import MAPTR_CLASSES, MAPTR_PC_RANGE, CityVectorMap, lidar2global, maptr_vectors
+from sdprep.vectors.av2 import AV2_PC_RANGE, Av2VectorMap
+
+F64 = NDArray[np.float64]
+SCHEMA: Final[str] = "maptrv2_infos"
+#: MapTRv2's point-cloud range per dataset (its nuScenes configs; its av2 converter's default).
+PC_RANGES: Final[dict[str, tuple[float, ...]]] = {"nuscenes": MAPTR_PC_RANGE, "av2": AV2_PC_RANGE}
+#: The SD range's default: the patch grown by this on every side, metres.
+SD_MARGIN_M: Final[float] = 10.0
+#: The SD range's edges are whole multiples of this (metres): the clip's grid.
+SD_RANGE_STEP_M: Final[float] = 0.1
+#: Each dataset's annotation frame, as the metadata names it.
+FRAMES: Final[dict[str, str]] = {
+    "nuscenes": "lidar: MapTRv2's LiDAR patch frame (origin LIDAR_TOP, rotated by its yaw only; x right, "
+    "y forward; metres)",
+    "av2": "ego: av2's egovehicle frame (x forward, y left, z up; metres)",
+}
+# SPEC section 5: NAME:LEVEL[,NAME:LEVEL...], LEVEL in [0, 3], plus an optional seed=N
+_CORRUPTION_ITEM = re.compile(r"^(?P<name>[a-z_]+):(?P<level>\d+(\.\d+)?)$")
+_SEED_ITEM = re.compile(r"^seed=(?P<seed>\d+)$")
+
+
+@dataclass(frozen=True)
+class MaptrExportConfig:
+    """One ``sdprep export maptrv2`` run; the one place for its defaults.
+
+    ``pc_range`` None: MapTRv2's for the dataset (:data:`PC_RANGES`); ``sd_range_m`` (x0, y0, x1, y1)
+    in the annotation frame, None: the patch grown by :data:`SD_MARGIN_M`. ``frame_stride`` (av2):
+    keep every N-th pose. ``can_bus_root`` (nuScenes): the folder holding ``can_bus/`` (None: the
+    dataroot). ``sd_corruption``: a corruption SPEC applied to each frame's SD polylines.
+    """
+
+    dataset: str
+    dataroot: Path
+    align_dir: Path
+    out: Path
+    version: str = "v1.0-mini"
+    split: str = "mini_train"
+    split_file: Path | None = None
+    pc_range: tuple[float, ...] | None = None
+    sd_range_m: tuple[float, float, float, float] | None = None
+    sd_corruption: str | None = None
+    write_json: bool = False
+    frame_stride: int = 1
+    max_sweeps: int = 10
+    can_bus_root: Path | None = None
+    figures: Path | None = None
+    figure_samples: int = 4
+
+    def __post_init__(self) -> None:
+        if self.dataset not in DATASET_NAMES:
+            raise ConfigError(f"unknown dataset {self.dataset!r}; known: {', '.join(DATASET_NAMES)}")
+        pc = self.patch_range
+        if len(pc) != 6 or not all(math.isfinite(v) for v in pc) or pc[3] <= pc[0] or pc[4] <= pc[1]:
+            raise ConfigError(
+                f"--pc-range {list(pc)}: give X0 Y0 Z0 X1 Y1 Z1 with X1 > X0 and Y1 > Y0 (metres)"
+            )
+        x0, y0, x1, y1 = self.sd_range
+        if not (x1 > x0 and y1 > y0):
+            raise ConfigError(f"--sd-range {[x0, y0, x1, y1]}: give X0 Y0 X1 Y1 with X1 > X0 and Y1 > Y0")
+        for v in (x0, y0, x1, y1):
+            if abs(v / SD_RANGE_STEP_M - round(v / SD_RANGE_STEP_M)) > 1e-6:
+                raise ConfigError(
+                    f"--sd-range {[x0, y0, x1, y1]}: edges must be multiples of {SD_RANGE_STEP_M} m"
+                )
+        if self.frame_stride < 1:
+            raise ConfigError(f"--stride must be >= 1, got {self.frame_stride}")
+        if self.max_sweeps < 0:
+            raise ConfigError(f"--max-sweeps must be >= 0, got {self.max_sweeps}")
+        if self.sd_corruption is not None:
+            parse_corruption(self.sd_corruption)
+
+    @property
+    def patch_range(self) -> tuple[float, ...]:
+        """The point-cloud range in use (x0, y0, z0, x1, y1, z1)."""
+        return tuple(float(v) for v in (self.pc_range or PC_RANGES[self.dataset]))
+
+    @property
+    def sd_range(self) -> tuple[float, float, float, float]:
+        """The SD range (x0, y0, x1, y1) in the annotation frame, metres."""
+        if self.sd_range_m is not None:
+            return tuple(float(v) for v in self.sd_range_m)  # type: ignore[return-value]
+        pc, m = self.patch_range, SD_MARGIN_M
+        return (pc[0] - m, pc[1] - m, pc[3] + m, pc[4] + m)
+
+    @property
+    def sd_tile(self) -> TileSpec:
+        """The SD range as a tile (only its extent is used: the clip rectangle)."""
+        x0, y0, x1, y1 = self.sd_range
+        return TileSpec(x0, x1, y0, y1, SD_RANGE_STEP_M)
+
+
+def parse_corruption(spec: str) -> tuple[list[tuple[str, float]], int | None]:
+    """SPEC ``NAME:LEVEL[,NAME:LEVEL...][,seed=N]`` (docs/contract.md section 5) -> items and seed.
+
+    Checks the syntax and LEVEL in [0, 3]; the names are checked by the corruption suite.
+    """
+    items: list[tuple[str, float]] = []
+    seed = None
+    for raw in spec.split(","):
+        part = raw.strip()
+        if m := _SEED_ITEM.match(part):
+            seed = int(m.group("seed"))
+            continue
+        m = _CORRUPTION_ITEM.match(part)
+        if m is None:
+            raise ConfigError(
+                f"--sd-corruption {spec!r}: {part!r} is not NAME:LEVEL (e.g. offset:2,delete:1.5,seed=0)"
+            )
+        level = float(m.group("level"))
+        if not 0.0 <= level <= 3.0:
+            raise ConfigError(f"--sd-corruption {spec!r}: level {level} of {m.group('name')} is not in 0-3")
+        items.append((m.group("name"), level))
+    if not items:
+        raise ConfigError(f"--sd-corruption {spec!r} names no corruption (NAME:LEVEL)")
+    return items, seed
+
+
+@dataclass
+class ExportSummary:
+    """What a run wrote: the files, the frames and instances per class, notes for the log."""
+
+    out: Path
+    json_out: Path | None
+    n_infos: int
+    instances: dict[str, int]
+    sd_polylines: int
+    notes: list[str] = field(default_factory=list)
+    figures: list[Path] = field(default_factory=list)
+
+
+@dataclass
+class _City:
+    """A city's prepared SD ways and alignment record."""
+
+    record: AlignmentRecord
+    vectorizer: SdVectorizer
+
+
+def _cities(cfg: MaptrExportConfig, names: set[str]) -> dict[str, _City]:
+    records, _ = read_alignments(cfg.align_dir, names)
+    out = {}
+    for city, record in records.items():
+        w = read_skeleton(skeleton_path(cfg.align_dir, record)).ways
+        ways = WayTable.from_skeleton(w.geometry, w.road_class, w.osm_id, w.oneway, w.lanes)
+        out[city] = _City(record, SdVectorizer(cfg.sd_tile, ways))
+    return out
+
+
+def sd_map_of(
+    city: str, c: _City, frame_pose: tuple[float, float, float], cfg: MaptrExportConfig
+) -> dict[str, Any]:
+    """The ``sd_map`` of a frame whose annotation frame sits at ``frame_pose`` (x, y, yaw), map frame."""
+    shard = c.vectorizer.shard(np.asarray([frame_pose], np.float64))
+    v = shard.vertex_offsets
+    polylines = [shard.xy_m[v[k] : v[k + 1]].astype(np.float64) for k in range(len(shard.road_class))]
+    res = c.record.residual_after_m
+    return {
+        "frame": "lidar" if cfg.dataset == "nuscenes" else "ego",
+        "range_m": [float(x) for x in cfg.sd_range],
+        "city": city,
+        "polylines": polylines,
+        "road_class": [VECTOR_CLASSES[int(k)] for k in shard.road_class],
+        "osm_id": [int(x) for x in shard.osm_id],
+        "oneway": [int(x) for x in shard.oneway],
+        "lanes": [int(x) for x in shard.lanes],
+        "residual_m": {"median": res.median, "p90": res.p90, "n": res.n},
+    }
+
+
+def _nuscenes(
+    cfg: MaptrExportConfig,
+) -> tuple[Iterator[tuple[Frame, dict[str, list[F64]]]], int, str, set[str]]:
+    source = NuScenesFrames(
+        cfg.dataroot, cfg.version, cfg.split, cfg.split_file, cfg.max_sweeps, cfg.can_bus_root
+    )
+    maps: dict[str, CityVectorMap] = {}
+
+    def frames() -> Iterator[tuple[Frame, dict[str, list[F64]]]]:
+        for frame in source:
+            if frame.city not in maps:
+                maps[frame.city] = CityVectorMap.from_dataroot(cfg.dataroot, frame.city)
+            info = frame.info
+            t, q = lidar2global(
+                info["lidar2ego_translation"],
+                info["lidar2ego_rotation"],
+                info["ego2global_translation"],
+                info["ego2global_rotation"],
+            )
+            yield frame, maptr_vectors(maps[frame.city], t, q, cfg.patch_range)
+
+    cities = {
+        source.nusc.get("log", s["log_token"])["location"]
+        for s in source.nusc.scene
+        if s["token"] in source.scene_tokens
+    }
+    return frames(), len(source), source.can_bus_note, cities
+
+
+def _av2(cfg: MaptrExportConfig) -> tuple[Iterator[tuple[Frame, dict[str, list[F64]]]], int, str, set[str]]:
+    source = Av2Frames(cfg.dataroot, cfg.split, cfg.frame_stride, cfg.split_file)
+
+    def frames() -> Iterator[tuple[Frame, dict[str, list[F64]]]]:
+        for log in source.logs():
+            vmap = Av2VectorMap(av2_static_map(source.archive(log)))
+            for frame in source.frames(log):
+                yield frame, vmap.vectors(frame.frame_R, frame.frame_t, cfg.patch_range)
+
+    return frames(), len(source), source.can_bus_note, {log_city(log) for log in source.logs()}
+
+
+def export_maptrv2(
+    cfg: MaptrExportConfig, progress: Callable[[int, int], None] | None = None
+) -> ExportSummary:
+    """Write the info file of ``cfg`` (and its JSON / figures when asked).
+
+    ``progress(done, total)`` is called once before the first frame and after each one.
+    """
+    corruption = None
+    if cfg.sd_corruption is not None:
+        corruption = _corruption(cfg.sd_corruption)
+    frames, n_total, can_bus_note, city_names = (_nuscenes if cfg.dataset == "nuscenes" else _av2)(cfg)
+    cities = _cities(cfg, city_names)
+    if progress is not None:
+        progress(0, n_total)
+    infos: list[dict[str, Any]] = []
+    poses: list[tuple[float, float, float]] = []
+    instances = dict.fromkeys(MAPTR_CLASSES, 0)
+    n_sd = 0
+    for frame, annotation in frames:
+        info = frame.info
+        if cfg.dataset == "av2":
+            info["sample_idx"] = len(infos)
+        info["annotation"] = annotation
+        sd_map = sd_map_of(frame.city, cities[frame.city], frame.frame_pose, cfg)
+        if corruption is not None:
+            sd_map = corruption(sd_map, info)
+        info["sd_map"] = sd_map
+        for k in instances:
+            instances[k] += len(annotation.get(k, []))
+        n_sd += len(sd_map["polylines"])
+        infos.append(info)
+        poses.append(frame.ego_pose)
+        if progress is not None:
+            progress(len(infos), n_total)
+    doc: dict[str, Any] = {"infos": infos, "metadata": _metadata(cfg, can_bus_note, cities, len(infos))}
+    if cfg.dataset == "av2":
+        doc["samples"] = infos  # the key MapTRv2's av2 dataset reads: the same list
+    validate(SCHEMA, _view(doc, arrays_as_lists=False), f"info file {cfg.out}")
+    dump(doc, cfg.out)
+    json_out = None
+    if cfg.write_json:
+        json_out = cfg.out.with_suffix(".json")
+        view = _view({k: v for k, v in doc.items() if k != "samples"}, arrays_as_lists=True)
+        validate(SCHEMA, view, f"info file {json_out}")
+        write_json_atomic(json_out, view)
+    notes = [f"can_bus: {can_bus_note}"] if cfg.dataset == "nuscenes" else []
+    summary = ExportSummary(cfg.out, json_out, len(infos), instances, n_sd, notes)
+    if cfg.figures is not None and infos:
+        from sdprep.export.figures import write_figures  # matplotlib loads only when figures are asked for
+
+        summary.figures = write_figures(doc, cfg, Path(cfg.figures))
+    return summary
+
+
+def _corruption(spec: str) -> Callable[[dict[str, Any], dict[str, Any]], dict[str, Any]]:
+    parse_corruption(spec)
+    raise ConfigError(
+        f"--sd-corruption {spec!r}: the SD corruption suite is not available in this version of sdprep; "
+        "export without --sd-corruption"
+    )
+
+
+def _metadata(cfg: MaptrExportConfig, can_bus_note: str, cities: dict[str, _City], n: int) -> dict[str, Any]:
+    meta: dict[str, Any] = {
+        "version": cfg.version if cfg.dataset == "nuscenes" else "av2",
+        "dataset": cfg.dataset,
+        "split": cfg.split,
+        "n_infos": n,
+        "sdprep_version": __version__,
+        "frame": FRAMES[cfg.dataset],
+        "pc_range": list(cfg.patch_range),
+        "map_classes": list(MAPTR_CLASSES),
+        "sd_range_m": list(cfg.sd_range),
+        "sd_range_default": cfg.sd_range_m is None,
+        "sd_classes": list(VECTOR_CLASSES),
+        "sd_corruption": cfg.sd_corruption,
+        "alignments": {
+            city: {
+                "method": c.record.method,
+                "residual_after_m": c.record.residual_after_m.to_dict(),
+                "osm_file": c.record.osm_file,
+            }
+            for city, c in sorted(cities.items())
+        },
+    }
+    meta["can_bus"] = can_bus_note
+    return meta
+
+
+def _view(value: Any, arrays_as_lists: bool) -> Any:
+    """The document as JSON values: arrays as nested lists, or as {shape, dtype} (structure checks)."""
+    if isinstance(value, np.ndarray):
+        if arrays_as_lists:
+            return value.tolist()
+        return {"ndarray": {"shape": list(value.shape), "dtype": value.dtype.str}}
+    if isinstance(value, dict):
+        return {str(k): _view(v, arrays_as_lists) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_view(v, arrays_as_lists) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def read_infos(path: Path) -> dict[str, Any]:
+    """An info file ``sdprep export maptrv2`` wrote, read with the safe unpickler and checked (schema)."""
+    doc = safe_load_path(Path(path))
+    validate(SCHEMA, _view(doc, arrays_as_lists=False), f"info file {path}")
+    return dict(doc)
+
+
+__all__ = [
+    "FRAMES",
+    "PC_RANGES",
+    "SD_MARGIN_M",
+    "ExportSummary",
+    "MaptrExportConfig",
+    "export_maptrv2",
+    "parse_corruption",
+    "read_infos",
+    "sd_map_of",
+]
