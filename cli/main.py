@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 from sdprep_cli.align import align
 from sdprep_cli.demo import demo
+from sdprep_cli.export import export
 from sdprep_cli.options import configure_logging
 from sdprep_cli.osm_bbox import osm_bbox
 from sdprep_cli.rasterize import rasterize
@@ -31,6 +32,7 @@ def cli(verbose: int, quiet: int) -> None:
       split      geographic leakage of a train / val pair; a disjoint pair
       train      BLOS-BEV training from the store
       evaluate   IoU per class and distance band
+      export     MapTRv2 info files: GT vectors + the aligned SD prior (export maptrv2)
       demo       all of it on a synthetic world, offline
 
     Run `sdprep COMMAND --help` for each command's options.
@@ -46,6 +48,7 @@ cli.add_command(verify)
 cli.add_command(split)
 cli.add_command(train)
 cli.add_command(evaluate)
+cli.add_command(export)
 
 
 if __name__ == "__main__":

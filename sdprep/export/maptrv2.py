@@ -21,8 +21,6 @@ runs code) after its structure is checked against ``schemas/maptrv2_infos.schema
 
 from __future__ import annotations
 
-import math
-import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,134 +30,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdprep import __version__
-from sdprep.align.io import read_alignments, skeleton_path
+from sdprep.align.io import alignment_path, read_alignments, skeleton_path
 from sdprep.align.skeleton import read_skeleton
 from sdprep.atomic import write_json_atomic
 from sdprep.datasets.av2 import log_city
-from sdprep.datasets.base import DATASET_NAMES
 from sdprep.datasets.maptr_infos import Av2Frames, Frame, NuScenesFrames, av2_static_map
-from sdprep.errors import ConfigError
+from sdprep.errors import ConfigError, InputFileError
+from sdprep.export.config import FRAMES, MaptrExportConfig, parse_corruption
 from sdprep.export.safe_pickle import dump, safe_load_path
-from sdprep.frames.tile import TileSpec
 from sdprep.raster.vectors import VECTOR_CLASSES, SdVectorizer, WayTable
 from sdprep.records import AlignmentRecord
 from sdprep.schema import validate
-from sdprep.vectors import MAPTR_CLASSES, MAPTR_PC_RANGE, CityVectorMap, lidar2global, maptr_vectors
-from sdprep.vectors.av2 import AV2_PC_RANGE, Av2VectorMap
+from sdprep.vectors import MAPTR_CLASSES, CityVectorMap, lidar2global, maptr_vectors
+from sdprep.vectors.av2 import Av2VectorMap
 
 F64 = NDArray[np.float64]
 SCHEMA: Final[str] = "maptrv2_infos"
-#: MapTRv2's point-cloud range per dataset (its nuScenes configs; its av2 converter's default).
-PC_RANGES: Final[dict[str, tuple[float, ...]]] = {"nuscenes": MAPTR_PC_RANGE, "av2": AV2_PC_RANGE}
-#: The SD range's default: the patch grown by this on every side, metres.
-SD_MARGIN_M: Final[float] = 10.0
-#: The SD range's edges are whole multiples of this (metres): the clip's grid.
-SD_RANGE_STEP_M: Final[float] = 0.1
-#: Each dataset's annotation frame, as the metadata names it.
-FRAMES: Final[dict[str, str]] = {
-    "nuscenes": "lidar: MapTRv2's LiDAR patch frame (origin LIDAR_TOP, rotated by its yaw only; x right, "
-    "y forward; metres)",
-    "av2": "ego: av2's egovehicle frame (x forward, y left, z up; metres)",
-}
-# SPEC section 5: NAME:LEVEL[,NAME:LEVEL...], LEVEL in [0, 3], plus an optional seed=N
-_CORRUPTION_ITEM = re.compile(r"^(?P<name>[a-z_]+):(?P<level>\d+(\.\d+)?)$")
-_SEED_ITEM = re.compile(r"^seed=(?P<seed>\d+)$")
-
-
-@dataclass(frozen=True)
-class MaptrExportConfig:
-    """One ``sdprep export maptrv2`` run; the one place for its defaults.
-
-    ``pc_range`` None: MapTRv2's for the dataset (:data:`PC_RANGES`); ``sd_range_m`` (x0, y0, x1, y1)
-    in the annotation frame, None: the patch grown by :data:`SD_MARGIN_M`. ``frame_stride`` (av2):
-    keep every N-th pose. ``can_bus_root`` (nuScenes): the folder holding ``can_bus/`` (None: the
-    dataroot). ``sd_corruption``: a corruption SPEC applied to each frame's SD polylines.
-    """
-
-    dataset: str
-    dataroot: Path
-    align_dir: Path
-    out: Path
-    version: str = "v1.0-mini"
-    split: str = "mini_train"
-    split_file: Path | None = None
-    pc_range: tuple[float, ...] | None = None
-    sd_range_m: tuple[float, float, float, float] | None = None
-    sd_corruption: str | None = None
-    write_json: bool = False
-    frame_stride: int = 1
-    max_sweeps: int = 10
-    can_bus_root: Path | None = None
-    figures: Path | None = None
-    figure_samples: int = 4
-
-    def __post_init__(self) -> None:
-        if self.dataset not in DATASET_NAMES:
-            raise ConfigError(f"unknown dataset {self.dataset!r}; known: {', '.join(DATASET_NAMES)}")
-        pc = self.patch_range
-        if len(pc) != 6 or not all(math.isfinite(v) for v in pc) or pc[3] <= pc[0] or pc[4] <= pc[1]:
-            raise ConfigError(
-                f"--pc-range {list(pc)}: give X0 Y0 Z0 X1 Y1 Z1 with X1 > X0 and Y1 > Y0 (metres)"
-            )
-        x0, y0, x1, y1 = self.sd_range
-        if not (x1 > x0 and y1 > y0):
-            raise ConfigError(f"--sd-range {[x0, y0, x1, y1]}: give X0 Y0 X1 Y1 with X1 > X0 and Y1 > Y0")
-        for v in (x0, y0, x1, y1):
-            if abs(v / SD_RANGE_STEP_M - round(v / SD_RANGE_STEP_M)) > 1e-6:
-                raise ConfigError(
-                    f"--sd-range {[x0, y0, x1, y1]}: edges must be multiples of {SD_RANGE_STEP_M} m"
-                )
-        if self.frame_stride < 1:
-            raise ConfigError(f"--stride must be >= 1, got {self.frame_stride}")
-        if self.max_sweeps < 0:
-            raise ConfigError(f"--max-sweeps must be >= 0, got {self.max_sweeps}")
-        if self.sd_corruption is not None:
-            parse_corruption(self.sd_corruption)
-
-    @property
-    def patch_range(self) -> tuple[float, ...]:
-        """The point-cloud range in use (x0, y0, z0, x1, y1, z1)."""
-        return tuple(float(v) for v in (self.pc_range or PC_RANGES[self.dataset]))
-
-    @property
-    def sd_range(self) -> tuple[float, float, float, float]:
-        """The SD range (x0, y0, x1, y1) in the annotation frame, metres."""
-        if self.sd_range_m is not None:
-            return tuple(float(v) for v in self.sd_range_m)  # type: ignore[return-value]
-        pc, m = self.patch_range, SD_MARGIN_M
-        return (pc[0] - m, pc[1] - m, pc[3] + m, pc[4] + m)
-
-    @property
-    def sd_tile(self) -> TileSpec:
-        """The SD range as a tile (only its extent is used: the clip rectangle)."""
-        x0, y0, x1, y1 = self.sd_range
-        return TileSpec(x0, x1, y0, y1, SD_RANGE_STEP_M)
-
-
-def parse_corruption(spec: str) -> tuple[list[tuple[str, float]], int | None]:
-    """SPEC ``NAME:LEVEL[,NAME:LEVEL...][,seed=N]`` (docs/contract.md section 5) -> items and seed.
-
-    Checks the syntax and LEVEL in [0, 3]; the names are checked by the corruption suite.
-    """
-    items: list[tuple[str, float]] = []
-    seed = None
-    for raw in spec.split(","):
-        part = raw.strip()
-        if m := _SEED_ITEM.match(part):
-            seed = int(m.group("seed"))
-            continue
-        m = _CORRUPTION_ITEM.match(part)
-        if m is None:
-            raise ConfigError(
-                f"--sd-corruption {spec!r}: {part!r} is not NAME:LEVEL (e.g. offset:2,delete:1.5,seed=0)"
-            )
-        level = float(m.group("level"))
-        if not 0.0 <= level <= 3.0:
-            raise ConfigError(f"--sd-corruption {spec!r}: level {level} of {m.group('name')} is not in 0-3")
-        items.append((m.group("name"), level))
-    if not items:
-        raise ConfigError(f"--sd-corruption {spec!r} names no corruption (NAME:LEVEL)")
-    return items, seed
 
 
 @dataclass
@@ -184,7 +70,13 @@ class _City:
 
 
 def _cities(cfg: MaptrExportConfig, names: set[str]) -> dict[str, _City]:
-    records, _ = read_alignments(cfg.align_dir, names)
+    records, missing = read_alignments(cfg.align_dir, names, allow_missing=True)
+    if missing:
+        path = alignment_path(cfg.align_dir, missing[0])
+        raise InputFileError(
+            f"{path} not found: the export's sd_map needs every city's alignment; run "
+            f"`sdprep align --dataset {cfg.dataset} --city {missing[0]} ... --out {cfg.align_dir}` first"
+        )
     out = {}
     for city, record in records.items():
         w = read_skeleton(skeleton_path(cfg.align_dir, record)).ways
@@ -366,14 +258,4 @@ def read_infos(path: Path) -> dict[str, Any]:
     return dict(doc)
 
 
-__all__ = [
-    "FRAMES",
-    "PC_RANGES",
-    "SD_MARGIN_M",
-    "ExportSummary",
-    "MaptrExportConfig",
-    "export_maptrv2",
-    "parse_corruption",
-    "read_infos",
-    "sd_map_of",
-]
+__all__ = ["SCHEMA", "ExportSummary", "MaptrExportConfig", "export_maptrv2", "read_infos", "sd_map_of"]
