@@ -118,11 +118,14 @@ def sd_raster(
     out = np.zeros((channels, h, w), np.uint8)
     which = np.zeros(len(sd_map["polylines"]), np.int64) if classes is None else _class_index(sd_map, classes)
     sx, sy = w / (pc_range[3] - pc_range[0]), h / (pc_range[4] - pc_range[1])
+    # MapTR's arithmetic: scale about the origin, then shift by half the canvas (a centred range)
+    tx = w / 2 if pc_range[0] == -pc_range[3] else -pc_range[0] * sx
+    ty = h / 2 if pc_range[1] == -pc_range[4] else -pc_range[1] * sy
     for line, c in zip(sd_map["polylines"], which, strict=True):
         xy = np.asarray(line, np.float64)[:, :2]
         if c < 0 or len(xy) < 2:
             continue
-        px = np.stack([(xy[:, 0] - pc_range[0]) * sx, (xy[:, 1] - pc_range[1]) * sy], axis=1).astype(np.int32)
+        px = np.stack([xy[:, 0] * sx + tx, xy[:, 1] * sy + ty], axis=1).astype(np.int32)
         cv2.polylines(out[c], [px.reshape(-1, 1, 2)], False, color=1, thickness=thickness_px)
     return out
 
