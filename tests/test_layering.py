@@ -20,7 +20,7 @@ FLOORS: list[set[str]] = [
     {"sdprep.records", "sdprep.datasets"},
     {"sdprep.align", "sdprep.store", "sdprep.splits", "sdprep.vectors"},
     {"sdprep.raster"},
-    {"sdprep.bev"},
+    {"sdprep.bev", "sdprep.export"},
     {"sdprep.verify"},
     {"sdprep.pipeline"},
     {"sdprep.synthetic"},

@@ -37,6 +37,7 @@ from sdprep.datasets.av2 import log_city
 from sdprep.datasets.maptr_infos import Av2Frames, Frame, NuScenesFrames, av2_static_map
 from sdprep.errors import ConfigError, InputFileError
 from sdprep.export.config import FRAMES, MaptrExportConfig, parse_corruption
+from sdprep.export.figures import write_figures
 from sdprep.export.safe_pickle import dump, safe_load_path
 from sdprep.raster.vectors import VECTOR_CLASSES, SdVectorizer, WayTable
 from sdprep.records import AlignmentRecord
@@ -195,8 +196,6 @@ def export_maptrv2(
     notes = [f"can_bus: {can_bus_note}"] if cfg.dataset == "nuscenes" else []
     summary = ExportSummary(cfg.out, json_out, len(infos), instances, n_sd, notes)
     if cfg.figures is not None and infos:
-        from sdprep.export.figures import write_figures  # matplotlib loads only when figures are asked for
-
         summary.figures = write_figures(doc, cfg, Path(cfg.figures))
     return summary
 
