@@ -23,13 +23,11 @@ reads a missing link list as empty.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Hashable, Sequence
 from math import cos, pi, sin
 from pathlib import Path
-from typing import Any, Final
+from typing import Final
 
-import networkx as nx
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
@@ -54,36 +52,13 @@ CENTERLINE_SIMPLIFY_M: Final[float] = 0.2
 GRAPH_DECIMALS: Final[int] = 3
 
 _EMPTY: Final[Geoms] = np.empty(0, dtype=object)
+_STOP: Final = object()
 
 
-@dataclass(frozen=True)
-class _Layer:
-    """Geometries of one record layer (map frame) and their STRtree."""
-
-    geoms: Geoms
-    tree: shapely.STRtree
-
-    @classmethod
-    def of(cls, geoms: Sequence[shapely.Geometry]) -> _Layer:
-        arr = np.empty(len(geoms), dtype=object)
-        arr[:] = list(geoms)
-        return cls(arr, shapely.STRtree(arr))
-
-    def under(self, patch: shapely.Polygon) -> NDArray[np.intp]:
-        """Indices (record order) of the geometries that intersect ``patch``."""
-        if not len(self.geoms):
-            return np.empty(0, np.intp)
-        out: NDArray[np.intp] = np.sort(self.tree.query(patch, predicate="intersects"))
-        return out
-
-    def clip(self, patch: shapely.Polygon) -> tuple[NDArray[np.intp], Geoms]:
-        """Indices (record order) of the geometries under ``patch`` and their non-empty intersections."""
-        idx = self.under(patch)
-        if not len(idx):
-            return idx, _EMPTY
-        out = shapely.intersection(self.geoms[idx], patch)
-        keep = ~shapely.is_empty(out)
-        return idx[keep], out[keep]
+def _objects(geoms: Sequence[shapely.Geometry]) -> Geoms:
+    out = np.empty(len(geoms), dtype=object)
+    out[:] = list(geoms)
+    return out
 
 
 class CityVectorMap:
@@ -97,16 +72,23 @@ class CityVectorMap:
     def __init__(self, records: VectorMapRecords) -> None:
         self.map_name = records.map_name
         self.records = records
-        self.road_divider = _Layer.of(records.road_divider)
-        self.lane_divider = _Layer.of(records.lane_divider)
-        self.ped_crossing = _Layer.of(records.ped_crossing)
-        self.road_segment = _Layer.of(records.road_segment)
-        self.lane = _Layer.of(records.lane)
         cls = records.centrelines
-        self.centre_polygons = _Layer.of([c.polygon for c in cls])
-        lines = np.empty(len(cls), dtype=object)
-        lines[:] = [c.line for c in cls]
-        self.centre_lines: Geoms = lines
+        layers: list[tuple[Sequence[shapely.Geometry], Sequence[shapely.Geometry]]] = [
+            (records.road_divider, records.road_divider),
+            (records.lane_divider, records.lane_divider),
+            (records.ped_crossing, records.ped_crossing),
+            (records.road_segment, records.road_segment),
+            (records.lane, records.lane),
+            # a centreline is taken where its lane's polygon meets the patch, then clipped itself
+            ([c.polygon for c in cls], [c.line for c in cls]),
+        ]
+        n = [len(select) for select, _ in layers]
+        #: what the STRtree is queried with, and what is clipped, one entry per record, layer by layer
+        self.select: Geoms = _objects([g for select, _ in layers for g in select])
+        self.clipped: Geoms = _objects([g for _, clip in layers for g in clip])
+        self.layer_of: NDArray[np.intp] = np.repeat(np.arange(len(layers)), n)
+        self.first_of: NDArray[np.intp] = np.r_[0, np.cumsum(n)][:-1]
+        self.tree = shapely.STRtree(self.select)
         # connectivity as indices into centrelines; a token the map has no centreline for never joins
         index = {c.token: i for i, c in enumerate(cls)}
         self.incoming: list[list[int]] = [[index[t] for t in c.incoming if t in index] for c in cls]
@@ -212,7 +194,10 @@ def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms
     """MapTRv2's ``union_centerline``: the lane graph of the clipped centrelines, every root-to-leaf path."""
     if not len(idx):
         return _EMPTY
-    parts, owner = shapely.get_parts(clipped, return_index=True)
+    # a clip may be a collection holding multi-part lines: flatten twice, keep each part's owner
+    members, member_of = shapely.get_parts(clipped, return_index=True)
+    parts, part_of_member = shapely.get_parts(members, return_index=True)
+    owner = member_of[part_of_member]
     is_line = shapely.get_type_id(parts) == shapely.GeometryType.LINESTRING
     parts, owner = parts[is_line], owner[is_line]
     coords, part_of = shapely.get_coordinates(parts, return_index=True)
@@ -224,19 +209,13 @@ def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms
         ranges.setdefault(int(idx[o]), []).append((bounds[p], bounds[p + 1]))
     start = {k: pts[r[0][0]] for k, r in ranges.items()}
     end = {k: pts[r[-1][1] - 1] for k, r in ranges.items()}
-    edges: list[tuple[Any, Any]] = []
+    edges: list[tuple[Hashable, Hashable]] = []
     for k, rs in ranges.items():
         for s, t in rs:
             edges.extend(zip(pts[s : t - 1], pts[s + 1 : t], strict=True))
         edges.extend((end[p], start[k]) for p in city.incoming[k] if p in ranges)
         edges.extend((end[k], start[q]) for q in city.outgoing[k] if q in ranges)
-    graph = nx.DiGraph()
-    graph.add_edges_from(edges)
-    roots = [v for v, deg in graph.in_degree() if deg == 0]
-    leaves = [v for v, deg in graph.out_degree() if deg == 0]
-    paths: list[list[Any]] = []
-    for root in roots:
-        paths.extend(nx.all_simple_paths(graph, root, leaves))
+    paths = simple_paths(edges)
     if not paths:
         return _EMPTY
     flat = np.asarray([pt for path in paths for pt in path], np.float64)
@@ -245,6 +224,74 @@ def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms
         shapely.linestrings(flat, indices=which), CENTERLINE_SIMPLIFY_M, preserve_topology=True
     )
     return out
+
+
+def simple_paths(edges: Sequence[tuple[Hashable, Hashable]]) -> list[list[Hashable]]:
+    """Every simple path from a node without predecessor to one without successor, in networkx's order.
+
+    What MapTRv2 gets from a ``networkx.DiGraph`` built with ``add_edge`` in the order of ``edges``
+    and ``all_simple_paths(G, root, leaves)`` for each root in node order: the same depth-first
+    walk, successors in insertion order, but over chains (runs of nodes with one predecessor and one
+    successor are walked once and stepped over whole), not node by node.
+    """
+    succ: dict[Hashable, dict[Hashable, None]] = {}
+    indeg: dict[Hashable, int] = {}
+    for u, v in edges:
+        su = succ.get(u)
+        if su is None:
+            su = succ[u] = {}
+            indeg[u] = 0
+        if v not in succ:
+            succ[v] = {}
+            indeg[v] = 0
+        if v not in su:
+            su[v] = None
+            indeg[v] += 1
+    leaves = {n for n, s in succ.items() if not s}
+    if not leaves:
+        return []
+    chains: dict[Hashable, list[Hashable] | None] = {}
+
+    def chain(start: Hashable) -> list[Hashable] | None:
+        """``start`` and the nodes after it up to the first with another in- or out-degree than 1."""
+        if start in chains:
+            return chains[start]
+        out: list[Hashable] | None = [start]
+        node = start
+        while indeg[node] == 1 and len(succ[node]) == 1:
+            node = next(iter(succ[node]))
+            if node == start:  # a closed run: it leads back to itself only
+                out = None
+                break
+            out.append(node)  # type: ignore[union-attr]
+        chains[start] = out
+        return out
+
+    paths: list[list[Hashable]] = []
+    for root in [n for n, d in indeg.items() if d == 0]:
+        path, on = [root], {root}
+        stack = [(iter(succ[root]), 1)]
+        while stack:
+            it, size = stack[-1]
+            if len(path) > size:
+                on.difference_update(path[size:])
+                del path[size:]
+            nxt = next(it, _STOP)
+            if nxt is _STOP:
+                stack.pop()
+                continue
+            if nxt in on:
+                continue
+            run = chain(nxt)
+            if run is None or run[-1] in on:
+                continue
+            if run[-1] in leaves:
+                paths.append(path + run)
+                continue
+            path.extend(run)
+            on.update(run)
+            stack.append((iter(succ[run[-1]]), len(path)))
+    return paths
 
 
 def _arrays(geoms: Geoms) -> list[F64]:
@@ -285,28 +332,22 @@ def maptr_vectors(
     max_x, max_y = patch_w / 2, patch_h / 2
     m = RING_MARGIN_M
 
-    dividers = [
-        _to_patch(layer.clip(patch)[1], angle, x0, y0)
-        for layer in (city_map.road_divider, city_map.lane_divider)
-    ]
-    divider = _lines(np.concatenate(dividers))
+    # every record under the patch (record order within each layer), clipped and rotated at once
+    idx = np.sort(city_map.tree.query(patch, predicate="intersects"))
+    clipped = shapely.intersection(city_map.clipped[idx], patch)
+    keep = ~shapely.is_empty(clipped)
+    idx, clipped = idx[keep], _to_patch(clipped[keep], angle, x0, y0)
+    cuts = np.searchsorted(city_map.layer_of[idx], np.arange(1, len(city_map.first_of)))
+    road_div, lane_div, peds, roads, lanes, centres = np.split(clipped, cuts)
 
-    peds = _to_patch(city_map.ped_crossing.clip(patch)[1], angle, x0, y0)
+    divider = _lines(np.concatenate([road_div, lane_div]))
     ped = _ring_instances(peds, shapely.box(-max_x - m, -max_y - m, max_x + m, max_y + m))
-
-    roads = _to_patch(city_map.road_segment.clip(patch)[1], angle, x0, y0)
-    lanes = _to_patch(city_map.lane.clip(patch)[1], angle, x0, y0)
     union_roads = shapely.union_all(roads) if len(roads) else shapely.GeometryCollection()
     union_lanes = shapely.union_all(lanes) if len(lanes) else shapely.GeometryCollection()
     surface = np.array([shapely.union_all([union_roads, union_lanes])], dtype=object)
     boundary = _ring_instances(surface, shapely.box(-max_x + m, -max_y + m, max_x - m, max_y - m))
-
-    idx = city_map.centre_polygons.under(patch)
-    centre = _EMPTY
-    if len(idx):
-        lines = shapely.intersection(city_map.centre_lines[idx], patch)
-        keep = ~shapely.is_empty(lines)
-        centre = _centerline_paths(city_map, idx[keep], _to_patch(lines[keep], angle, x0, y0))
+    centre_idx = idx[cuts[-1] :] - city_map.first_of[-1]
+    centre = _centerline_paths(city_map, centre_idx, centres)
 
     return {
         "divider": _arrays(divider),
