@@ -21,7 +21,8 @@ def runner() -> CliRunner:
     return CliRunner()
 
 
-COMMANDS = ("align", "rasterize", "verify", "split", "train", "evaluate", "demo", "osm-bbox")  # contract.md 5
+# contract.md section 5
+COMMANDS = ("align", "rasterize", "verify", "split", "train", "evaluate", "export", "demo", "osm-bbox")
 
 
 def test_help_lists_every_command(runner):
