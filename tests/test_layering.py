@@ -20,6 +20,7 @@ FLOORS: list[set[str]] = [
     {"sdprep.records", "sdprep.datasets"},
     {"sdprep.align", "sdprep.store", "sdprep.splits"},
     {"sdprep.raster"},
+    {"sdprep.sdprior"},
     {"sdprep.bev"},
     {"sdprep.verify"},
     {"sdprep.pipeline"},

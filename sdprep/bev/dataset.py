@@ -29,8 +29,10 @@ from sdprep.core.arrays import (
     CAM_INTRINSICS,
     CAM_PATH,
     CAM_SENSOR_TO_EGO,
+    CITY,
     GT,
     POSE,
+    SAMPLE_TOKEN,
     SD,
 )
 from sdprep.errors import ConfigError, InputFileError, SdprepError
@@ -43,8 +45,9 @@ from sdprep.raster.cameras import (
     read_camera,
     resized_intrinsics,
 )
-from sdprep.raster.vectors import read_shard
+from sdprep.raster.vectors import PolylineShard, read_shard
 from sdprep.records import StoreManifest
+from sdprep.sdprior import CorruptionSpec, SdPolylines, corrupt_polylines, draw_sd, parse_corruption_spec
 from sdprep.store import open_store
 from sdprep.store.shard_codec import ShardReader
 from sdprep.store.zarr_store import vlen_bytes_quiet
@@ -73,6 +76,14 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
     faster, docs/model.md's tolerance). A cache stored as JPEG (``jpeg95``) is decoded per sample.
     The store is opened with :func:`sdprep.store.open_store` (errors name it); a missing camera image
     is an :class:`InputFileError` naming the file, also from a loader worker (:class:`StoreLoader`).
+
+    ``sd_corruption``: a SPEC (``"delete:2,offset:1,seed=3"``) or a
+    :class:`sdprep.sdprior.CorruptionSpec`: each sample's stored polylines are corrupted
+    (:func:`sdprep.sdprior.corrupt_polylines`, keyed by its token, city, pose and the epoch) and its
+    ``sd`` tile is drawn from them (:func:`sdprep.sdprior.draw_sd`, the rasterizer's line drawing), so
+    that ``sd`` and ``sd_polylines`` show the same corrupted map; ``noise`` then moves both. GT is
+    never touched. It needs a store with SD polylines; a spec whose levels are all 0 leaves the stored
+    tiles as they are (docs/model.md, "SD corruptions").
     """
 
     def __init__(
@@ -86,11 +97,13 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         use_camera_cache: bool = True,
         decode: str = "full",
         vectors: bool | int = False,
+        sd_corruption: str | CorruptionSpec | None = None,
     ) -> None:
         self.store = str(store)
         root, manifest = open_store(store)
         self.manifest: StoreManifest = manifest
         self.vectors, self.points = _vector_option(vectors, manifest, self.store)
+        self.corruption = _corruption_option(sd_corruption, manifest, self.store)
         n = self.manifest.n_samples
         self.indices = list(range(n)) if indices is None else list(indices)
         self.cameras = cameras
@@ -127,6 +140,10 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         self._root: Any = None
         self._readers: dict[str, ShardReader] = {}
         self._pose: np.ndarray | None = None
+        self._token: np.ndarray | None = None
+        self._city: np.ndarray | None = None
+        self.sd_tile = self.tile.with_margin(self.margin)
+        self._sd_width_m = float(self.manifest.line_widths_m["sd"])
         self._jpegs: Any = None
         self._cache: OrderedDict[int, dict[str, Any]] = OrderedDict()
 
@@ -139,6 +156,9 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             names = (SD, GT, CAM_IMAGE) if self.cached and not self._jpeg_cache else (SD, GT)
             self._readers = {name: ShardReader(self._root[name]) for name in names}
             self._pose = np.asarray(self._root[POSE][:])  # (N, 3) float64: 24 MB per million samples
+            if self.corruption is not None:  # what the corruptions are keyed by
+                self._token = np.array([str(t) for t in self._root[SAMPLE_TOKEN][:]])
+                self._city = np.array([str(c) for c in self._root[CITY][:]])
             if self.cached and self._jpeg_cache:
                 with vlen_bytes_quiet():
                     self._jpegs = self._root["cam_jpeg"]
@@ -164,7 +184,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             "gt": self._readers[GT].read(s),
             "pose": self._pose[lo:hi],
         }
-        if self.vectors:  # one read per shard, like the tiles
+        if self.vectors or self.corruption is not None:  # one read per shard, like the tiles
             block["sd_vectors"] = read_shard(self._open()["sd_polylines"], s, f"store {self.store}")
         if self.cameras:  # one read per shard, not three per sample
             root = self._open()
@@ -183,30 +203,52 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             self._cache.popitem(last=False)
         return block
 
-    def _sd(self, block: dict[str, np.ndarray], j: int, i: int, epoch: int) -> np.ndarray:
+    def _sample_sd(
+        self, block: dict[str, Any], j: int, i: int, epoch: int
+    ) -> tuple[np.ndarray, SamplePolylines | None]:
+        """Row ``j``'s (``i``'s) SD tile and, with ``vectors``, polylines: corrupted, moved by the noise."""
         sd: np.ndarray = block["sd"][j]
-        if self.noise is not None:
-            return perturb_sd(sd, self.margin, self.res, self.noise.draw(i, epoch), self.hw, self.ego_px)
-        m = self.margin
-        return sd[:, m : m + self.hw[0], m : m + self.hw[1]] if m else sd
-
-    def _polylines(self, block: dict[str, Any], j: int, i: int, epoch: int) -> SamplePolylines:
-        """Row ``j``'s polylines, moved by sample ``i``'s SD noise of ``epoch``, clipped to the tile."""
+        shard: PolylineShard | None = block.get("sd_vectors")
+        row = j
+        if self.corruption is not None:
+            assert self._pose is not None and self._token is not None and self._city is not None
+            clean = SdPolylines.from_shard(block["sd_vectors"], j)
+            bad = corrupt_polylines(
+                clean,
+                self.corruption,
+                token=str(self._token[i]),
+                city=str(self._city[i]),
+                pose=(float(self._pose[i, 0]), float(self._pose[i, 1]), float(self._pose[i, 2])),
+                tile=self.sd_tile,
+                epoch=epoch,
+            )
+            if bad is not clean:  # else the stored tile, as it is
+                sd = draw_sd(bad, self.sd_tile, self.manifest.sd_channels, self._sd_width_m)
+                shard, row = (bad.to_shard() if self.vectors else None), 0
         shift = None if self.noise is None else self.noise.draw(i, epoch)
-        return sample_polylines(block["sd_vectors"], j, self.tile, self.margin > 0, shift, self.points)
+        m = self.margin
+        if shift is not None:
+            sd = perturb_sd(sd, m, self.res, shift, self.hw, self.ego_px)
+        elif m:
+            sd = sd[:, m : m + self.hw[0], m : m + self.hw[1]]
+        lines = None
+        if self.vectors:
+            assert shard is not None  # read with the shard's tiles whenever vectors is set
+            lines = sample_polylines(shard, row, self.tile, m > 0, shift, self.points)
+        return sd, lines
 
     def __getitem__(self, k: int) -> dict[str, Any]:
         i = self.indices[k]
         block = self._shard(i // self.shard)
         j = i % self.shard
+        sd, lines = self._sample_sd(block, j, i, self.epoch)
         out: dict[str, Any] = {
-            "sd": torch.from_numpy(np.ascontiguousarray(self._sd(block, j, i, self.epoch))),
+            "sd": torch.from_numpy(np.ascontiguousarray(sd)),
             "gt": torch.from_numpy(np.ascontiguousarray(block["gt"][j])),
             "pose": torch.from_numpy(block["pose"][j].copy()),
             "index": torch.tensor(i),
         }
-        if self.vectors:
-            lines = self._polylines(block, j, i, self.epoch)
+        if lines is not None:
             out["sd_polylines"] = [torch.from_numpy(line) for line in lines.lines]
             out.update({f"sd_polyline_{a}": torch.from_numpy(v) for a, v in lines.attrs.items()})
         if self.cameras:
@@ -252,11 +294,11 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         for k, i in enumerate(ids):
             block = self._shard(i // self.shard)
             j = i % self.shard
-            sd_np[k] = self._sd(block, j, i, epoch)
+            sd_np[k], sample_lines = self._sample_sd(block, j, i, epoch)
             gt_np[k] = block["gt"][j]
             pose[k] = block["pose"][j]
-            if self.vectors:
-                lines.append(self._polylines(block, j, i, epoch))
+            if sample_lines is not None:
+                lines.append(sample_lines)
         out = {"sd": sd, "gt": gt, "pose": torch.from_numpy(pose), "index": torch.tensor(ids)}
         if self.vectors:
             out.update({key: torch.from_numpy(v) for key, v in pack(lines, self.points).items()})
@@ -374,6 +416,23 @@ def _vector_option(vectors: bool | int, manifest: StoreManifest, store: str) -> 
             "rasterize it again without --no-sd-vectors, or use vectors=False"
         )
     return True, points
+
+
+def _corruption_option(
+    spec: str | CorruptionSpec | None, manifest: StoreManifest, store: str
+) -> CorruptionSpec | None:
+    """The parsed ``StoreDataset(sd_corruption=...)``: None for none (or one of level 0 only)."""
+    if spec is None:
+        return None
+    parsed = spec if isinstance(spec, CorruptionSpec) else parse_corruption_spec(spec)
+    if parsed.is_identity:
+        return None
+    if manifest.sd_vectors is None:
+        raise InputFileError(
+            f"{store} holds no SD polylines, which --sd-corruption corrupts and draws the sd tile from: "
+            "rasterize it again without --no-sd-vectors (docs/rasterize.md)"
+        )
+    return parsed
 
 
 def _empty(shape: tuple[int, ...], shared: bool, dtype: torch.dtype = torch.uint8) -> torch.Tensor:

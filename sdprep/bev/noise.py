@@ -1,4 +1,8 @@
-"""Seeded SD-position noise (the paper's protocol: shift <= 10 m, yaw <= 10 deg). GT is never touched."""
+"""Seeded SD-position noise (the paper's protocol: shift <= 10 m, yaw <= 10 deg). GT is never touched.
+
+The draw is :func:`sdprep.sdprior.corrupt.draw_pose_shift`, which the corruption suite's ``pose``
+member draws with too.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +18,7 @@ from sdprep.errors import ConfigError
 from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
 from sdprep.records import StoreManifest
+from sdprep.sdprior.corrupt import draw_pose_shift
 
 
 @dataclass(frozen=True)
@@ -32,10 +37,7 @@ class SdNoise:
     def draw(self, index: int, epoch: int = 0) -> tuple[float, float, float]:
         """(dx_m, dy_m, yaw_rad) for sample ``index`` (and ``epoch``, for training augmentation)."""
         rng = np.random.default_rng([self.seed, epoch, index])
-        r = self.max_shift_m * math.sqrt(rng.uniform())
-        a = rng.uniform(0.0, 2.0 * math.pi)
-        yaw = math.radians(rng.uniform(-self.max_yaw_deg, self.max_yaw_deg))
-        return r * math.cos(a), r * math.sin(a), yaw
+        return draw_pose_shift(rng, self.max_shift_m, self.max_yaw_deg)
 
 
 def perturb_sd(

@@ -33,6 +33,7 @@ Two renderers, one interface (``render(pose) -> (C, H, W)``, ``render_many(poses
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Final, Literal
 
@@ -94,7 +95,7 @@ class VectorRasterizer:
         self.tile = tile
         self.layers = layers
         self._thickness = [
-            max(1, round(layer.width_m / tile.res_m_per_px)) if layer.kind == "line" else 0
+            line_thickness_px(layer.width_m, tile.res_m_per_px) if layer.kind == "line" else 0
             for layer in layers
         ]
         pad = max((layer.width_m for layer in layers), default=0.0) + tile.res_m_per_px
@@ -198,6 +199,40 @@ class VectorRasterizer:
         runs = np.flatnonzero(np.concatenate([[True], part_key[1:] != part_key[:-1], [True]])).tolist()
         for a, b in zip(runs[:-1], runs[1:], strict=True):
             cv2.fillPoly(canvas[int(ring_tile[a])], pieces[a:b], 1, lineType=cv2.LINE_8, shift=SHIFT)
+
+
+def line_thickness_px(width_m: float, res_m_per_px: float) -> int:
+    """The OpenCV thickness (pixels) of a line layer ``width_m`` wide on a grid of ``res_m_per_px``."""
+    return max(1, round(width_m / res_m_per_px))
+
+
+@functools.lru_cache(maxsize=16)
+def _identity_affine(tile: TileSpec) -> tuple[F64, F64]:
+    """(scale (2,), shift (2,)) of ``tile``'s affine at the identity pose, ``- 0.5`` in the shift."""
+    a = tile.map_to_pixel_affine((0.0, 0.0, 0.0))
+    return np.array([a[0, 0], a[1, 1]]), np.array([a[0, 2] - 0.5, a[1, 2] - 0.5])
+
+
+def draw_ego_lines(
+    canvas: NDArray[np.uint8], tile: TileSpec, xy_m: F64, lengths: I64, width_m: float
+) -> NDArray[np.uint8]:
+    """Burn polylines given in the tile's ego frame into ``canvas`` (H, W), as a line layer is burnt.
+
+    ``xy_m`` (V, 2) holds the polylines' vertices one after the other, ``lengths`` (L,) how many each
+    has. The steps of :class:`VectorRasterizer` for a tile at the identity pose: the tile's affine in
+    the arithmetic of :func:`to_pixels` (at yaw 0 its cross terms are zeros, so ``x * a0 + a2 - 0.5``
+    is the same number), one ``cv2.polylines`` at the width's thickness. Vertices far outside the
+    tile are not culled (:func:`cull_outside` changes no pixel; polylines clipped to the tile have
+    none). Returns ``canvas``.
+    """
+    if len(lengths) == 0:
+        return canvas
+    thickness = line_thickness_px(width_m, tile.res_m_per_px)
+    scale, shift = _identity_affine(tile)
+    q = np.round((np.asarray(xy_m, np.float64) * scale + shift) * _ONE).astype(np.int32)
+    cuts = np.cumsum(lengths)[:-1].tolist()
+    cv2.polylines(canvas, np.split(q, cuts), False, 1, thickness, cv2.LINE_8, SHIFT)
+    return canvas
 
 
 def _canvas(out: NDArray[np.uint8] | None, shape: tuple[int, ...]) -> NDArray[np.uint8]:
