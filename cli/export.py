@@ -94,8 +94,15 @@ def export() -> None:
     "--sd-corruption",
     default=None,
     metavar="SPEC",
-    help="Corrupt each sample's SD polylines before export: NAME:LEVEL[,NAME:LEVEL...][,seed=N], "
-    "LEVEL 0-3 (docs/contract.md section 5).",
+    help="Corrupt each sample's SD polylines before export: NAME:LEVEL[,NAME:LEVEL...][,seed=N][,mix], "
+    "LEVEL 0-3, NAME one of the names `sdprep evaluate --help` lists (docs/contract.md section 5; "
+    "docs/model.md, SD corruptions). Seeded: the same file every run.",
+)
+@click.option(
+    "--seed",
+    type=int,
+    default=None,
+    help="Seed of --sd-corruption where its SPEC has no seed= (default 0).",
 )
 @click.option("--json", "write_json", is_flag=True, help="Also write the file as JSON beside it (FILE.json).")
 @click.option(
@@ -145,6 +152,7 @@ def maptrv2(
     pc_range: tuple[float, ...] | None,
     sd_range: tuple[float, float, float, float] | None,
     sd_corruption: str | None,
+    seed: int | None,
     write_json: bool,
     stride: int,
     max_sweeps: int,
@@ -185,6 +193,7 @@ def maptrv2(
         pc_range=pc_range,
         sd_range_m=sd_range,
         sd_corruption=sd_corruption,
+        sd_corruption_seed=seed,
         write_json=write_json,
         frame_stride=stride,
         max_sweeps=max_sweeps,

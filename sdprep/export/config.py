@@ -7,14 +7,14 @@ export (:mod:`sdprep.export.maptrv2`).
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
-from sdprep.datasets.base import DATASET_NAMES
+from sdprep.datasets.names import DATASET_NAMES
 from sdprep.errors import ConfigError
 from sdprep.frames.tile import TileSpec
+from sdprep.sdprior.spec import CorruptionSpec, parse_corruption_spec
 
 #: MapTRv2's point-cloud range per dataset, x y z min then max, metres: nuScenes as the issue's default
 #: (its configs' x / y extent; z does not enter the patch), av2 its converter's ``--pc-range`` default
@@ -35,9 +35,6 @@ FRAMES: Final[dict[str, str]] = {
     "y forward; metres)",
     "av2": "ego: av2's egovehicle frame (x forward, y left, z up; metres)",
 }
-# SPEC section 5: NAME:LEVEL[,NAME:LEVEL...], LEVEL in [0, 3], plus an optional seed=N
-_CORRUPTION_ITEM = re.compile(r"^(?P<name>[a-z_]+):(?P<level>\d+(\.\d+)?)$")
-_SEED_ITEM = re.compile(r"^seed=(?P<seed>\d+)$")
 
 
 @dataclass(frozen=True)
@@ -47,7 +44,8 @@ class MaptrExportConfig:
     ``pc_range`` None: MapTRv2's for the dataset (:data:`PC_RANGES`); ``sd_range_m`` (x0, y0, x1, y1)
     in the annotation frame, None: the patch grown by :data:`SD_MARGIN_M`. ``frame_stride`` (av2):
     keep every N-th pose. ``can_bus_root`` (nuScenes): the folder holding ``can_bus/`` (None: the
-    dataroot). ``sd_corruption``: a corruption SPEC applied to each frame's SD polylines.
+    dataroot). ``sd_corruption``: a corruption SPEC (docs/contract.md section 5) applied to each
+    frame's SD polylines, ``sd_corruption_seed`` its seed where the SPEC has no ``seed=``.
     """
 
     dataset: str
@@ -60,6 +58,7 @@ class MaptrExportConfig:
     pc_range: tuple[float, ...] | None = None
     sd_range_m: tuple[float, float, float, float] | None = None
     sd_corruption: str | None = None
+    sd_corruption_seed: int | None = None
     write_json: bool = False
     frame_stride: int = 1
     max_sweeps: int = 10
@@ -87,8 +86,14 @@ class MaptrExportConfig:
             raise ConfigError(f"--stride must be >= 1, got {self.frame_stride}")
         if self.max_sweeps < 0:
             raise ConfigError(f"--max-sweeps must be >= 0, got {self.max_sweeps}")
-        if self.sd_corruption is not None:
-            parse_corruption(self.sd_corruption)
+        self.corruption  # noqa: B018 - a bad SPEC is one ConfigError now, not after the tables are read
+
+    @property
+    def corruption(self) -> CorruptionSpec | None:
+        """The parsed ``sd_corruption`` (None without one)."""
+        if self.sd_corruption is None:
+            return None
+        return parse_corruption_spec(self.sd_corruption, self.sd_corruption_seed)
 
     @property
     def patch_range(self) -> tuple[float, ...]:
@@ -110,30 +115,4 @@ class MaptrExportConfig:
         return TileSpec(x0, x1, y0, y1, SD_RANGE_STEP_M)
 
 
-def parse_corruption(spec: str) -> tuple[list[tuple[str, float]], int | None]:
-    """SPEC ``NAME:LEVEL[,NAME:LEVEL...][,seed=N]`` (docs/contract.md section 5) -> items and seed.
-
-    Checks the syntax and LEVEL in [0, 3]; the names are checked by the corruption suite.
-    """
-    items: list[tuple[str, float]] = []
-    seed = None
-    for raw in spec.split(","):
-        part = raw.strip()
-        if m := _SEED_ITEM.match(part):
-            seed = int(m.group("seed"))
-            continue
-        m = _CORRUPTION_ITEM.match(part)
-        if m is None:
-            raise ConfigError(
-                f"--sd-corruption {spec!r}: {part!r} is not NAME:LEVEL (e.g. offset:2,delete:1.5,seed=0)"
-            )
-        level = float(m.group("level"))
-        if not 0.0 <= level <= 3.0:
-            raise ConfigError(f"--sd-corruption {spec!r}: level {level} of {m.group('name')} is not in 0-3")
-        items.append((m.group("name"), level))
-    if not items:
-        raise ConfigError(f"--sd-corruption {spec!r} names no corruption (NAME:LEVEL)")
-    return items, seed
-
-
-__all__ = ["FRAMES", "PC_RANGES", "SD_MARGIN_M", "SD_RANGE_STEP_M", "MaptrExportConfig", "parse_corruption"]
+__all__ = ["FRAMES", "PC_RANGES", "SD_MARGIN_M", "SD_RANGE_STEP_M", "MaptrExportConfig"]

@@ -35,13 +35,14 @@ from sdprep.align.skeleton import read_skeleton
 from sdprep.atomic import write_json_atomic
 from sdprep.datasets.av2 import log_city
 from sdprep.datasets.maptr_infos import Av2Frames, Frame, NuScenesFrames, av2_static_map
-from sdprep.errors import ConfigError, InputFileError
-from sdprep.export.config import FRAMES, MaptrExportConfig, parse_corruption
+from sdprep.errors import InputFileError
+from sdprep.export.config import FRAMES, MaptrExportConfig
 from sdprep.export.figures import write_figures
 from sdprep.export.safe_pickle import dump, safe_load_path
 from sdprep.raster.vectors import VECTOR_CLASSES, SdVectorizer, WayTable
 from sdprep.records import AlignmentRecord
 from sdprep.schema import validate
+from sdprep.sdprior import SdPolylines, corrupt_polylines
 from sdprep.vectors import MAPTR_CLASSES, CityVectorMap, lidar2global, maptr_vectors
 from sdprep.vectors.av2 import Av2VectorMap
 
@@ -155,9 +156,7 @@ def export_maptrv2(
 
     ``progress(done, total)`` is called once before the first frame and after each one.
     """
-    corruption = None
-    if cfg.sd_corruption is not None:
-        corruption = _corruption(cfg.sd_corruption)
+    corruption = _corruption(cfg)
     frames, n_total, can_bus_note, city_names = (_nuscenes if cfg.dataset == "nuscenes" else _av2)(cfg)
     cities = _cities(cfg, city_names)
     if progress is not None:
@@ -173,7 +172,7 @@ def export_maptrv2(
         info["annotation"] = annotation
         sd_map = sd_map_of(frame.city, cities[frame.city], frame.frame_pose, cfg)
         if corruption is not None:
-            sd_map = corruption(sd_map, info)
+            sd_map = corruption(sd_map, frame)
         info["sd_map"] = sd_map
         for k in instances:
             instances[k] += len(annotation.get(k, []))
@@ -200,12 +199,35 @@ def export_maptrv2(
     return summary
 
 
-def _corruption(spec: str) -> Callable[[dict[str, Any], dict[str, Any]], dict[str, Any]]:
-    parse_corruption(spec)
-    raise ConfigError(
-        f"--sd-corruption {spec!r}: the SD corruption suite is not available in this version of sdprep; "
-        "export without --sd-corruption"
-    )
+def _corruption(cfg: MaptrExportConfig) -> Callable[[dict[str, Any], Frame], dict[str, Any]] | None:
+    """The SD corruption of ``cfg`` as a function of (sd_map, frame) -> corrupted sd_map; None without one.
+
+    :func:`sdprep.sdprior.corrupt_polylines` on the frame's polylines, in their frame (its pose in the
+    map frame is the one ``warp``'s map-frame field needs), clipped to the SD range; keyed by the
+    sample token and city, so that a way deleted or moved is so in every frame that sees it.
+    """
+    spec = cfg.corruption
+    if spec is None:
+        return None
+    tile = cfg.sd_tile
+
+    def apply(sd_map: dict[str, Any], frame: Frame) -> dict[str, Any]:
+        clean = SdPolylines.from_lines(
+            sd_map["polylines"], sd_map["road_class"], sd_map["osm_id"], sd_map["oneway"], sd_map["lanes"]
+        )
+        out = corrupt_polylines(
+            clean, spec, token=str(frame.info["token"]), city=frame.city, pose=frame.frame_pose, tile=tile
+        )
+        return {
+            **sd_map,
+            "polylines": [np.asarray(line, np.float64).copy() for line in out.lines],
+            "road_class": out.class_names,
+            "osm_id": [int(x) for x in out.osm_id],
+            "oneway": [int(x) for x in out.oneway],
+            "lanes": [int(x) for x in out.lanes],
+        }
+
+    return apply
 
 
 def _metadata(cfg: MaptrExportConfig, can_bus_note: str, cities: dict[str, _City], n: int) -> dict[str, Any]:
@@ -221,7 +243,8 @@ def _metadata(cfg: MaptrExportConfig, can_bus_note: str, cities: dict[str, _City
         "sd_range_m": list(cfg.sd_range),
         "sd_range_default": cfg.sd_range_m is None,
         "sd_classes": list(VECTOR_CLASSES),
-        "sd_corruption": cfg.sd_corruption,
+        "sd_corruption": None if cfg.corruption is None else cfg.sd_corruption,
+        "sd_corruption_seed": None if cfg.corruption is None else cfg.corruption.seed,
         "alignments": {
             city: {
                 "method": c.record.method,

@@ -34,7 +34,8 @@ def test_export_writes_the_info_file_and_its_json(boston_world, boston_align, tm
     [
         (["--version", "v1.0-trainval"], "has no nuScenes tables"),
         (["--split", "val"], "does not belong to v1.0-mini"),
-        (["--sd-corruption", "offset=2"], "is not NAME:LEVEL"),
+        (["--sd-corruption", "offset=2"], "has no level"),
+        (["--sd-corruption", "shift:1"], "unknown corruption"),
         (["--pc-range", "15", "-30", "-2", "-15", "30", "2"], "--pc-range"),
     ],
 )

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from sdprep.errors import ConfigError
-from sdprep.export.config import PC_RANGES, SD_MARGIN_M, MaptrExportConfig, parse_corruption
+from sdprep.export.config import PC_RANGES, SD_MARGIN_M, MaptrExportConfig
 from sdprep.vectors import MAPTR_PC_RANGE
 from sdprep.vectors.av2 import AV2_PC_RANGE
 
@@ -38,9 +38,9 @@ def test_the_sd_range_default_is_the_patch_plus_the_margin():
         ({"sd_range_m": (0, 0, -1, 1)}, "--sd-range"),
         ({"sd_range_m": (0.05, 0, 1, 1)}, "multiples of 0.1"),
         ({"frame_stride": 0}, "--stride"),
-        ({"sd_corruption": "offset"}, "is not NAME:LEVEL"),
-        ({"sd_corruption": "offset:4"}, "not in 0-3"),
-        ({"sd_corruption": "seed=3"}, "names no corruption"),
+        ({"sd_corruption": "offset"}, "has no level"),
+        ({"sd_corruption": "offset:4"}, "outside \\[0, 3\\]"),
+        ({"sd_corruption": "delte:1"}, "unknown corruption"),
     ],
 )
 def test_bad_options_are_one_clear_error(kw, message):
@@ -48,6 +48,8 @@ def test_bad_options_are_one_clear_error(kw, message):
         cfg(**kw)
 
 
-def test_the_corruption_spec_syntax():
-    assert parse_corruption("offset:2, delete:1.5,seed=7") == ([("offset", 2.0), ("delete", 1.5)], 7)
-    assert parse_corruption("mask:0") == ([("mask", 0.0)], None)
+def test_the_corruption_spec_is_the_suites():
+    spec = cfg(sd_corruption="offset:2, delete:1.5", sd_corruption_seed=7).corruption
+    assert spec is not None and dict(spec.levels) == {"offset": 2.0, "delete": 1.5} and spec.seed == 7
+    assert cfg(sd_corruption="mask:1,seed=3", sd_corruption_seed=7).corruption.seed == 3
+    assert cfg().corruption is None

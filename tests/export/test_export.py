@@ -297,3 +297,38 @@ def test_sd_map_drawn_over_the_sd_tile_agrees(exported, boston_world, boston_ali
         assert union > 0
         scores.append(int((a & b).sum()) / union)
     assert len(scores) == len(doc["infos"]) and min(scores) >= 0.95, scores
+
+
+def test_sd_corruption_moves_the_sd_map_seeded_and_leaves_the_gt(exported, tmp_path):
+    """--sd-corruption: the suite's corruption of each frame's polylines, the same every run."""
+    cfg, _, clean = exported
+    docs = []
+    for k in range(2):
+        out = tmp_path / f"c{k}.pkl"
+        export_maptrv2(
+            MaptrExportConfig(
+                dataset="nuscenes",
+                dataroot=cfg.dataroot,
+                align_dir=cfg.align_dir,
+                out=out,
+                split="mini_train",
+                sd_corruption="offset:3,seed=5",
+            )
+        )
+        docs.append(read_infos(out))
+    a, b = docs
+    assert a["metadata"]["sd_corruption"] == "offset:3,seed=5" and a["metadata"]["sd_corruption_seed"] == 5
+    moved = 0
+    for ca, cb, c0 in zip(a["infos"], b["infos"], clean["infos"], strict=True):
+        assert ca["sd_map"]["osm_id"] == cb["sd_map"]["osm_id"]  # seeded: the same every run
+        for x, y in zip(ca["sd_map"]["polylines"], cb["sd_map"]["polylines"], strict=True):
+            np.testing.assert_array_equal(x, y)
+        for name in ("divider", "boundary"):  # the GT is untouched
+            assert len(ca["annotation"][name]) == len(c0["annotation"][name])
+        if c0["sd_map"]["polylines"] and ca["sd_map"]["polylines"]:
+            d = shapely.hausdorff_distance(
+                shapely.MultiLineString(c0["sd_map"]["polylines"]),
+                shapely.MultiLineString(ca["sd_map"]["polylines"]),
+            )
+            moved += d > 1.0
+    assert moved >= len(clean["infos"]) // 2
