@@ -3,8 +3,9 @@
 Each figure shows one info of a written file as a model would be fed it: in grey the SD raster of
 the whole SD range (:func:`sdprep.export.sd_prior.sd_raster`, 0.25 m a pixel, 8 m wide lines), the SD
 polylines (black), the GT vectors coloured by class, and the point-cloud range (the patch) as a box.
-Drawn forward up, right to the right: nuScenes' LiDAR patch frame (x right, y forward) as is, av2's
-ego frame (x forward, y left) turned so that x points up.
+Drawn forward up, right to the right: nuScenes' LiDAR patch frame as is (x right, y forward for
+nuScenes' LIDAR_TOP, which is mounted turned -90 degrees about z; a dataroot whose LiDAR calibration
+is the identity has x forward), av2's ego frame (x forward, y left) turned so that x points up.
 """
 
 from __future__ import annotations
@@ -63,8 +64,12 @@ def draw_info(ax: Any, info: dict[str, Any], dataset: str, pc_range: list[float]
     ax.plot(box[:, 0], box[:, 1], color="grey", lw=0.8)
     ax.plot([0], [0], marker="^", color="black", ms=7)
     ax.set_aspect("equal")
-    ax.set_xlabel("right (m)")
-    ax.set_ylabel("forward (m)")
+    if dataset == "av2":
+        ax.set_xlabel("-y (m): right")
+        ax.set_ylabel("x (m): forward")
+    else:  # the LiDAR frame's axes are right / forward for LIDAR_TOP's mount (rotated -90 deg about z)
+        ax.set_xlabel("x (m): right, for LIDAR_TOP's mount")
+        ax.set_ylabel("y (m): forward")
     ax.legend(loc="upper right", fontsize=7)
 
 
