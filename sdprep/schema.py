@@ -18,21 +18,48 @@ def load_schema(name: str) -> dict[str, Any]:
     return schema
 
 
+def _inline_refs(node: Any, defs: dict[str, Any], seen: tuple[str, ...] = ()) -> Any:
+    """``node`` with every local ``#/$defs/NAME`` reference replaced by its definition (acyclic schemas)."""
+    if isinstance(node, dict):
+        ref = node.get("$ref")
+        if isinstance(ref, str) and ref.startswith("#/$defs/"):
+            name = ref.rsplit("/", 1)[1]
+            if name in seen:
+                raise ValueError(f"recursive $ref {ref}")
+            base = _inline_refs(defs[name], defs, (*seen, name))
+            rest = {k: _inline_refs(v, defs, seen) for k, v in node.items() if k != "$ref"}
+            return {"allOf": [base, rest]} if rest else base
+        return {k: _inline_refs(v, defs, seen) for k, v in node.items() if k != "$defs"}
+    if isinstance(node, list):
+        return [_inline_refs(v, defs, seen) for v in node]
+    return node
+
+
+@cache
+def _validator(name: str, inline_refs: bool) -> Any:
+    import jsonschema
+
+    schema = load_schema(name)
+    if inline_refs:
+        schema = _inline_refs(schema, schema.get("$defs", {}))
+    return jsonschema.Draft202012Validator(schema)
+
+
 def _short(value: Any, limit: int = 80) -> str:
     text = json.dumps(value, default=str) if not isinstance(value, str) else repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def validate(name: str, document: Any, source: str = "document") -> None:
+def validate(name: str, document: Any, source: str = "document", inline_refs: bool = False) -> None:
     """Raise :class:`SchemaError` when ``document`` breaks schema ``name``.
 
     The message names the first bad field, what the schema expects there and what was found, e.g.
     ``manifest of s.zarr does not match store.schema.json at tile_range_m/x_min: expected type
-    'number', found "a" ('a' is not of type 'number')``.
+    'number', found "a" ('a' is not of type 'number')``. ``inline_refs``: validate against the schema
+    with its ``$defs`` references written out (the same checks; several times faster on documents of
+    many small records, such as an info file's thousands of infos).
     """
-    import jsonschema
-
-    validator = jsonschema.Draft202012Validator(load_schema(name))
+    validator = _validator(name, inline_refs)
     errors = sorted(validator.iter_errors(document), key=lambda e: list(e.absolute_path))
     if errors:
         err = errors[0]

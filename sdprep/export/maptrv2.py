@@ -184,13 +184,13 @@ def export_maptrv2(
     doc: dict[str, Any] = {"infos": infos, "metadata": _metadata(cfg, can_bus_note, cities, len(infos))}
     if cfg.dataset == "av2":
         doc["samples"] = infos  # the key MapTRv2's av2 dataset reads: the same list
-    validate(SCHEMA, _view(doc, arrays_as_lists=False), f"info file {cfg.out}")
+    validate(SCHEMA, _view(doc, arrays_as_lists=False), f"info file {cfg.out}", inline_refs=True)
     dump(doc, cfg.out)
     json_out = None
     if cfg.write_json:
         json_out = cfg.out.with_suffix(".json")
         view = _view({k: v for k, v in doc.items() if k != "samples"}, arrays_as_lists=True)
-        validate(SCHEMA, view, f"info file {json_out}")
+        validate(SCHEMA, view, f"info file {json_out}", inline_refs=True)
         write_json_atomic(json_out, view)
     notes = [f"can_bus: {can_bus_note}"] if cfg.dataset == "nuscenes" else []
     summary = ExportSummary(cfg.out, json_out, len(infos), instances, n_sd, notes)
@@ -259,11 +259,15 @@ def _metadata(cfg: MaptrExportConfig, can_bus_note: str, cities: dict[str, _City
 
 
 def _view(value: Any, arrays_as_lists: bool) -> Any:
-    """The document as JSON values: arrays as nested lists, or as {shape, dtype} (structure checks)."""
+    """The document as JSON values: arrays as nested lists, or as ``"ndarray <dtype> <shape>"`` strings.
+
+    The strings are what the pickle's structure check validates (schema ``maptrv2_infos``): a few
+    milliseconds an info, where nested lists of every vertex would take many times that.
+    """
     if isinstance(value, np.ndarray):
         if arrays_as_lists:
             return value.tolist()
-        return {"ndarray": {"shape": list(value.shape), "dtype": value.dtype.str}}
+        return f"ndarray {value.dtype.str} {tuple(value.shape)}"
     if isinstance(value, dict):
         return {str(k): _view(v, arrays_as_lists) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -276,7 +280,7 @@ def _view(value: Any, arrays_as_lists: bool) -> Any:
 def read_infos(path: Path) -> dict[str, Any]:
     """An info file ``sdprep export maptrv2`` wrote, read with the safe unpickler and checked (schema)."""
     doc = safe_load_path(Path(path))
-    validate(SCHEMA, _view(doc, arrays_as_lists=False), f"info file {path}")
+    validate(SCHEMA, _view(doc, arrays_as_lists=False), f"info file {path}", inline_refs=True)
     return dict(doc)
 
 
