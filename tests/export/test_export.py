@@ -296,6 +296,9 @@ def test_sd_map_drawn_over_the_sd_tile_agrees(exported, boston_world, boston_ali
         union = int((a | b).sum())
         assert union > 0
         scores.append(int((a & b).sum()) / union)
+    print(
+        f"sd_map over the sd tile: IoU min {min(scores):.4f}, median {np.median(scores):.4f}, n {len(scores)}"
+    )
     assert len(scores) == len(doc["infos"]) and min(scores) >= 0.95, scores
 
 
