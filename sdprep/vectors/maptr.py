@@ -169,9 +169,23 @@ def _lines(geoms: Geoms) -> Geoms:
     return out
 
 
-def _ring_instances(polygons: Geoms, local_patch: shapely.Polygon) -> Geoms:
+def _union(polygons: Geoms) -> shapely.Geometry:
+    """MapTRv2's ``ops.unary_union`` of its clipped polygons, each a MultiPolygon (as it wraps them).
+
+    The wrapping is kept so that GEOS gets the very collection MapTRv2 gives it (the rings' start
+    vertices and order are those of the union: the equality test holds them, not only their shape).
+    """
+    if not len(polygons):
+        return shapely.GeometryCollection()
+    single = shapely.get_type_id(polygons) == shapely.GeometryType.POLYGON
+    wrapped = polygons.copy()
+    if single.any():
+        wrapped[single] = shapely.multipolygons(polygons[single], indices=np.arange(int(single.sum())))
+    return shapely.union_all(wrapped)
+
+
+def _ring_instances(union: shapely.Geometry, local_patch: shapely.Polygon) -> Geoms:
     """MapTRv2's rings of a union: exteriors clockwise, then interiors counter-clockwise; clipped, merged."""
-    union = shapely.union_all(polygons) if len(polygons) else shapely.MultiPolygon()
     polys = shapely.get_parts(union)
     polys = polys[shapely.get_type_id(polys) == shapely.GeometryType.POLYGON]
     if not len(polys):
@@ -201,7 +215,10 @@ def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms
     is_line = shapely.get_type_id(parts) == shapely.GeometryType.LINESTRING
     parts, owner = parts[is_line], owner[is_line]
     coords, part_of = shapely.get_coordinates(parts, return_index=True)
-    pts = list(map(tuple, coords.round(GRAPH_DECIMALS).tolist()))
+    # the graph's nodes are the rounded points (as MapTRv2's tuples): numbered, equal points one node
+    rounded = np.ascontiguousarray(coords.round(GRAPH_DECIMALS))
+    nodes, node_of = np.unique(rounded.view(np.complex128).ravel(), return_inverse=True)
+    pts: list[int] = node_of.tolist()
     bounds = np.r_[0, np.cumsum(np.bincount(part_of, minlength=len(parts)))].tolist()
     # per selected centreline: its parts' point ranges
     ranges: dict[int, list[tuple[int, int]]] = {}
@@ -209,7 +226,7 @@ def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms
         ranges.setdefault(int(idx[o]), []).append((bounds[p], bounds[p + 1]))
     start = {k: pts[r[0][0]] for k, r in ranges.items()}
     end = {k: pts[r[-1][1] - 1] for k, r in ranges.items()}
-    edges: list[tuple[Hashable, Hashable]] = []
+    edges: list[tuple[int, int]] = []
     for k, rs in ranges.items():
         for s, t in rs:
             edges.extend(zip(pts[s : t - 1], pts[s + 1 : t], strict=True))
@@ -218,10 +235,11 @@ def _centerline_paths(city: CityVectorMap, idx: NDArray[np.intp], clipped: Geoms
     paths = simple_paths(edges)
     if not paths:
         return _EMPTY
-    flat = np.asarray([pt for path in paths for pt in path], np.float64)
+    flat = np.fromiter((n for path in paths for n in path), np.intp)
+    xy = np.stack([nodes.real, nodes.imag], axis=1)[flat]
     which = np.repeat(np.arange(len(paths)), [len(p) for p in paths])
     out: Geoms = shapely.simplify(
-        shapely.linestrings(flat, indices=which), CENTERLINE_SIMPLIFY_M, preserve_topology=True
+        shapely.linestrings(xy, indices=which), CENTERLINE_SIMPLIFY_M, preserve_topology=True
     )
     return out
 
@@ -341,10 +359,10 @@ def maptr_vectors(
     road_div, lane_div, peds, roads, lanes, centres = np.split(clipped, cuts)
 
     divider = _lines(np.concatenate([road_div, lane_div]))
-    ped = _ring_instances(peds, shapely.box(-max_x - m, -max_y - m, max_x + m, max_y + m))
-    union_roads = shapely.union_all(roads) if len(roads) else shapely.GeometryCollection()
-    union_lanes = shapely.union_all(lanes) if len(lanes) else shapely.GeometryCollection()
-    surface = np.array([shapely.union_all([union_roads, union_lanes])], dtype=object)
+    ped = _ring_instances(_union(peds), shapely.box(-max_x - m, -max_y - m, max_x + m, max_y + m))
+    union_roads = _union(roads)
+    union_lanes = _union(lanes)
+    surface = shapely.union_all([union_roads, union_lanes])
     boundary = _ring_instances(surface, shapely.box(-max_x + m, -max_y + m, max_x - m, max_y - m))
     centre_idx = idx[cuts[-1] :] - city_map.first_of[-1]
     centre = _centerline_paths(city_map, centre_idx, centres)
