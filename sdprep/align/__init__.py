@@ -9,34 +9,32 @@ configuration, say) does not load the others' dependencies.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from sdprep import lazy_exports
 
 if TYPE_CHECKING:
-    from sdprep.align.local import GridField, LocalConfig
-    from sdprep.align.pipeline import AlignConfig, AlignResult, align_city
-    from sdprep.align.register import Bounds, Residual
+    from sdprep.align.config import AlignConfig, Bounds, LocalConfig
+    from sdprep.align.local import GridField
+    from sdprep.align.pipeline import AlignResult, align_city
+    from sdprep.align.register import Residual
     from sdprep.align.skeleton import Skeleton, read_skeleton
     from sdprep.frames.similarity import Similarity
 
 _EXPORTS = {
     "GridField": "sdprep.align.local",
-    "LocalConfig": "sdprep.align.local",
-    "AlignConfig": "sdprep.align.pipeline",
+    "LocalConfig": "sdprep.align.config",
+    "AlignConfig": "sdprep.align.config",
     "AlignResult": "sdprep.align.pipeline",
     "align_city": "sdprep.align.pipeline",
-    "Bounds": "sdprep.align.register",
+    "Bounds": "sdprep.align.config",
     "Residual": "sdprep.align.register",
     "Skeleton": "sdprep.align.skeleton",
     "read_skeleton": "sdprep.align.skeleton",
     "Similarity": "sdprep.frames.similarity",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = [
