@@ -1,7 +1,8 @@
 """The configuration of ``sdprep export maptrv2`` (:class:`MaptrExportConfig`), the one place for defaults.
 
-Light on purpose (no geometry, no dataset API), so that the CLI reads the defaults without loading the
-export (:mod:`sdprep.export.maptrv2`).
+Light on purpose (no numpy, no geometry, no dataset API), so that the CLI reads the defaults without
+loading the export (:mod:`sdprep.export.maptrv2`); the SD corruption SPEC is parsed there, by
+:func:`sdprep.export.maptrv2.corruption_spec`, before any dataset file is read.
 """
 
 from __future__ import annotations
@@ -13,8 +14,6 @@ from typing import Final
 
 from sdprep.datasets.names import DATASET_NAMES
 from sdprep.errors import ConfigError
-from sdprep.frames.tile import TileSpec
-from sdprep.sdprior.spec import CorruptionSpec, parse_corruption_spec
 
 #: MapTRv2's point-cloud range per dataset, x y z min then max, metres: nuScenes as the issue's default
 #: (its configs' x / y extent; z does not enter the patch), av2 its converter's ``--pc-range`` default
@@ -86,14 +85,6 @@ class MaptrExportConfig:
             raise ConfigError(f"--stride must be >= 1, got {self.frame_stride}")
         if self.max_sweeps < 0:
             raise ConfigError(f"--max-sweeps must be >= 0, got {self.max_sweeps}")
-        self.corruption  # noqa: B018 - a bad SPEC is one ConfigError now, not after the tables are read
-
-    @property
-    def corruption(self) -> CorruptionSpec | None:
-        """The parsed ``sd_corruption`` (None without one)."""
-        if self.sd_corruption is None:
-            return None
-        return parse_corruption_spec(self.sd_corruption, self.sd_corruption_seed)
 
     @property
     def patch_range(self) -> tuple[float, ...]:
@@ -107,12 +98,6 @@ class MaptrExportConfig:
             return tuple(float(v) for v in self.sd_range_m)  # type: ignore[return-value]
         pc, m = self.patch_range, SD_MARGIN_M
         return (pc[0] - m, pc[1] - m, pc[3] + m, pc[4] + m)
-
-    @property
-    def sd_tile(self) -> TileSpec:
-        """The SD range as a tile (only its extent is used: the clip rectangle)."""
-        x0, y0, x1, y1 = self.sd_range
-        return TileSpec(x0, x1, y0, y1, SD_RANGE_STEP_M)
 
 
 __all__ = ["FRAMES", "PC_RANGES", "SD_MARGIN_M", "SD_RANGE_STEP_M", "MaptrExportConfig"]

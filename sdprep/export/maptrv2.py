@@ -36,18 +36,32 @@ from sdprep.atomic import write_json_atomic
 from sdprep.datasets.av2 import log_city
 from sdprep.datasets.maptr_infos import Av2Frames, Frame, NuScenesFrames, av2_static_map
 from sdprep.errors import InputFileError
-from sdprep.export.config import FRAMES, MaptrExportConfig
+from sdprep.export.config import FRAMES, SD_RANGE_STEP_M, MaptrExportConfig
 from sdprep.export.figures import write_figures
 from sdprep.export.safe_pickle import dump, safe_load_path
+from sdprep.frames.tile import TileSpec
 from sdprep.raster.vectors import VECTOR_CLASSES, SdVectorizer, WayTable
 from sdprep.records import AlignmentRecord
 from sdprep.schema import validate
-from sdprep.sdprior import SdPolylines, corrupt_polylines
+from sdprep.sdprior import CorruptionSpec, SdPolylines, corrupt_polylines, parse_corruption_spec
 from sdprep.vectors import MAPTR_CLASSES, CityVectorMap, lidar2global, maptr_vectors
 from sdprep.vectors.av2 import Av2VectorMap
 
 F64 = NDArray[np.float64]
 SCHEMA: Final[str] = "maptrv2_infos"
+
+
+def corruption_spec(cfg: MaptrExportConfig) -> CorruptionSpec | None:
+    """The parsed ``cfg.sd_corruption`` (its seed ``cfg.sd_corruption_seed`` where it names none), or None."""
+    if cfg.sd_corruption is None:
+        return None
+    return parse_corruption_spec(cfg.sd_corruption, cfg.sd_corruption_seed)
+
+
+def sd_tile(cfg: MaptrExportConfig) -> TileSpec:
+    """The SD range as a tile (only its extent is used: the clip rectangle)."""
+    x0, y0, x1, y1 = cfg.sd_range
+    return TileSpec(x0, x1, y0, y1, SD_RANGE_STEP_M)
 
 
 @dataclass
@@ -83,7 +97,7 @@ def _cities(cfg: MaptrExportConfig, names: set[str]) -> dict[str, _City]:
     for city, record in records.items():
         w = read_skeleton(skeleton_path(cfg.align_dir, record)).ways
         ways = WayTable.from_skeleton(w.geometry, w.road_class, w.osm_id, w.oneway, w.lanes)
-        out[city] = _City(record, SdVectorizer(cfg.sd_tile, ways))
+        out[city] = _City(record, SdVectorizer(sd_tile(cfg), ways))
     return out
 
 
@@ -206,10 +220,10 @@ def _corruption(cfg: MaptrExportConfig) -> Callable[[dict[str, Any], Frame], dic
     map frame is the one ``warp``'s map-frame field needs), clipped to the SD range; keyed by the
     sample token and city, so that a way deleted or moved is so in every frame that sees it.
     """
-    spec = cfg.corruption
+    spec = corruption_spec(cfg)
     if spec is None:
         return None
-    tile = cfg.sd_tile
+    tile = sd_tile(cfg)
 
     def apply(sd_map: dict[str, Any], frame: Frame) -> dict[str, Any]:
         clean = SdPolylines.from_lines(
@@ -231,6 +245,7 @@ def _corruption(cfg: MaptrExportConfig) -> Callable[[dict[str, Any], Frame], dic
 
 
 def _metadata(cfg: MaptrExportConfig, can_bus_note: str, cities: dict[str, _City], n: int) -> dict[str, Any]:
+    spec = corruption_spec(cfg)
     meta: dict[str, Any] = {
         "version": cfg.version if cfg.dataset == "nuscenes" else "av2",
         "dataset": cfg.dataset,
@@ -243,8 +258,8 @@ def _metadata(cfg: MaptrExportConfig, can_bus_note: str, cities: dict[str, _City
         "sd_range_m": list(cfg.sd_range),
         "sd_range_default": cfg.sd_range_m is None,
         "sd_classes": list(VECTOR_CLASSES),
-        "sd_corruption": None if cfg.corruption is None else cfg.sd_corruption,
-        "sd_corruption_seed": None if cfg.corruption is None else cfg.corruption.seed,
+        "sd_corruption": cfg.sd_corruption,
+        "sd_corruption_seed": None if spec is None else spec.seed,
         "alignments": {
             city: {
                 "method": c.record.method,
@@ -284,4 +299,13 @@ def read_infos(path: Path) -> dict[str, Any]:
     return dict(doc)
 
 
-__all__ = ["SCHEMA", "ExportSummary", "MaptrExportConfig", "export_maptrv2", "read_infos", "sd_map_of"]
+__all__ = [
+    "SCHEMA",
+    "ExportSummary",
+    "MaptrExportConfig",
+    "corruption_spec",
+    "export_maptrv2",
+    "read_infos",
+    "sd_map_of",
+    "sd_tile",
+]

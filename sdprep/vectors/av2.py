@@ -25,7 +25,9 @@ held once (:class:`Av2VectorMap`) rather than re-read per frame:
 
 Every instance is an (N, 3) float64 array in the ego frame, as the converter writes them (MapTRv2's av2
 configs with ``code_size=3`` read z; its 2-D ones take ``[:, :2]``). Candidates are found with STRtrees
-and kept in the map's own order, so the result is the converter's loop over every record.
+and kept in the map's own order, so the result is the converter's loop over every record; the lane
+graph's paths are walked by :func:`sdprep.vectors.maptr.simple_paths` (networkx's order, as the
+converter's ``all_simple_paths``).
 """
 
 from __future__ import annotations
@@ -34,12 +36,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
-import networkx as nx
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 from shapely import affinity, ops
 from shapely.geometry import LineString, MultiLineString, MultiPolygon, Polygon, box
+
+from sdprep.vectors.maptr import simple_paths
 
 F64 = NDArray[np.float64]
 
@@ -156,23 +159,18 @@ def _paths(lines: dict[int, tuple[F64, tuple[int, ...], tuple[int, ...]]]) -> li
     Nodes are the lines' vertices rounded to 1 mm; every simple path from a node without incoming
     edges to one without outgoing edges is one line, simplified at 0.2 m.
     """
-    g = nx.DiGraph()
+    edges: list[tuple[tuple[float, ...], tuple[float, ...]]] = []
     for pts, preds, succs in lines.values():
         p = np.asarray(pts, np.float64).round(3)
-        for a, b in zip(p[:-1], p[1:], strict=True):
-            g.add_edge(tuple(a), tuple(b))
+        edges.extend((tuple(a), tuple(b)) for a, b in zip(p[:-1], p[1:], strict=True))
         for pred in preds:
             if pred in lines:
-                g.add_edge(tuple(np.asarray(lines[pred][0]).round(3)[-1]), tuple(p[0]))
+                edges.append((tuple(np.asarray(lines[pred][0]).round(3)[-1]), tuple(p[0])))
         for succ in succs:
             if succ in lines:
-                g.add_edge(tuple(p[-1]), tuple(np.asarray(lines[succ][0]).round(3)[0]))
-    roots = [v for v, d in g.in_degree() if d == 0]
-    leaves = [v for v, d in g.out_degree() if d == 0]
-    out = []
-    for root in roots:
-        for path in nx.all_simple_paths(g, root, leaves):
-            out.append(LineString(path).simplify(_SIMPLIFY_M, preserve_topology=True))
+                edges.append((tuple(p[-1]), tuple(np.asarray(lines[succ][0]).round(3)[0])))
+    # networkx's DiGraph + all_simple_paths from each root to the leaves, as the converter walks it
+    out = [LineString(path).simplify(_SIMPLIFY_M, preserve_topology=True) for path in simple_paths(edges)]
     return out
 
 

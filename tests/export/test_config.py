@@ -8,6 +8,7 @@ import pytest
 
 from sdprep.errors import ConfigError
 from sdprep.export.config import PC_RANGES, SD_MARGIN_M, MaptrExportConfig
+from sdprep.export.maptrv2 import corruption_spec, export_maptrv2
 from sdprep.vectors import MAPTR_PC_RANGE
 from sdprep.vectors.av2 import AV2_PC_RANGE
 
@@ -38,9 +39,6 @@ def test_the_sd_range_default_is_the_patch_plus_the_margin():
         ({"sd_range_m": (0, 0, -1, 1)}, "--sd-range"),
         ({"sd_range_m": (0.05, 0, 1, 1)}, "multiples of 0.1"),
         ({"frame_stride": 0}, "--stride"),
-        ({"sd_corruption": "offset"}, "has no level"),
-        ({"sd_corruption": "offset:4"}, "outside \\[0, 3\\]"),
-        ({"sd_corruption": "delte:1"}, "unknown corruption"),
     ],
 )
 def test_bad_options_are_one_clear_error(kw, message):
@@ -49,7 +47,18 @@ def test_bad_options_are_one_clear_error(kw, message):
 
 
 def test_the_corruption_spec_is_the_suites():
-    spec = cfg(sd_corruption="offset:2, delete:1.5", sd_corruption_seed=7).corruption
+    spec = corruption_spec(cfg(sd_corruption="offset:2, delete:1.5", sd_corruption_seed=7))
     assert spec is not None and dict(spec.levels) == {"offset": 2.0, "delete": 1.5} and spec.seed == 7
-    assert cfg(sd_corruption="mask:1,seed=3", sd_corruption_seed=7).corruption.seed == 3
-    assert cfg().corruption is None
+    assert corruption_spec(cfg(sd_corruption="mask:1,seed=3", sd_corruption_seed=7)).seed == 3
+    assert corruption_spec(cfg()) is None
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [("offset", "has no level"), ("offset:4", "outside \\[0, 3\\]"), ("delte:1", "unknown corruption")],
+)
+def test_a_bad_corruption_spec_is_one_clear_error_before_any_file_is_read(spec, message, tmp_path):
+    # the dataroot does not exist: the SPEC is refused first
+    with pytest.raises(ConfigError, match=message):
+        export_maptrv2(cfg(sd_corruption=spec, dataroot=tmp_path / "none", out=tmp_path / "x.pkl"))
+    assert not (tmp_path / "x.pkl").exists()
