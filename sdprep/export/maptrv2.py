@@ -21,8 +21,9 @@ runs code) after its structure is checked against ``schemas/maptrv2_infos.schema
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Final
 
@@ -44,7 +45,7 @@ from sdprep.raster.vectors import VECTOR_CLASSES, SdVectorizer, WayTable
 from sdprep.records import AlignmentRecord
 from sdprep.schema import validate
 from sdprep.sdprior import CorruptionSpec, SdPolylines, corrupt_polylines, parse_corruption_spec
-from sdprep.vectors import MAPTR_CLASSES, CityVectorMap, lidar2global, maptr_vectors
+from sdprep.vectors import MAPTR_CLASSES, CityVectorMap, lidar2global, maptr_vectors, patch_angle_deg
 from sdprep.vectors.av2 import Av2VectorMap
 
 F64 = NDArray[np.float64]
@@ -141,7 +142,9 @@ def _nuscenes(
                 info["ego2global_translation"],
                 info["ego2global_rotation"],
             )
-            yield frame, maptr_vectors(maps[frame.city], t, q, cfg.patch_range)
+            # sd_map's frame from the very pose the GT's patch is placed by (MapTRv2's arithmetic)
+            pose = (float(t[0]), float(t[1]), math.radians(patch_angle_deg(q)))
+            yield replace(frame, frame_pose=pose), maptr_vectors(maps[frame.city], t, q, cfg.patch_range)
 
     cities = {
         source.nusc.get("log", s["log_token"])["location"]
