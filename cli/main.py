@@ -27,6 +27,7 @@ COMMANDS: Final[dict[str, tuple[str, str]]] = {
     "split": ("sdprep_cli.split:split", "geographic leakage of a train / val pair; a disjoint pair"),
     "train": ("sdprep_cli.train:train", "BLOS-BEV training from the store"),
     "evaluate": ("sdprep_cli.evaluate:evaluate", "IoU per class and distance band"),
+    "export": ("sdprep_cli.export:export", "MapTRv2 info files: GT vectors + the aligned SD prior"),
     "demo": ("sdprep_cli.demo:demo", "all of it on a synthetic world, offline"),
 }
 
