@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Final, Literal
 
-from sdprep.verify.checks import METRIC_CHECKS, RESIDUAL_CHECK, Thresholds
+from sdprep.verify.checks import METRIC_CHECKS, RESIDUAL_CHECK, SHIFT_CHECKS, Thresholds
 
 # Which of verify's pictures shows a failure: the city's drawn samples (worst first by the failed
 # measure) and its overview; the overview and the local-correction field; the camera sheets; none
@@ -44,13 +44,19 @@ _NAME: Final[dict[str, str]] = {key: spec.name for key, spec in METRIC_CHECKS}
 
 ADVICE: Final[tuple[Advice, ...]] = (
     Advice(
-        (_NAME["sd_shift_m"],),
-        "consistent shift of the SD roads (> {max_sd_shift_m:g} m)",
-        "the SD layer is displaced as a whole; `info <city>: SD roads -> GT road centres: dx, dy` is the "
-        "measured translation",
+        tuple(spec.name for _, spec in SHIFT_CHECKS.values()),
+        "consistent shift of the SD roads against the HD road dividers / against the GT road centres "
+        "(> {max_sd_shift_m:g} m)",
+        "the SD layer is displaced as a whole; the name says which estimate decided "
+        "([verify.md](verify.md#which-shift-decides): the dividers where two-way SD roads lie on enough "
+        "of them, else the road centres); `info <city>: two-way SD roads -> HD road dividers: dx, dy` and "
+        "`info <city>: SD roads -> GT road centres: dx, dy` are the measured translations",
         "run `align --refine` (if it was not); if it was and the refinement was REJECTED (printed by "
         "align, and in the record's `refine`), the extract and the map disagree by more than the bounds: "
-        "check `--city`, the extract, `--method`",
+        "check `--city`, the extract, `--method`. Where the road centres decide and the record's divider "
+        "measure (`info <city>: two-way OSM centrelines to the HD road divider`) says aligned, look at "
+        "the one-way roads: their GT road centre may lie to one side of the traffic "
+        "([verify.md](verify.md#why-the-road-centres-can-mislead))",
         "samples",
     ),
     Advice(
