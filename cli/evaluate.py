@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from sdprep_cli.options import NOISE_BOUNDS, handle_errors
+from sdprep_cli.options import NOISE_BOUNDS, handle_errors, sd_corruption_option
 
 from sdprep.bev.config import DEVICES, SD_NOISE_SEED, EvalOptions, check_evaluate_mode
 from sdprep.frames.tile import DISTANCE_BANDS_M
@@ -43,7 +43,21 @@ _BANDS = ", ".join(f"{lo:g}-{hi:g}" for lo, hi in DISTANCE_BANDS_M) + " m"
     is_flag=True,
     help=f"Fixed, seeded per-sample SD shifts ({NOISE_BOUNDS}; the paper's robustness test).",
 )
-@click.option("--seed", type=int, default=SD_NOISE_SEED, show_default=True, help="Seed of the SD noise.")
+@click.option(
+    "--seed",
+    type=int,
+    default=SD_NOISE_SEED,
+    show_default=True,
+    help="Seed of the SD noise and of the SD corruptions (unless SPEC has seed=).",
+)
+@sd_corruption_option("Evaluate under a corrupted SD prior (the same draws for every model); e.g. delete:2.")
+@click.option(
+    "--robustness",
+    is_flag=True,
+    help="Also evaluate every corruption at levels 1, 2, 3 and print the robustness table: mean IoU per"
+    " level and the score (corrupted / clean mean IoU, averaged over the levels; MapBench's form); the JSON"
+    " holds each table's pixel counts under `robustness` (they --merge like the clean ones).",
+)
 @click.option(
     "--device",
     type=click.Choice(DEVICES),
@@ -86,6 +100,8 @@ def evaluate(
     samples: str | None,
     noise: bool,
     seed: int,
+    sd_corruption: str | None,
+    robustness: bool,
     device: str,
     batch_size: int,
     workers: int,
@@ -100,6 +116,7 @@ def evaluate(
       sdprep evaluate --store val.zarr --checkpoint C.pt --samples :3000 --out a.json   # machine 1
       sdprep evaluate --store val.zarr --checkpoint C.pt --samples 3000: --out b.json   # machine 2
       sdprep evaluate --merge a.json b.json --out eval.json
+      sdprep evaluate --store val.zarr --checkpoint C.pt --robustness --out robustness.json
     """
     # deferred: torch is an optional extra (the data-prep commands and every --help run without it)
     from sdprep.bev.evaluate import SampleRange
@@ -128,4 +145,6 @@ def evaluate(
         device=device,
         samples=part,
         log=click.echo,
+        sd_corruption=sd_corruption,
+        robustness=robustness,
     )

@@ -13,10 +13,16 @@ import click
 from sdprep.bev.config import SD_NOISE_MAX_SHIFT_M, SD_NOISE_MAX_YAW_DEG
 from sdprep.datasets.names import DATASET_NAMES
 from sdprep.errors import SdprepError
+from sdprep.sdprior.spec import help_text as corruption_help
 
 F = TypeVar("F", bound=Callable[..., Any])
 #: The SD noise's bounds as train's and evaluate's --noise help states them.
 NOISE_BOUNDS: Final = f"shift <= {SD_NOISE_MAX_SHIFT_M:g} m, yaw <= {SD_NOISE_MAX_YAW_DEG:g} deg"
+
+
+def sd_corruption_option(text: str) -> Callable[[F], F]:
+    """``--sd-corruption SPEC``: the suite's members and levels in its help (sdprep.sdprior.spec)."""
+    return click.option("--sd-corruption", metavar="SPEC", default=None, help=f"{text} {corruption_help()}")
 
 
 def default_of(config: type[Any], name: str) -> Any:

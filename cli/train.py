@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, cast
 
 import click
-from sdprep_cli.options import NOISE_BOUNDS, handle_errors
+from sdprep_cli.options import NOISE_BOUNDS, handle_errors, sd_corruption_option
 
 from sdprep.bev.config import (
     B0_IMAGENET_FILE,
@@ -128,6 +128,10 @@ def _by_recipe(name: str, text: str = "") -> str:
     help=f"SD-position augmentation ({NOISE_BOUNDS}, new draw each epoch).",
 )
 @click.option("--seed", type=int, default=_D("seed"), show_default=True)
+@sd_corruption_option(
+    "Corrupt the SD prior as augmentation, new draws each epoch; e.g. suite:3,mix (M3TR-style: one"
+    " corruption per sample at a level drawn in [0, 3]). Seeded by --seed unless SPEC has seed=."
+)
 @click.option("--resume", is_flag=True, default=_D("resume"), help="Continue from OUT/checkpoint.pt.")
 @click.option(
     "--max-minutes", type=float, default=_D("max_minutes"), help="Stop after this much training time."

@@ -17,6 +17,7 @@ from types import MappingProxyType
 from typing import Any, Final, Literal, get_args
 
 from sdprep.errors import ConfigError
+from sdprep.sdprior.spec import parse_corruption_spec
 
 Variant = Literal["lss", "sd_only", "add", "concat", "cross_attn"]
 # The paper's rows: LSS only, SD only and the three fusions (docs/contract.md section 7).
@@ -140,6 +141,7 @@ class TrainConfig:
     workers: int = 2
     noise: bool = False
     seed: int = 0
+    sd_corruption: str | None = None  # a SPEC (docs/model.md, "SD corruptions"); its seed, or ``seed``
     resume: bool = False
     max_minutes: float | None = None
     width: int = 64
@@ -165,6 +167,8 @@ class TrainConfig:
             raise ConfigError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, got {self.optimizer!r}")
         if self.max_grad_norm is not None and not self.max_grad_norm > 0:
             raise ConfigError(f"max_grad_norm must be > 0 (or None), got {self.max_grad_norm}")
+        if self.sd_corruption is not None:
+            parse_corruption_spec(self.sd_corruption, seed=self.seed)  # one line naming the bad part
         if self.schedule not in SCHEDULES:
             raise ConfigError(f"schedule must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}")
         if self.width < 4 or self.width % 4:

@@ -6,6 +6,12 @@ torchrun every rank evaluates its shards of that range and the counts are summed
 holds the IoU table and the integer intersection / union counts behind it; :func:`merge_evaluations`
 adds the counts of evaluations of disjoint parts (ranges of a store, or other stores) and recomputes
 the IoU from them, so the merge of the parts equals one evaluation of the whole. docs/model.md.
+
+With ``sd_corruption`` the SD prior is corrupted (:mod:`sdprep.sdprior`, ``sd_corruption`` in the
+JSON); with ``robustness`` every member of the suite is evaluated at severities 1, 2 and 3 beside the
+clean table (``robustness`` {name: {level: {"iou", "counts"}}}, merged like the clean counts) and
+``robustness_score`` {name: the mean over the levels of corrupted / clean mean IoU}, MapBench's
+resilience form.
 """
 
 from __future__ import annotations
@@ -29,12 +35,13 @@ from sdprep.bev.model import BlosBev
 from sdprep.bev.noise import SdNoise
 from sdprep.errors import ConfigError, InputFileError
 from sdprep.schema import validate
+from sdprep.sdprior import NAMES, SEVERITIES, CorruptionSpec, parse_corruption_spec
 from sdprep.store import open_store
 
 SCHEMA: Final = "evaluate"
 SCHEMA_VERSION: Final = 1
 # Fields that must agree for evaluations to be merged: the same model under the same test conditions.
-MERGE_KEYS: Final = ("variant", "checkpoint_sha256", "noise", "seed")
+MERGE_KEYS: Final = ("variant", "checkpoint_sha256", "noise", "seed", "sd_corruption")
 
 
 @dataclass(frozen=True)
@@ -116,6 +123,8 @@ def evaluate(
     device: str = EvalOptions.device,
     samples: SampleRange | None = None,
     log: Callable[[str], object] | None = None,
+    sd_corruption: str | CorruptionSpec | None = None,
+    robustness: bool = False,
 ) -> dict[str, Any]:
     """The evaluation document of a checkpoint on (part of) a store; rank 0 writes it to ``out``.
 
@@ -123,20 +132,39 @@ def evaluate(
     SD shifts of ``seed``. Under torchrun (WORLD_SIZE > 1) each rank evaluates every WORLD_SIZE-th
     shard of the part on its device and the counts are summed over the ranks before the IoU is taken.
     ``log``: rank 0 reports there what was evaluated and the IoU table (``sdprep evaluate`` prints it).
+    ``sd_corruption``: a SPEC or :class:`sdprep.sdprior.CorruptionSpec` (its seed, or ``seed`` where
+    the SPEC has no ``seed=``); ``robustness``: also every member at every severity (module docstring).
     """
     EvalOptions(batch_size, workers, device)  # validated: one line naming the option
+    spec = (
+        parse_corruption_spec(sd_corruption, seed=seed) if isinstance(sd_corruption, str) else sd_corruption
+    )
+    if robustness and spec is not None:
+        raise ConfigError(
+            "evaluate --robustness runs every corruption against the clean table: give no --sd-corruption"
+        )
     ranks = Ranks.start(device)
     try:
         # the part is checked against the store before the checkpoint is read (and its load line printed)
         n_samples = open_store(store).manifest.n_samples
         start, stop = (samples or SampleRange()).resolve(n_samples, str(store))
         model = load_checkpoint(checkpoint, "evaluate --checkpoint").to(ranks.device)
-        ds = StoreDataset(store, cameras=model.cfg.uses_cameras, noise=SdNoise(seed=seed) if noise else None)
+        sd_noise = SdNoise(seed=seed) if noise else None
+        ds = StoreDataset(store, cameras=model.cfg.uses_cameras, noise=sd_noise, sd_corruption=spec)
         ds.indices = rank_share(list(range(start, stop)), ds.shard, ranks.rank, ranks.world_size)
         counts = _sum_over_ranks(count_model(model, ds, batch_size, workers, ranks.device), ranks)
+        robust: dict[str, dict[str, dict[str, Any]]] = {}
+        for name in NAMES if robustness else ():
+            robust[name] = {}
+            for level in SEVERITIES:
+                one = CorruptionSpec(((name, float(level)),), seed)
+                ds_c = StoreDataset(store, cameras=model.cfg.uses_cameras, noise=sd_noise, sd_corruption=one)
+                ds_c.indices = ds.indices
+                c = _sum_over_ranks(count_model(model, ds_c, batch_size, workers, ranks.device), ranks)
+                robust[name][str(level)] = {"iou": iou_table(c), "counts": c}
     finally:
         ranks.close()
-    result = {
+    result: dict[str, Any] = {
         "schema_version": SCHEMA_VERSION,
         "sdprep_version": __version__,
         "store": str(store),
@@ -150,7 +178,11 @@ def evaluate(
         "world_size": ranks.world_size,
         "iou": iou_table(counts),
         "counts": counts,
+        "sd_corruption": None if spec is None else spec.to_text(),
     }
+    if robustness:
+        result["robustness"] = robust
+        result["robustness_score"] = robustness_scores(result["iou"], robust)
     validate(SCHEMA, result, "the evaluation")
     if out is not None and ranks.writes:
         write_json_atomic(Path(out), result)
@@ -159,9 +191,45 @@ def evaluate(
         log(
             f"{result['variant']} on {store} samples {start}:{stop}{on}"
             + (f" with SD noise (seed {seed})" if noise else "")
+            + (f" with SD corruption {result['sd_corruption']}" if spec is not None else "")
         )
         log(format_table(result["iou"]))
+        if robustness:
+            log(format_robustness(result))
     return result
+
+
+def _percent(table: dict[str, dict[str, float | None]]) -> str:
+    v = table["mean"]["all"]
+    return "-" if v is None else f"{100 * v:.1f}"
+
+
+def robustness_scores(
+    clean: dict[str, dict[str, float | None]], robust: dict[str, dict[str, dict[str, Any]]]
+) -> dict[str, float | None]:
+    """Per member: the mean over its levels of (mean IoU corrupted / mean IoU clean), band ``all``.
+
+    MapBench's resilience form; None where the clean mean IoU is 0 or undefined.
+    """
+    base = clean["mean"]["all"]
+    out: dict[str, float | None] = {}
+    for name, levels in robust.items():
+        vals: list[float] = [v for lv in levels.values() if (v := lv["iou"]["mean"]["all"]) is not None]
+        ok = base is not None and base > 0 and len(vals) == len(levels)
+        out[name] = sum(vals) / (len(vals) * base) if ok and base is not None else None
+    return out
+
+
+def format_robustness(doc: dict[str, Any]) -> str:
+    """The robustness table: per member its mean IoU at each severity and its score."""
+    levels = [str(lv) for lv in SEVERITIES]
+    lines = [f"{'SD corruption':<16}" + "".join(f"{'level ' + lv:>10}" for lv in levels) + f"{'score':>10}"]
+    lines.append(f"{'clean':<16}" + f"{_percent(doc['iou']):>10}" * len(levels) + f"{'1.00':>10}")
+    for name, row in doc["robustness"].items():
+        score = doc["robustness_score"][name]
+        cells = "".join(f"{_percent(row[lv]['iou']):>10}" for lv in levels)
+        lines.append(f"{name:<16}{cells}{'-' if score is None else f'{score:.2f}':>10}")
+    return "\n".join(lines)
 
 
 def read_evaluation(path: Path) -> dict[str, Any]:
@@ -183,13 +251,19 @@ def _check_mergeable(docs: list[tuple[str, dict[str, Any]]]) -> None:
     (first_name, first), *rest = docs
     for name, doc in rest:
         for key in MERGE_KEYS:
-            if doc[key] != first[key]:
+            if doc.get(key) != first.get(key):
                 raise ConfigError(
-                    f"cannot merge {name} with {first_name}: {key} differs ({doc[key]!r} vs {first[key]!r}); "
-                    "merge evaluations of one checkpoint under the same --noise / --seed"
+                    f"cannot merge {name} with {first_name}: {key} differs ({doc.get(key)!r} vs "
+                    f"{first.get(key)!r}); merge evaluations of one checkpoint under the same --noise / "
+                    "--seed / --sd-corruption"
                 )
         if set(doc["counts"]) != set(first["counts"]):
             raise ConfigError(f"cannot merge {name} with {first_name}: the classes differ")
+        if _levels_of(doc) != _levels_of(first):
+            raise ConfigError(
+                f"cannot merge {name} with {first_name}: one has a robustness table the other lacks, or "
+                "another one; merge evaluations run with the same --robustness"
+            )
     seen: dict[str, list[tuple[int, int, str]]] = {}
     for name, doc in docs:
         for part in doc["parts"]:
@@ -201,6 +275,11 @@ def _check_mergeable(docs: list[tuple[str, dict[str, Any]]]) -> None:
                         f"{part['store']}; merge evaluations of disjoint --samples ranges"
                     )
             seen.setdefault(part["store"], []).append((lo, hi, name))
+
+
+def _levels_of(doc: dict[str, Any]) -> dict[str, list[str]] | None:
+    rob = doc.get("robustness")
+    return None if rob is None else {name: sorted(row) for name, row in rob.items()}
 
 
 def merge_evaluations(docs: list[dict[str, Any]], names: list[str] | None = None) -> dict[str, Any]:
@@ -218,10 +297,20 @@ def merge_evaluations(docs: list[dict[str, Any]], names: list[str] | None = None
     counts: Counts = docs[0]["counts"]
     for doc in docs[1:]:
         counts = add_counts(counts, doc["counts"])
+    robust: dict[str, dict[str, dict[str, Any]]] | None = None
+    if "robustness" in docs[0]:
+        robust = {}
+        for name, row in docs[0]["robustness"].items():
+            robust[name] = {}
+            for level in row:
+                c: Counts = row[level]["counts"]
+                for doc in docs[1:]:
+                    c = add_counts(c, doc["robustness"][name][level]["counts"])
+                robust[name][level] = {"iou": iou_table(c), "counts": c}
     parts = sorted((p for d in docs for p in d["parts"]), key=lambda p: (p["store"], p["samples"][0]))
     stores = {p["store"] for p in parts}
-    merged = {
-        **{k: docs[0][k] for k in ("checkpoint", *MERGE_KEYS)},
+    merged: dict[str, Any] = {
+        **{k: docs[0].get(k) for k in ("checkpoint", *MERGE_KEYS)},
         "schema_version": SCHEMA_VERSION,
         "sdprep_version": __version__,
         "store": stores.pop() if len(stores) == 1 else None,
@@ -231,6 +320,9 @@ def merge_evaluations(docs: list[dict[str, Any]], names: list[str] | None = None
         "iou": iou_table(counts),
         "counts": counts,
     }
+    if robust is not None:
+        merged["robustness"] = robust
+        merged["robustness_score"] = robustness_scores(merged["iou"], robust)
     validate(SCHEMA, merged, "the merged evaluation")
     return merged
 
@@ -248,7 +340,9 @@ __all__ = [
     "count_model",
     "evaluate",
     "evaluate_model",
+    "format_robustness",
     "merge_evaluations",
     "merge_files",
     "read_evaluation",
+    "robustness_scores",
 ]

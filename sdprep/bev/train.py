@@ -37,6 +37,7 @@ from sdprep.bev.distributed import Ranks, rank_share, shares_of
 from sdprep.bev.evaluate import evaluate, evaluate_model
 from sdprep.bev.model import BlosBev
 from sdprep.bev.noise import SdNoise, sd_margin_warning
+from sdprep.sdprior import parse_corruption_spec
 
 Log = Callable[[str], object]
 LOG_NAME = "log.jsonl"
@@ -250,7 +251,10 @@ def _prepare(cfg: TrainConfig, ranks: Ranks, log: Log) -> _Run:
     """Datasets (each rank takes every WORLD_SIZE-th shard), model, optimizer and loader of a run."""
     cams = _needs_cameras(cfg.variant)
     noise = SdNoise(seed=cfg.seed) if cfg.noise else None
-    ds = StoreDataset(cfg.store, cameras=cams, noise=noise)
+    corruption = (
+        None if cfg.sd_corruption is None else parse_corruption_spec(cfg.sd_corruption, seed=cfg.seed)
+    )
+    ds = StoreDataset(cfg.store, cameras=cams, noise=noise, sd_corruption=corruption)
     shares = shares_of(ds.indices, ds.shard, ranks.world_size)
     ds.indices = rank_share(ds.indices, ds.shard, ranks.rank, ranks.world_size)
     val = StoreDataset(cfg.val_store, cameras=cams) if cfg.val_store else None

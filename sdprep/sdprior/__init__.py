@@ -5,13 +5,35 @@
 - :mod:`sdprep.sdprior.corrupt`: ``corrupt_polylines``, the pure corruption functions;
 - :mod:`sdprep.sdprior.draw`: ``draw_sd``, the ``sd`` tile redrawn from polylines.
 
-docs/model.md, "SD corruptions".
+The spec's names load at once; the others (numpy, shapely, OpenCV) on first use (PEP 562), so that
+``sdprep train --help`` and ``evaluate --help``, which list the suite, stay quick. docs/model.md,
+"SD corruptions".
 """
 
-from sdprep.sdprior.corrupt import corrupt_polylines
-from sdprep.sdprior.draw import draw_sd
-from sdprep.sdprior.polylines import SdPolylines
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from sdprep.sdprior.spec import CORRUPTIONS, NAMES, SEVERITIES, CorruptionSpec, parse_corruption_spec
+
+if TYPE_CHECKING:
+    from sdprep.sdprior.corrupt import corrupt_polylines
+    from sdprep.sdprior.draw import draw_sd
+    from sdprep.sdprior.polylines import SdPolylines
+
+_LAZY = {
+    "corrupt_polylines": "sdprep.sdprior.corrupt",
+    "draw_sd": "sdprep.sdprior.draw",
+    "SdPolylines": "sdprep.sdprior.polylines",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "CORRUPTIONS",

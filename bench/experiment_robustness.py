@@ -1,0 +1,121 @@
+"""The SD corruption suite's robustness table in miniature on a generated world, CPU (docs/model.md).
+
+Builds a 10-scene world (8 train / 2 val scenes), aligns, rasterizes (with SD polylines and a 16 px
+SD margin), trains sd_only and concat twice each, on the clean SD prior and with the suite as
+augmentation (``--sd-corruption suite:3,mix``), for ``--minutes`` of CPU each, and evaluates every
+run with ``evaluate --robustness`` on the held-out scenes. Prints the table of docs/model.md and
+writes every evaluation JSON under the workdir.
+Usage: python bench/experiment_robustness.py --minutes 2 --workdir /tmp/robust
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import tempfile
+import time
+from pathlib import Path
+
+SUITE_MIX = "suite:3,mix"
+
+
+def main() -> None:
+    """Run the experiment."""
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--minutes", type=float, default=2.0, help="CPU training minutes per run")
+    parser.add_argument("--variants", nargs="*", default=["sd_only", "concat"])
+    parser.add_argument("--keyframes", type=int, default=20, help="keyframes per scene")
+    parser.add_argument("--width", type=int, default=16)
+    parser.add_argument("--workdir", type=Path, default=None)
+    args = parser.parse_args()
+    if args.workdir is not None:
+        args.workdir.mkdir(parents=True, exist_ok=True)
+        run(args, args.workdir)
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            run(args, Path(tmp))
+
+
+def build(args: argparse.Namespace, t: Path) -> None:
+    """The world, aligned and rasterized into ``t`` (reused when already there)."""
+    from sdprep.synthetic import Misalignment, WorldConfig
+    from sdprep.synthetic.prepare import build_and_prepare
+
+    if (t / "stores.done").exists():
+        return
+    world = WorldConfig(
+        seed=9,
+        n_scenes=10,
+        blocks=(2, 2),
+        keyframes_per_scene=args.keyframes,
+        image_width_px=352,
+        misalignment=Misalignment(4.0, -3.0, 0.3),
+    )
+    build_and_prepare(world, t, ("mini_train", "mini_val"), sd_margin_px=16, workers=2)
+    (t / "stores.done").write_text("ok\n")
+
+
+def run(args: argparse.Namespace, t: Path) -> None:
+    """Train each (variant, prior) pair and evaluate it with --robustness."""
+    from sdprep.bev.config import TrainConfig
+    from sdprep.bev.evaluate import evaluate, format_robustness
+    from sdprep.bev.train import train
+
+    t0 = time.perf_counter()
+    build(args, t)
+    print(f"world and stores: {time.perf_counter() - t0:.0f} s", flush=True)
+    results = {}
+    for variant in args.variants:
+        for prior in ("clean", "suite"):
+            out = t / f"{variant}-{prior}-w{args.width}-{args.minutes:g}min"
+            if not (out / "checkpoint.pt").exists():
+                train(
+                    TrainConfig.from_recipe(
+                        "cpu-miniature",
+                        t / "mini_train.zarr",
+                        out,
+                        variant=variant,
+                        epochs=1000,
+                        width=args.width,
+                        workers=2,
+                        max_minutes=args.minutes,
+                        sd_corruption=SUITE_MIX if prior == "suite" else None,
+                    ),
+                    log=functools.partial(print, f"  {variant}/{prior}:"),
+                )
+            doc = evaluate(
+                t / "mini_val.zarr", out / "checkpoint.pt", out=out / "robustness.json", robustness=True
+            )
+            results[f"{variant}/{prior}"] = doc
+            print(
+                f"\n{variant} trained on the {prior} prior, held-out scenes:\n{format_robustness(doc)}",
+                flush=True,
+            )
+    (t / "robustness.json").write_text(
+        json.dumps({k: v["robustness_score"] for k, v in results.items()}, indent=1)
+    )
+    print(markdown(results))
+    print(f"total {time.perf_counter() - t0:.0f} s")
+
+
+def markdown(results: dict[str, dict]) -> str:  # type: ignore[type-arg]
+    """The docs/model.md table: mean IoU clean, then per member the score (levels 1/2/3 mean IoU)."""
+    from sdprep.sdprior import NAMES
+
+    head = "| run | clean mIoU | " + " | ".join(NAMES) + " |"
+    rows = [head, "|" + " --- |" * (len(NAMES) + 2)]
+    for name, doc in results.items():
+        clean = doc["iou"]["mean"]["all"]
+        cells = []
+        for member in NAMES:
+            levels = doc["robustness"][member]
+            mean = "/".join(f"{100 * (levels[lv]['iou']['mean']['all'] or 0):.0f}" for lv in ("1", "2", "3"))
+            score = doc["robustness_score"][member]
+            cells.append(f"{'-' if score is None else f'{score:.2f}'} ({mean})")
+        rows.append(f"| {name} | {100 * (clean or 0):.1f} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    main()
