@@ -25,7 +25,8 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--minutes", type=float, default=2.0, help="CPU training minutes per run")
     parser.add_argument("--variants", nargs="*", default=["sd_only", "concat"])
-    parser.add_argument("--keyframes", type=int, default=20, help="keyframes per scene")
+    parser.add_argument("--keyframes", type=int, default=12, help="keyframes per scene")
+    parser.add_argument("--image-width", type=int, default=176, help="rendered camera width (px)")
     parser.add_argument("--width", type=int, default=16)
     parser.add_argument("--workdir", type=Path, default=None)
     args = parser.parse_args()
@@ -49,7 +50,7 @@ def build(args: argparse.Namespace, t: Path) -> None:
         n_scenes=10,
         blocks=(2, 2),
         keyframes_per_scene=args.keyframes,
-        image_width_px=352,
+        image_width_px=args.image_width,
         misalignment=Misalignment(4.0, -3.0, 0.3),
     )
     build_and_prepare(world, t, ("mini_train", "mini_val"), sd_margin_px=16, workers=2)

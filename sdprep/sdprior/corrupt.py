@@ -121,6 +121,11 @@ class SampleContext:
         """The generator of a per-sample member's draws."""
         return np.random.default_rng(stable_key("sample", self.seed, self.epoch, self.token, member))
 
+    def sample_uniforms(self, member: str, n: int) -> F64:
+        """(n,) uniforms in [0, 1) of a per-sample member (hashed: cheaper than a generator)."""
+        key = stable_key("sample", self.seed, self.epoch, self.token, member)
+        return way_uniforms(np.arange(n, dtype=np.int64), key, 0)
+
 
 def _delete(polys: SdPolylines, share: float, ctx: SampleContext) -> SdPolylines:
     """Ways deleted with probability ``share`` each, uniformly over ways (docs/model.md says why)."""
@@ -284,14 +289,13 @@ def mask_cells(ctx: SampleContext, ratio: float) -> MaskGrid:
     (``round(k * W / grid)`` columns, likewise rows). A piece of line along an edge belongs to the
     cell above it (or right of it).
     """
-    rng = ctx.sample_rng("mask")
-    grid = int(rng.choice(MASK_GRIDS))
+    grid = MASK_GRIDS[int(ctx.sample_uniforms("mask grid", 1)[0] * len(MASK_GRIDS))]
     t = ctx.tile
     h, w = t.shape
     xs = t.x_min_m + np.round(np.arange(grid + 1) * w / grid) * t.res_m_per_px
     ys = t.y_min_m + np.round(np.arange(grid + 1) * h / grid) * t.res_m_per_px
     masked = np.zeros(grid * grid, bool)
-    masked[rng.choice(grid * grid, size=round(ratio * grid * grid), replace=False)] = True
+    masked[np.argsort(ctx.sample_uniforms("mask", grid * grid))[: round(ratio * grid * grid)]] = True
     return MaskGrid(xs, ys, masked.reshape(grid, grid))
 
 
@@ -400,9 +404,9 @@ def active_levels(spec: CorruptionSpec, ctx: SampleContext) -> list[tuple[str, f
     """The (member, level) pairs that apply to this sample: all of them, or one drawn in ``mix`` mode."""
     if not spec.mix:
         return [(n, lv) for n, lv in spec.levels if lv > 0]
-    rng = ctx.sample_rng("mix")
-    name, top = spec.levels[int(rng.integers(len(spec.levels)))]
-    return [(name, float(rng.uniform(0.0, top)))] if top > 0 else []
+    pick, level = ctx.sample_uniforms("mix", 2)
+    name, top = spec.levels[int(pick * len(spec.levels))]
+    return [(name, float(level * top))] if top > 0 else []
 
 
 def corrupt_polylines(

@@ -157,8 +157,11 @@ def test_robustness_holds_every_member_and_level_with_counts_that_merge(bev_stor
     alone = evaluate(store, checkpoint, batch_size=4, sd_corruption="delete:2", samples=SampleRange(0, 8))
     assert alone["counts"] == whole["robustness"]["delete"]["2"]["counts"]
     assert alone["sd_corruption"] == "delete:2,seed=0"
-    with pytest.raises(ConfigError, match="robustness table"):
+    with pytest.raises(ConfigError, match="sd_corruption differs"):
         merge_evaluations([halves[0], alone])
+    plain = evaluate(store, checkpoint, batch_size=4, samples=SampleRange(4, 8))
+    with pytest.raises(ConfigError, match="robustness table"):
+        merge_evaluations([halves[0], plain])
     # the CLI writes the JSON and prints the table
     out = tmp_path / "r.json"
     args = ["--checkpoint", str(checkpoint), "--robustness", "--samples", ":4", "--out", str(out)]
