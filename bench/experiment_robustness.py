@@ -27,6 +27,9 @@ def main() -> None:
     parser.add_argument("--variants", nargs="*", default=["sd_only", "concat"])
     parser.add_argument("--keyframes", type=int, default=12, help="keyframes per scene")
     parser.add_argument("--image-width", type=int, default=176, help="rendered camera width (px)")
+    parser.add_argument(
+        "--tile", type=float, nargs=2, default=(200.0, 48.0), help="tile length and width (m, 1 m/px)"
+    )
     parser.add_argument("--width", type=int, default=16)
     parser.add_argument("--workdir", type=Path, default=None)
     args = parser.parse_args()
@@ -39,11 +42,20 @@ def main() -> None:
 
 
 def build(args: argparse.Namespace, t: Path) -> None:
-    """The world, aligned and rasterized into ``t`` (reused when already there)."""
+    """The world, aligned and rasterized into ``t`` (reused when already there: the world, or all)."""
+    from sdprep.frames.tile import TileSpec
     from sdprep.synthetic import Misalignment, WorldConfig
-    from sdprep.synthetic.prepare import build_and_prepare
+    from sdprep.synthetic.prepare import build_and_prepare, prepare_world
+    from sdprep.synthetic.world import World
 
     if (t / "stores.done").exists():
+        return
+    length, width = args.tile
+    tile = TileSpec(-length / 2, length / 2, -width / 2, width / 2, 1.0)
+    options = {"sd_margin_px": 16, "workers": 2, "tile": tile}
+    if (t / "world" / "world.json").exists():
+        prepare_world(World.load(t / "world"), t, ("mini_train", "mini_val"), **options)
+        (t / "stores.done").write_text("ok\n")
         return
     world = WorldConfig(
         seed=9,
@@ -53,7 +65,7 @@ def build(args: argparse.Namespace, t: Path) -> None:
         image_width_px=args.image_width,
         misalignment=Misalignment(4.0, -3.0, 0.3),
     )
-    build_and_prepare(world, t, ("mini_train", "mini_val"), sd_margin_px=16, workers=2)
+    build_and_prepare(world, t, ("mini_train", "mini_val"), **options)
     (t / "stores.done").write_text("ok\n")
 
 
