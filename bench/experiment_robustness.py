@@ -24,6 +24,10 @@ def main() -> None:
     """Run the experiment."""
     parser = argparse.ArgumentParser()
     parser.add_argument("--minutes", type=float, default=2.0, help="CPU training minutes per run")
+    parser.add_argument(
+        "--epochs", type=int, default=None, help="train sd_only this many epochs instead (load-independent)"
+    )
+    parser.add_argument("--camera-epochs", type=int, default=None, help="epochs of concat (default --epochs)")
     parser.add_argument("--variants", nargs="*", default=["sd_only", "concat"])
     parser.add_argument("--keyframes", type=int, default=12, help="keyframes per scene")
     parser.add_argument("--image-width", type=int, default=176, help="rendered camera width (px)")
@@ -81,7 +85,9 @@ def run(args: argparse.Namespace, t: Path) -> None:
     results = {}
     for variant in args.variants:
         for prior in ("clean", "suite"):
-            out = t / f"{variant}-{prior}-w{args.width}-{args.minutes:g}min"
+            epochs = args.epochs if variant == "sd_only" else (args.camera_epochs or args.epochs)
+            budget = f"{args.minutes:g}min" if epochs is None else f"{epochs}ep"
+            out = t / f"{variant}-{prior}-w{args.width}-{budget}"
             if not (out / "checkpoint.pt").exists():
                 train(
                     TrainConfig.from_recipe(
@@ -89,10 +95,10 @@ def run(args: argparse.Namespace, t: Path) -> None:
                         t / "mini_train.zarr",
                         out,
                         variant=variant,
-                        epochs=1000,
+                        epochs=1000 if epochs is None else epochs,
                         width=args.width,
                         workers=2,
-                        max_minutes=args.minutes,
+                        max_minutes=args.minutes if epochs is None else None,
                         sd_corruption=SUITE_MIX if prior == "suite" else None,
                     ),
                     log=functools.partial(print, f"  {variant}/{prior}:"),

@@ -209,7 +209,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         """Row ``j``'s (``i``'s) SD tile and, with ``vectors``, polylines: corrupted, moved by the noise."""
         sd: np.ndarray = block["sd"][j]
         shard: PolylineShard | None = block.get("sd_vectors")
-        row = j
+        row, moved = j, False
         if self.corruption is not None:
             assert self._pose is not None and self._token is not None and self._city is not None
             clean = SdPolylines.from_shard(block["sd_vectors"], j)
@@ -221,10 +221,11 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
                 pose=(float(self._pose[i, 0]), float(self._pose[i, 1]), float(self._pose[i, 2])),
                 tile=self.sd_tile,
                 epoch=epoch,
+                clip=False,  # the drawing needs no clip, and sample_polylines clips to the tile
             )
             if bad is not clean:  # else the stored tile, as it is
                 sd = draw_sd(bad, self.sd_tile, self.manifest.sd_channels, self._sd_width_m)
-                shard, row = (bad.to_shard() if self.vectors else None), 0
+                shard, row, moved = (bad.to_shard() if self.vectors else None), 0, True
         shift = None if self.noise is None else self.noise.draw(i, epoch)
         m = self.margin
         if shift is not None:
@@ -234,7 +235,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         lines = None
         if self.vectors:
             assert shard is not None  # read with the shard's tiles whenever vectors is set
-            lines = sample_polylines(shard, row, self.tile, m > 0, shift, self.points)
+            lines = sample_polylines(shard, row, self.tile, m > 0 or moved, shift, self.points)
         return sd, lines
 
     def __getitem__(self, k: int) -> dict[str, Any]:

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
 from sdprep.raster.vectors import VECTOR_CLASSES
-from sdprep.sdprior.polylines import F64, SdPolylines
+from sdprep.sdprior.polylines import F64, SdPolylines, cut_on_grid
 from sdprep.sdprior.spec import BY_NAME, NAMES, CorruptionSpec
 
 #: Phantom ways of ``outdated``: a copy of a real way moved this far (metres, uniform), to its side.
@@ -299,70 +299,13 @@ def mask_cells(ctx: SampleContext, ratio: float) -> MaskGrid:
     return MaskGrid(xs, ys, masked.reshape(grid, grid))
 
 
-def _crossings(a: F64, b: F64, edges: F64) -> tuple[NDArray[np.int64], F64]:
-    """(segment, t) of every crossing of the segments a -> b (S, 2 each: one axis) with ``edges``."""
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    i0 = np.searchsorted(edges, lo, side="right")
-    n = np.maximum(np.searchsorted(edges, hi, side="left") - i0, 0)
-    seg = np.repeat(np.arange(len(a), dtype=np.int64), n)
-    first = np.repeat(i0 - (np.cumsum(n) - n), n)
-    e = np.arange(int(n.sum()), dtype=np.int64) + first
-    t: F64 = (edges[e] - a[seg]) / (b[seg] - a[seg])
-    return seg, t
-
-
 def cut_by_mask(polys: SdPolylines, mask: MaskGrid) -> SdPolylines:
     """The polylines less their parts inside the masked cells, cut exactly at the cells' edges.
 
-    Every segment is split where it crosses a cell edge; each piece lies in one cell (the one of its
-    midpoint) and is kept unless that cell is masked; consecutive kept pieces of a polyline join
-    into one output polyline. numpy only: a shapely difference with the union of the cells costs
-    ten times more.
+    :func:`sdprep.sdprior.polylines.cut_on_grid` (numpy only: a shapely difference with the union of
+    the cells costs ten times more); what lies outside the grid is kept.
     """
-    xy, line = polys.xy_m, polys.line_of_vertex
-    joined = line[1:] == line[:-1]
-    a, b, seg_line = xy[:-1][joined], xy[1:][joined], line[:-1][joined]
-    n_seg = len(a)
-    segs = [np.arange(n_seg, dtype=np.int64)] * 2
-    ts = [np.zeros(n_seg), np.ones(n_seg)]
-    for axis, edges in ((0, mask.xs_m), (1, mask.ys_m)):
-        seg, t = _crossings(a[:, axis], b[:, axis], edges)
-        segs.append(seg)
-        ts.append(t)
-    seg, t = np.concatenate(segs), np.concatenate(ts)
-    order = np.lexsort((t, seg))
-    seg, t = seg[order], t[order]
-    same = (seg[1:] == seg[:-1]) & (t[1:] > t[:-1])  # pieces of one segment, not of zero length
-    s, t0, t1 = seg[:-1][same], t[:-1][same], t[1:][same]
-    d = b[s] - a[s]
-    p0, p1 = a[s] + t0[:, None] * d, a[s] + t1[:, None] * d
-    mid = 0.5 * (p0 + p1)
-    col = np.searchsorted(mask.xs_m, mid[:, 0], side="right") - 1
-    row = np.searchsorted(mask.ys_m, mid[:, 1], side="right") - 1
-    g = mask.grid
-    inside = (col >= 0) & (col < g) & (row >= 0) & (row < g)
-    hidden = np.zeros(len(mid), bool)
-    hidden[inside] = mask.masked[row[inside], col[inside]]
-    kept = np.flatnonzero(~hidden)
-    if kept.size == 0:
-        return polys.take(np.zeros(0, np.int64))
-    kl = seg_line[s[kept]]
-    start = np.ones(len(kept), bool)
-    start[1:] = (kept[1:] != kept[:-1] + 1) | (kl[1:] != kl[:-1])
-    end = np.append(start[1:], True)
-    # a run's vertices: the start of each of its pieces, then the end of its last
-    pts = np.concatenate([p0[kept], p1[kept][end]])
-    key = np.concatenate([2 * np.arange(len(kept)), 2 * np.flatnonzero(end) + 1])
-    run_len = np.bincount(np.cumsum(start) - 1) + 1
-    src = kl[start]
-    return SdPolylines(
-        pts[np.argsort(key, kind="stable")],
-        np.concatenate([[0], np.cumsum(run_len)]).astype(np.int64),
-        polys.road_class[src],
-        polys.osm_id[src],
-        polys.oneway[src],
-        polys.lanes[src],
-    )
+    return cut_on_grid(polys, mask.xs_m, mask.ys_m, mask.masked, outside_hidden=False)
 
 
 def _mask(polys: SdPolylines, ratio: float, ctx: SampleContext) -> SdPolylines:
@@ -419,14 +362,18 @@ def corrupt_polylines(
     tile: TileSpec,
     seed: int | None = None,
     epoch: int = 0,
+    clip: bool = True,
 ) -> SdPolylines:
     """The sample's polylines under ``spec`` (module docstring), clipped to ``tile``'s range.
 
     ``polylines``: the clean ones, ego frame; ``token``: the sample token; ``city``: its map's name;
     ``pose``: the ego pose (x_m, y_m, yaw_rad) in the map frame (``warp`` is a field of the map
     frame); ``tile``: the range they live in (the store's SD tile, margin included); ``seed``: instead
-    of ``spec.seed``; ``epoch``: training augmentation's epoch (0 to evaluate). A spec whose levels
-    are all 0 returns ``polylines`` itself.
+    of ``spec.seed``; ``epoch``: training augmentation's epoch (0 to evaluate); ``clip``: False leaves
+    moved vertices beyond the range (for a caller that clips or draws anyway: the Dataset draws the
+    tile from them, which lights the range's edge pixels as the rasterizer would, and clips the
+    polylines it returns to its own tile once). A spec whose levels are all 0 returns ``polylines``
+    itself.
     """
     ctx = SampleContext(
         spec.seed if seed is None else int(seed), int(epoch), str(token), str(city), pose, tile
@@ -435,7 +382,7 @@ def corrupt_polylines(
     levels = active_levels(spec, ctx)
     for name, level in levels:
         out = FUNCTIONS[name](out, BY_NAME[name].magnitude(level), ctx)
-    return out.clipped(tile) if any(n in MOVERS for n, _ in levels) else out
+    return out.clipped(tile) if clip and any(n in MOVERS for n, _ in levels) else out
 
 
 __all__ = [

@@ -143,7 +143,11 @@ class SdPolylines:
         )
 
     def clipped(self, tile: TileSpec) -> SdPolylines:
-        """The polylines clipped to ``tile``'s range (a piece that leaves and re-enters gives two)."""
+        """The polylines clipped to ``tile``'s range (a piece that leaves and re-enters gives two).
+
+        :func:`cut_on_grid` with one cell (numpy only); the pieces are shapely's ``clip_by_rect``'s
+        (tests/sdprior/test_corrupt.py).
+        """
         if self.n_lines == 0:
             return self
         xy = self.xy_m
@@ -155,12 +159,8 @@ class SdPolylines:
         )
         if bool(inside.all()):
             return self
-        clipped = shapely.clip_by_rect(
-            self.geometries(), tile.x_min_m, tile.y_min_m, tile.x_max_m, tile.y_max_m
-        )
-        return self.from_geometries(
-            np.asarray(clipped, dtype=object), np.arange(self.n_lines, dtype=np.int64)
-        )
+        xs, ys = np.array([tile.x_min_m, tile.x_max_m]), np.array([tile.y_min_m, tile.y_max_m])
+        return cut_on_grid(self, xs, ys, np.zeros((1, 1), bool), outside_hidden=True)
 
     @classmethod
     def concat(cls, parts: Sequence[SdPolylines]) -> SdPolylines:
@@ -236,4 +236,75 @@ class SdPolylines:
         )
 
 
-__all__ = ["SdPolylines"]
+def _crossings(a: F64, b: F64, edges: F64) -> tuple[I64, F64]:
+    """(segment, t) of every crossing of the segments a -> b (S, one axis each) with ``edges``."""
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    i0 = np.searchsorted(edges, lo, side="right")
+    n = np.maximum(np.searchsorted(edges, hi, side="left") - i0, 0)
+    seg = np.repeat(np.arange(len(a), dtype=np.int64), n)
+    first = np.repeat(i0 - (np.cumsum(n) - n), n)
+    e = np.arange(int(n.sum()), dtype=np.int64) + first
+    t: F64 = (edges[e] - a[seg]) / (b[seg] - a[seg])
+    return seg, t
+
+
+def cut_on_grid(
+    polys: SdPolylines, xs_m: F64, ys_m: F64, hidden: NDArray[np.bool_], outside_hidden: bool
+) -> SdPolylines:
+    """The polylines less their parts in the ``hidden`` cells of a grid, cut exactly at its edges.
+
+    The grid's column edges are ``xs_m`` and row edges ``ys_m`` (increasing, ego frame), ``hidden``
+    (rows, columns) its cells to remove; ``outside_hidden``: remove what lies outside the grid too (a
+    one-cell grid then clips to a rectangle). Every segment is split where it crosses an edge; each
+    piece lies in one cell (the one of its midpoint: a piece along an edge belongs to the cell above
+    or right of it) and is kept unless that cell is hidden; consecutive kept pieces of a polyline
+    join into one output polyline.
+    """
+    if polys.n_lines == 0:
+        return polys
+    xy, line = polys.xy_m, polys.line_of_vertex
+    joined = line[1:] == line[:-1]
+    a, b, seg_line = xy[:-1][joined], xy[1:][joined], line[:-1][joined]
+    n_seg = len(a)
+    segs = [np.arange(n_seg, dtype=np.int64)] * 2
+    ts = [np.zeros(n_seg), np.ones(n_seg)]
+    for axis, edges in ((0, xs_m), (1, ys_m)):
+        seg, t = _crossings(a[:, axis], b[:, axis], edges)
+        segs.append(seg)
+        ts.append(t)
+    seg, t = np.concatenate(segs), np.concatenate(ts)
+    order = np.lexsort((t, seg))
+    seg, t = seg[order], t[order]
+    same = (seg[1:] == seg[:-1]) & (t[1:] > t[:-1])  # pieces of one segment, not of zero length
+    s, t0, t1 = seg[:-1][same], t[:-1][same], t[1:][same]
+    d = b[s] - a[s]
+    p0, p1 = a[s] + t0[:, None] * d, a[s] + t1[:, None] * d
+    mid = 0.5 * (p0 + p1)
+    col = np.searchsorted(xs_m, mid[:, 0], side="right") - 1
+    row = np.searchsorted(ys_m, mid[:, 1], side="right") - 1
+    inside = (col >= 0) & (col < hidden.shape[1]) & (row >= 0) & (row < hidden.shape[0])
+    gone = np.full(len(mid), outside_hidden)
+    gone[inside] = hidden[row[inside], col[inside]]
+    kept = np.flatnonzero(~gone)
+    if kept.size == 0:
+        return polys.take(np.zeros(0, np.int64))
+    kl = seg_line[s[kept]]
+    start = np.ones(len(kept), bool)
+    start[1:] = (kept[1:] != kept[:-1] + 1) | (kl[1:] != kl[:-1])
+    end = np.append(start[1:], True)
+    # a run's vertices: the start of each of its pieces, then the end of its last
+    pts = np.concatenate([p0[kept], p1[kept][end]])
+    key = np.concatenate([2 * np.arange(len(kept)), 2 * np.flatnonzero(end) + 1])
+    run_len = np.bincount(np.cumsum(start) - 1) + 1
+    src = kl[start]
+    return SdPolylines(
+        pts[np.argsort(key, kind="stable")],
+        np.concatenate([[0], np.cumsum(run_len)]).astype(np.int64),
+        polys.road_class[src],
+        polys.osm_id[src],
+        polys.oneway[src],
+        polys.lanes[src],
+    )
+
+
+__all__ = ["SdPolylines", "cut_on_grid"]

@@ -295,3 +295,21 @@ def test_mix_applies_one_member_per_sample(city_samples):
 def test_a_spec_out_of_order_is_refused_by_the_dataclass():
     with pytest.raises(ConfigError, match="order"):
         CorruptionSpec((("offset", 1.0), ("delete", 1.0)))
+
+
+def test_the_clip_to_the_tile_is_shapelys_clip_by_rect(city_samples):
+    cs = city_samples
+    t = cs.tile
+    for k in range(0, 1000, 5):
+        moved = run(cs, "pose:3,offset:3", k, UNBOUNDED)  # vertices beyond the tile
+        mine = moved.clipped(t)
+        theirs = shapely.clip_by_rect(moved.geometries(), t.x_min_m, t.y_min_m, t.x_max_m, t.y_max_m)
+        parts = shapely.get_parts(theirs)
+        parts = parts[shapely.length(parts) > 0]
+        assert mine.n_lines == len(parts)
+        assert float(shapely.length(mine.geometries()).sum()) == pytest.approx(
+            float(shapely.length(parts).sum()), rel=1e-12
+        )
+        assert (
+            shapely.hausdorff_distance(shapely.union_all(mine.geometries()), shapely.union_all(parts)) < 1e-9
+        )
