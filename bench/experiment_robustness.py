@@ -1,11 +1,12 @@
 """The SD corruption suite's robustness table in miniature on a generated world, CPU (docs/model.md).
 
-Builds a 10-scene world (8 train / 2 val scenes), aligns, rasterizes (with SD polylines and a 16 px
-SD margin), trains sd_only and concat twice each, on the clean SD prior and with the suite as
-augmentation (``--sd-corruption suite:3,mix``), for ``--minutes`` of CPU each, and evaluates every
-run with ``evaluate --robustness`` on the held-out scenes. Prints the table of docs/model.md and
-writes every evaluation JSON under the workdir.
-Usage: python bench/experiment_robustness.py --minutes 2 --workdir /tmp/robust
+Builds a 10-scene world (8 train / 2 val scenes), aligns, rasterizes (a 200 x 48 m tile with SD
+polylines and a 16 px SD margin), trains sd_only and concat twice each, on the clean SD prior and
+with the suite as augmentation (``--sd-corruption suite:3,mix``), for ``--epochs`` /
+``--camera-epochs`` (or ``--minutes`` of CPU) each, and evaluates every run with ``evaluate
+--robustness`` on the held-out scenes. Prints the table of docs/model.md and writes every
+evaluation JSON under the workdir.
+Usage (the table of docs/model.md): python bench/experiment_robustness.py --epochs 4 --camera-epochs 2 --workdir W
 """
 
 from __future__ import annotations
