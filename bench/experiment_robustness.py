@@ -6,7 +6,8 @@ with the suite as augmentation (``--sd-corruption suite:3,mix``), for ``--epochs
 ``--camera-epochs`` (or ``--minutes`` of CPU) each, and evaluates every run with ``evaluate
 --robustness`` on the held-out scenes. Prints the table of docs/model.md and writes every
 evaluation JSON under the workdir.
-Usage (the table of docs/model.md): python bench/experiment_robustness.py --epochs 4 --camera-epochs 2 --workdir W
+Usage (the table of docs/model.md):
+    python bench/experiment_robustness.py --epochs 4 --camera-epochs 2 --workdir W
 """
 
 from __future__ import annotations
