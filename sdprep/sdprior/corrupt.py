@@ -69,11 +69,16 @@ def _mix64_int(x: int) -> int:
     return z ^ (z >> 31)
 
 
-def way_uniforms(osm_id: NDArray[np.int64], key: int, salt: int) -> F64:
-    """(L,) uniforms in [0, 1), one per way: a function of (``key``, ``salt``, the way's id) only."""
-    k = np.uint64(_mix64_int(key ^ (salt * 0x632BE59BD9B4E019 % (1 << 64))))
+def way_uniforms(osm_id: NDArray[np.int64], key: int, salt: int | tuple[int, ...]) -> F64:
+    """(L,) uniforms in [0, 1), one per way: a function of (``key``, ``salt``, the way's id) only.
+
+    With a tuple of salts, (len(salts), L): one row per salt, in one pass.
+    """
+    salts = (salt,) if isinstance(salt, int) else salt
+    k = np.array([_mix64_int(key ^ (x * 0x632BE59BD9B4E019 % (1 << 64))) for x in salts], np.uint64)
     with np.errstate(over="ignore"):
-        h = _mix64(np.asarray(osm_id, np.int64).view(np.uint64) ^ k)
+        h = _mix64(np.asarray(osm_id, np.int64).view(np.uint64)[None, :] ^ k[:, None])
+        h = h[0] if isinstance(salt, int) else h
     out: F64 = (h >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
     return out
 
@@ -156,11 +161,7 @@ def _outdated(polys: SdPolylines, share: float, ctx: SampleContext) -> SdPolylin
     a side and by a distance in :data:`PHANTOM_DISTANCE_M` drawn per way): the street that was
     planned, moved or closed. It keeps the way's attributes and takes the negated ``osm_id``.
     """
-    key = ctx.city_key("outdated")
-    u_del = way_uniforms(polys.osm_id, key, 1)
-    u_new = way_uniforms(polys.osm_id, key, 2)
-    u_dist = way_uniforms(polys.osm_id, key, 3)
-    u_side = way_uniforms(polys.osm_id, key, 4)
+    u_del, u_new, u_dist, u_side = way_uniforms(polys.osm_id, ctx.city_key("outdated"), (1, 2, 3, 4))
     kept = polys.take(u_del >= share)
     copy = np.flatnonzero(u_new < share)
     if copy.size == 0:
@@ -213,9 +214,7 @@ def vertex_normals(polys: SdPolylines) -> F64:
 
 def way_offsets_m(polys: SdPolylines, sigma_m: float, ctx: SampleContext) -> F64:
     """(L,) the signed lateral offset of each way: normal with ``sigma_m``, a function of the way."""
-    key = ctx.city_key("offset")
-    u1 = way_uniforms(polys.osm_id, key, 1)
-    u2 = way_uniforms(polys.osm_id, key, 2)
+    u1, u2 = way_uniforms(polys.osm_id, ctx.city_key("offset"), (1, 2))
     out: F64 = sigma_m * np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * math.pi * u2)  # Box-Muller
     return out
 
