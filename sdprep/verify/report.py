@@ -29,7 +29,7 @@ from sdprep.align.pipeline import divider_line
 from sdprep.atomic import atomic_path
 from sdprep.records import DividerOffsets
 from sdprep.verify.advice import Advice, advice_for
-from sdprep.verify.checks import METRIC_CHECKS, BoundCheck
+from sdprep.verify.checks import METRIC_CHECKS, SHIFT_CHECKS, BoundCheck
 
 PAGE_NAME: Final = "index.html"
 #: Sample overlays shown as pictures per city; the others are listed with links (docs/verify.md,
@@ -44,8 +44,11 @@ THUMB_QUALITY: Final = 88
 THUMB_FOLDER: Final = "thumbs"
 OVERLAY_FOLDER: Final = "samples/"
 CAMERA_FOLDER: Final = "cameras/"
-# The per-city checks that compare one metric of a sample: check name -> (metric key, its check).
-MEASURES: Final[dict[str, tuple[str, BoundCheck]]] = {spec.name: (key, spec) for key, spec in METRIC_CHECKS}
+# The per-city checks that compare one metric of a sample (the shift checks by either estimate, then
+# the pooled metrics): check name -> (metric key, its check).
+MEASURES: Final[dict[str, tuple[str, BoundCheck]]] = {
+    spec.name: (key, spec) for key, spec in (*SHIFT_CHECKS.values(), *METRIC_CHECKS)
+}
 
 CSS: Final = """
 :root { --ok: #1a7f37; --fail: #c62828; --line: #d0d7de; --soft: #f6f8fa; }

@@ -26,7 +26,7 @@ from sdprep.schema import validate
 from sdprep.store.location import StoreLocation
 from sdprep.verify import report as report_module
 from sdprep.verify.advice import ADVICE, advice_for
-from sdprep.verify.checks import METRIC_CHECKS, RESIDUAL_CHECK, Check, Thresholds
+from sdprep.verify.checks import METRIC_CHECKS, RESIDUAL_CHECK, SHIFT_CHECKS, Check, Thresholds
 from sdprep.verify.report import (
     MAX_OVERLAYS,
     THUMB_FOLDER,
@@ -112,7 +112,8 @@ def test_the_aligned_store_passes_the_moved_one_fails_on_the_shift(pages):
     _, good = pages["pass"]
     _, bad = pages["fail"]
     assert good["passed"] and not bad["passed"]
-    assert "boston-seaport: consistent shift of the SD roads against the GT road centres" in failed_names(bad)
+    # the estimate that decides names the check (the HD road dividers where they are measured)
+    assert any(n.startswith("boston-seaport: consistent shift of the SD roads") for n in failed_names(bad))
     tx, ty = bad["cities"]["boston-seaport"]["all"]["sd_shift_xy_m"]
     assert tx == pytest.approx(-8.0, abs=1.0) and abs(ty) < 1.0  # back along the 8 m east move
 
@@ -165,8 +166,10 @@ def test_overlays_are_ordered_worst_first_by_the_measure_that_failed(pages):
     text = (folder / "index.html").read_text()
     city = text.split('id="city-boston-seaport"', 1)[1]
     shown = [int(m) for m in re.findall(r'src="samples/sample_(\d+)\.png"', city)]
-    first_failed = next(
-        key for key, spec in METRIC_CHECKS if f"boston-seaport: {spec.name}" in failed_names(doc)
+    first_failed, bound = next(
+        (key, spec.bound)
+        for key, spec in (*SHIFT_CHECKS.values(), *METRIC_CHECKS)
+        if f"boston-seaport: {spec.name}" in failed_names(doc)
     )
     value = {
         s["index"]: s["measures"][first_failed]
@@ -176,7 +179,7 @@ def test_overlays_are_ordered_worst_first_by_the_measure_that_failed(pages):
     assert sorted(shown) == sorted(value)
     measured = [value[i] for i in shown if value[i] is not None]
     assert [value[i] for i in shown] == [*measured, *[None] * (len(shown) - len(measured))]  # unmeasured last
-    assert measured == sorted(measured, reverse=True)  # a "<=" bound: the largest first
+    assert measured == sorted(measured, reverse=bound == "<=")  # a "<=" bound: the largest first
     # the failed card shows the worst of them
     card = text.split('data-check="boston-seaport: consistent shift', 1)[1].split('<div class="card"', 1)[0]
     worst = shown[0]
