@@ -129,8 +129,8 @@ def _store_diff(store: Path, dataroot: Path, n: int = 16) -> float:
     ds = StoreDataset(store, cameras=True)
     diffs = []
     for i in range(n):
-        block, j = ds._shard(i // ds.shard), i % ds.shard
-        bgr = ds._cached_jpegs(block["cam_jpeg"][j], i) if "cam_jpeg" in block else block["cam_image"][j]
+        bgr = ds.sample_cameras(i).images_bgr
+        assert bgr is not None
         for c in range(len(bgr)):
             diffs.append(np.abs(bgr[c].astype(np.int16) - ref[paths[i * len(bgr) + c]]).mean())
     return float(np.mean(diffs))

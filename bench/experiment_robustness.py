@@ -18,6 +18,7 @@ import json
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 SUITE_MIX = "suite:3,mix"
 
@@ -58,7 +59,7 @@ def build(args: argparse.Namespace, t: Path) -> None:
         return
     length, width = args.tile
     tile = TileSpec(-length / 2, length / 2, -width / 2, width / 2, 1.0)
-    options = {"sd_margin_px": 16, "workers": 2, "tile": tile}
+    options: dict[str, Any] = {"sd_margin_px": 16, "workers": 2, "tile": tile}
     if (t / "world" / "world.json").exists():
         prepare_world(World.load(t / "world"), t, ("mini_train", "mini_val"), **options)
         (t / "stores.done").write_text("ok\n")
