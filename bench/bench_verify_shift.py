@@ -13,9 +13,8 @@ few minutes on 2 cores; ``--work`` keeps what it built (a second run reuses it).
 from __future__ import annotations
 
 import argparse
-import gzip
-import json
 import shutil
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -23,67 +22,33 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from sdprep.align import AlignConfig, align_city, read_skeleton
+from sdprep.align import read_skeleton
 from sdprep.align.skeleton import write_skeleton
 from sdprep.osm.reader import RoadWays
 from sdprep.raster import RasterConfig, rasterize
 from sdprep.verify.run import verify_store
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the real dataroots the tests build
+import real_roots  # type: ignore[import-not-found]  # noqa: E402
+
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
-NUSCENES_MAPS = ("boston-seaport", "singapore-onenorth")
-NUSCENES_SCENES = ("scene-0061", "scene-0103", "scene-0553", "scene-0655", "scene-0757")
-AV2_CITIES = ("PIT", "MIA")
+NUSCENES_MAPS, AV2_CITIES = real_roots.NUSCENES_MAPS, real_roots.AV2_CITIES
 MOVES = {"north": (0.0, 4.0), "east": (4.0, 0.0), "north-east": (2.828, 2.828)}
 
 
 def nuscenes_root(work: Path) -> Path:
     """A dataroot of the real nuScenes excerpts with the real OSM of both maps aligned (``align``)."""
-    src, root = SHARED / "nuscenes-real-subset", work / "nuscenes"
-    if (root / "align").is_dir():
-        return root
-    shutil.copytree(src / "v1.0-mini", root / "dataroot" / "v1.0-mini")
-    (root / "dataroot" / "maps" / "expansion").mkdir(parents=True)
-    for png in (src / "maps").glob("*.png"):
-        shutil.copy(png, root / "dataroot" / "maps" / png.name)
-    for name in NUSCENES_MAPS:
-        with gzip.open(src / "maps" / "expansion" / f"{name}.json.gz") as fh:
-            (root / "dataroot" / "maps" / "expansion" / f"{name}.json").write_bytes(fh.read())
-    (root / "split.json").write_text(json.dumps({"all": list(NUSCENES_SCENES)}))
-    for name in NUSCENES_MAPS:
-        align_city(
-            AlignConfig(
-                dataset="nuscenes",
-                city=name,
-                dataroot=root / "dataroot",
-                osm=src / f"{name}.osm.gz",
-                out=root / "align",
-                refine=True,
-            )
-        )
+    root = work / "nuscenes"
+    if not (root / "align").is_dir():
+        real_roots.nuscenes_root(SHARED, root)
     return root
 
 
 def av2_root(work: Path) -> Path:
     """A dataroot of links to the real av2 logs with the real av2 SD roads aligned (``align``)."""
     root = work / "av2"
-    if (root / "align").is_dir():
-        return root
-    split = root / "dataroot" / "train"
-    split.mkdir(parents=True)
-    for log in sorted((SHARED / "av2").iterdir()):
-        if (log / "city_SE3_egovehicle.feather").is_file():
-            (split / log.name).symlink_to(log.resolve(), target_is_directory=True)
-    for city in AV2_CITIES:
-        align_city(
-            AlignConfig(
-                dataset="av2",
-                city=city,
-                dataroot=root / "dataroot",
-                osm=SHARED / "osm" / f"av2_{city}_sd.osm.gz",
-                out=root / "align",
-                refine=True,
-            )
-        )
+    if not (root / "align").is_dir():
+        real_roots.av2_root(SHARED, root)
     return root
 
 

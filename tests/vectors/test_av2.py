@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
+from real_roots import AV2_CITIES, av2_root
 
-from sdprep.align import AlignConfig, align_city
 from sdprep.export.maptrv2 import MaptrExportConfig, export_maptrv2, read_infos
 
 pytestmark = pytest.mark.slow  # about a minute: two cities aligned, four logs exported
-CITIES = ("PIT", "MIA")
+CITIES = AV2_CITIES
 STRIDE = 150
 ON_M = 0.01  # a vertex on its source geometry (the lane graph rounds to 1 mm)
 PATCH_X_M, PATCH_Y_M, SHRINK_M = 30.0, 15.0, 0.2
@@ -32,22 +32,7 @@ SIMPLIFY_M = 0.2  # the converter's LineString.simplify(0.2) of the divider path
 @pytest.fixture(scope="module")
 def exported(shared_data, tmp_path_factory):
     """The real logs linked as a split folder, their SD roads aligned, the export read back."""
-    root = tmp_path_factory.mktemp("real_av2_export")
-    split = root / "dataroot" / "val"
-    split.mkdir(parents=True)
-    for log in sorted((shared_data / "av2").iterdir()):
-        if (log / "city_SE3_egovehicle.feather").is_file():
-            (split / log.name).symlink_to(log.resolve(), target_is_directory=True)
-    for city in CITIES:
-        align_city(
-            AlignConfig(
-                dataset="av2",
-                city=city,
-                dataroot=root / "dataroot",
-                osm=shared_data / "osm" / f"av2_{city}_sd.osm.gz",
-                out=root / "align",
-            )
-        )
+    root = av2_root(shared_data, tmp_path_factory.mktemp("real_av2_export"), split="val", refine=False)
     cfg = MaptrExportConfig(
         dataset="av2",
         dataroot=root / "dataroot",

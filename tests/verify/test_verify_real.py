@@ -8,36 +8,19 @@ must both find them. The same on real nuScenes maps: ``test_verify_real_nuscenes
 from __future__ import annotations
 
 import pytest
+from real_roots import AV2_CITIES, av2_root
 from real_shifts import SHIFT_IDS, SHIFTS, assert_shift_measured, shifted, verify
 
-from sdprep.align import AlignConfig, align_city
 from sdprep.raster import RasterConfig, rasterize
 
 pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
-CITIES = ("PIT", "MIA")
+CITIES = AV2_CITIES
 
 
 @pytest.fixture(scope="module")
 def real_av2(shared_data, tmp_path_factory):
     """A dataroot of links to the real logs, and the real SD roads aligned to it with --refine."""
-    root = tmp_path_factory.mktemp("real_av2")
-    split = root / "dataroot" / "train"
-    split.mkdir(parents=True)
-    for log in sorted((shared_data / "av2").iterdir()):
-        if (log / "city_SE3_egovehicle.feather").is_file():
-            (split / log.name).symlink_to(log.resolve(), target_is_directory=True)
-    for city in CITIES:
-        align_city(
-            AlignConfig(
-                dataset="av2",
-                city=city,
-                dataroot=root / "dataroot",
-                osm=shared_data / "osm" / f"av2_{city}_sd.osm.gz",
-                out=root / "align",
-                refine=True,
-            )
-        )
-    return root
+    return av2_root(shared_data, tmp_path_factory.mktemp("real_av2"))
 
 
 def _store(root, align_dir, store):

@@ -9,19 +9,13 @@ correctly aligned real map) passes, and fails moved 4 m. The same on real av2 lo
 
 from __future__ import annotations
 
-import gzip
-import json
-import shutil
-
 import pytest
+from real_roots import NUSCENES_MAPS, nuscenes_root
 from real_shifts import SHIFT_IDS, SHIFTS, assert_shift_measured, one_direction_of_one_way, shifted, verify
 
-from sdprep.align import AlignConfig, align_city
 from sdprep.raster import RasterConfig, rasterize
 
 pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
-NUSCENES_MAPS = ("boston-seaport", "singapore-onenorth")
-NUSCENES_SCENES = ("scene-0061", "scene-0103", "scene-0553", "scene-0655", "scene-0757")
 
 
 @pytest.fixture(scope="module")
@@ -31,26 +25,7 @@ def real_nuscenes(shared_data, tmp_path_factory):
     if not src.is_dir():
         pytest.skip("../shared/data has no nuscenes-real-subset")
     root = tmp_path_factory.mktemp("real_nuscenes")
-    shutil.copytree(src / "v1.0-mini", root / "dataroot" / "v1.0-mini")
-    (root / "dataroot" / "maps" / "expansion").mkdir(parents=True)
-    for png in (src / "maps").glob("*.png"):
-        shutil.copy(png, root / "dataroot" / "maps" / png.name)
-    for name in NUSCENES_MAPS:
-        with gzip.open(src / "maps" / "expansion" / f"{name}.json.gz") as fh:
-            (root / "dataroot" / "maps" / "expansion" / f"{name}.json").write_bytes(fh.read())
-    (root / "split.json").write_text(json.dumps({"all": list(NUSCENES_SCENES)}))
-    records = {}
-    for name in NUSCENES_MAPS:
-        records[name] = align_city(
-            AlignConfig(
-                dataset="nuscenes",
-                city=name,
-                dataroot=root / "dataroot",
-                osm=src / f"{name}.osm.gz",
-                out=root / "align",
-                refine=True,  # with the default local correction, as users run it
-            )
-        ).record
+    records = nuscenes_root(shared_data, root)
     return root, records
 
 
