@@ -119,8 +119,13 @@ def esc(value: object) -> str:
 
 
 def inline(text: str) -> str:
-    """Escaped ``text`` with its backtick spans as ``<code>``."""
-    return re.sub(r"`([^`]+)`", r"<code>\1</code>", esc(text))
+    """Escaped ``text`` with its backtick spans as ``<code>``, its links to docs pages as their paths.
+
+    The advice cites the project's docs pages as markdown links (``[verify.md](verify.md#anchor)``,
+    relative to docs/); the page sits beside the store's figures, not the docs, so it names the page.
+    """
+    code = re.sub(r"`([^`]+)`", r"<code>\1</code>", esc(text))
+    return re.sub(r"\[([^\]]+)\]\(([^)\s]+)\)", r"<code>docs/\2</code>", code)
 
 
 def slug(text: str) -> str:
@@ -378,20 +383,23 @@ class Page:
         else:
             for key, value in rec.items():
                 items.append((key, self.record_value(key, value)))
-        xy = pooled.get("sd_shift_xy_m")
-        if xy is not None:
-            items.append(
-                (
-                    "shift estimate (verify)",
-                    f"SD roads -> GT road centres: dx {xy[0]:+.2f} m, dy {xy[1]:+.2f} m (map frame; "
-                    f"{pooled.get('sd_shift_pixels')} pixels), |shift| {number(pooled.get('sd_shift_m'))} m",
+        for label, key, what in (
+            ("shift by the road centres", "sd_shift", "SD roads -> GT road centres"),
+            ("shift by the road dividers", "divider_shift", "two-way SD roads -> HD road dividers"),
+        ):
+            xy = pooled.get(f"{key}_xy_m")
+            if xy is not None:
+                items.append(
+                    (
+                        label,
+                        f"{what}: dx {xy[0]:+.2f} m, dy {xy[1]:+.2f} m (map frame; "
+                        f"{pooled.get(f'{key}_pixels')} pixels), |shift| {number(pooled.get(f'{key}_m'))} m",
+                    )
                 )
-            )
-        items += [
-            (k, number(v))
-            for k, v in pooled.items()
-            if "shift" in k and k not in ("sd_shift_xy_m", "sd_shift_m", "sd_shift_pixels")
-        ]
+        decision = city_doc.get("shift")
+        if decision:
+            by = str(decision["decided_by"]).replace("_", " ")
+            items.append(("which shift decides", f"the {by}s: {decision['reason']}"))
         return '<dl class="kv">' + "".join(f"<dt>{esc(k)}</dt><dd>{esc(v)}</dd>" for k, v in items) + "</dl>"
 
     @staticmethod

@@ -324,3 +324,14 @@ def test_in_chromium_a_missing_picture_is_marked_and_said(browser, pages, tmp_pa
     assert lost and all(str(img["src"]).endswith(victim.name) for img in lost)
     assert dom.body.get("data-images-missing") == str(len(lost))
     assert f"{len(lost)} of {len(dom.images)} pictures did not load" in dom.text
+
+
+def test_advice_markup_becomes_code_and_docs_paths():
+    """The advice's backticks and its links to docs pages read on the page, no markdown left."""
+    got = inline("run `align --refine`; see [verify.md](verify.md#which-shift-decides) <now>")
+    assert got == (
+        "run <code>align --refine</code>; see <code>docs/verify.md#which-shift-decides</code> &lt;now&gt;"
+    )
+    for advice in ADVICE:
+        rendered = inline(advice.meaning) + inline(advice.action)
+        assert "](" not in rendered and "`" not in rendered
