@@ -85,15 +85,7 @@ def westward_one_way(ways: RoadWays) -> tuple[RoadWays, NDArray[np.object_]]:
         d = (xy[-1] - xy[0]) * (1 if oneway > 0 else -1)
         keep.append(oneway == 0 or 90.0 <= float(np.degrees(np.arctan2(d[1], d[0])) % 360.0) < 270.0)
     pick = np.flatnonzero(keep)
-    sub = type(ways)(
-        ways.osm_id[pick],
-        [ways.highway[i] for i in pick],
-        [ways.road_class[i] for i in pick],
-        [ways.name[i] for i in pick],
-        ways.oneway[pick],
-        ways.lanes[pick],
-        ways.geometry[pick],
-    )
+    sub = ways.take(pick)
     return sub, sub.geometry
 
 

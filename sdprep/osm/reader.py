@@ -64,6 +64,18 @@ class RoadWays:
     def __len__(self) -> int:
         return int(self.osm_id.shape[0])
 
+    def take(self, index: NDArray[np.intp]) -> RoadWays:
+        """The ways at ``index`` (an integer array), every column alike."""
+        return RoadWays(
+            self.osm_id[index],
+            [self.highway[i] for i in index],
+            [self.road_class[i] for i in index],
+            [self.name[i] for i in index],
+            self.oneway[index],
+            self.lanes[index],
+            self.geometry[index],
+        )
+
 
 
 

@@ -21,6 +21,7 @@ from sdprep.export.maptrv2 import MaptrExportConfig, export_maptrv2, read_infos
 from sdprep.frames.poses import Se3, rotation_2d
 from sdprep.frames.tile import TileSpec
 from sdprep.raster import RasterConfig, rasterize
+from sdprep.raster.tiles import draw_ego_lines
 from sdprep.schema import validate
 from sdprep.store import open_store
 from sdprep.vectors import lidar2global, patch_angle_deg
@@ -240,17 +241,12 @@ def test_figures_are_written(exported):
 
 
 def _draw(lines: list[np.ndarray], tile: TileSpec, width_m: float) -> np.ndarray:
-    """The polylines drawn with OpenCV on ``tile``'s grid at ``width_m`` (centres at half-integers)."""
+    """The polylines burnt on ``tile``'s grid at ``width_m`` by the rasterizer's own line drawing."""
     img = np.zeros(tile.shape, np.uint8)
-    shift = 4
-    pts = [
-        np.round(((line - [tile.x_min_m, tile.y_min_m]) / tile.res_m_per_px - 0.5) * (1 << shift)).astype(
-            np.int32
-        )
-        for line in lines
-    ]
-    cv2.polylines(img, pts, False, 1, max(1, round(width_m / tile.res_m_per_px)), cv2.LINE_8, shift)
-    return img
+    if not lines:
+        return img
+    lengths = np.array([len(line) for line in lines], np.int64)
+    return draw_ego_lines(img, tile, np.concatenate(lines).astype(np.float64), lengths, width_m)
 
 
 def test_sd_map_drawn_over_the_sd_tile_agrees(exported, boston_world, boston_align, tmp_path):

@@ -78,14 +78,6 @@ def one_direction_of_one_way(align_dir, out, lo_deg, hi_deg):
             ]
         )
         pick = np.flatnonzero(keep)
-        ways = type(w)(
-            w.osm_id[pick],
-            [w.highway[i] for i in pick],
-            [w.road_class[i] for i in pick],
-            [w.name[i] for i in pick],
-            w.oneway[pick],
-            w.lanes[pick],
-            w.geometry[pick],
-        )
+        ways = w.take(pick)
         write_skeleton(path, ways, ways.geometry, skel.meta)
     return out
