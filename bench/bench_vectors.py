@@ -36,7 +36,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "vectors"))  # the oracle lives beside its test
 
-from maptrv2_oracle import obtain_lidar2global, oracle_for  # type: ignore[import-not-found]  # noqa: E402
+from maptrv2_oracle import keyframe_infos, obtain_lidar2global, oracle_for  # type: ignore[import-not-found]  # noqa: E402
 
 from sdprep.datasets.nuscenes import vector_map_records_of  # noqa: E402
 from sdprep.frames.cities import NUSCENES_CITIES  # noqa: E402
@@ -146,7 +146,6 @@ def part_real(work: Path) -> dict[str, Any] | None:
         print("  real: ../shared/data/nuscenes-real-subset absent, skipped")
         return None
     from nuscenes.map_expansion.map_api import NuScenesMap
-    from nuscenes.nuscenes import NuScenes
 
     root = work / "real"
     if not (root / "v1.0-mini").is_dir():
@@ -157,22 +156,7 @@ def part_real(work: Path) -> dict[str, Any] | None:
         for gz in (REAL_SUBSET / "maps" / "expansion").glob("*.json.gz"):
             with gzip.open(gz) as fh:
                 (root / "maps" / "expansion" / gz.name[: -len(".gz")]).write_bytes(fh.read())
-    nusc = NuScenes(version="v1.0-mini", dataroot=str(root), verbose=False)
-    infos = []
-    for s in nusc.sample:
-        sd = nusc.get("sample_data", s["data"]["LIDAR_TOP"])
-        cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
-        pose = nusc.get("ego_pose", sd["ego_pose_token"])
-        infos.append(
-            {
-                "token": s["token"],
-                "map_location": nusc.get("log", nusc.get("scene", s["scene_token"])["log_token"])["location"],
-                "lidar2ego_translation": cs["translation"],
-                "lidar2ego_rotation": cs["rotation"],
-                "ego2global_translation": pose["translation"],
-                "ego2global_rotation": pose["rotation"],
-            }
-        )
+    infos = keyframe_infos(root, "v1.0-mini")
     maps = sorted({i["map_location"] for i in infos})
     nmaps = {m: NuScenesMap(dataroot=str(root), map_name=m) for m in maps}
     return compare_loop(nmaps, infos)

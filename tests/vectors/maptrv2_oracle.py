@@ -20,6 +20,7 @@ What differs, each where MapTRv2 cannot run under shapely 2 or raises:
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 from typing import Any
 
 import networkx as nx
@@ -290,3 +291,28 @@ def oracle_for(
 
     patch_size = (pc_range[4] - pc_range[1], pc_range[3] - pc_range[0])
     return OracleVectorizedLocalMap(nusc_map, NuScenesMapExplorer(nusc_map), patch_size, cache_records)
+
+
+def keyframe_infos(dataroot: Path, version: str) -> list[dict[str, Any]]:
+    """Every keyframe's map and LIDAR_TOP poses, read with the devkit as MapTRv2's converter does."""
+    from nuscenes.nuscenes import NuScenes
+
+    nusc = NuScenes(version=version, dataroot=str(dataroot), verbose=False)
+    infos = []
+    for sample in nusc.sample:
+        sd = nusc.get("sample_data", sample["data"]["LIDAR_TOP"])
+        cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
+        pose = nusc.get("ego_pose", sd["ego_pose_token"])
+        infos.append(
+            {
+                "token": sample["token"],
+                "map_location": nusc.get("log", nusc.get("scene", sample["scene_token"])["log_token"])[
+                    "location"
+                ],
+                "lidar2ego_translation": cs["translation"],
+                "lidar2ego_rotation": cs["rotation"],
+                "ego2global_translation": pose["translation"],
+                "ego2global_rotation": pose["rotation"],
+            }
+        )
+    return infos

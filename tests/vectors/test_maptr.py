@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 import shapely
-from maptrv2_oracle import obtain_lidar2global, oracle_for
+from maptrv2_oracle import keyframe_infos, obtain_lidar2global, oracle_for
 from scipy.optimize import linear_sum_assignment
 
 from sdprep.datasets.nuscenes import vector_map_records_of
@@ -52,31 +52,6 @@ def same_in_order(ours: list[np.ndarray], theirs: list[np.ndarray]) -> bool:
         a.shape == b.shape and np.allclose(a, b, rtol=0.0, atol=1e-9)
         for a, b in zip(ours, theirs, strict=True)
     )
-
-
-def keyframe_infos(dataroot: Path, version: str) -> list[dict[str, Any]]:
-    """Every keyframe's map and LIDAR_TOP poses, read with the devkit as MapTRv2's converter does."""
-    from nuscenes.nuscenes import NuScenes
-
-    nusc = NuScenes(version=version, dataroot=str(dataroot), verbose=False)
-    infos = []
-    for sample in nusc.sample:
-        sd = nusc.get("sample_data", sample["data"]["LIDAR_TOP"])
-        cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
-        pose = nusc.get("ego_pose", sd["ego_pose_token"])
-        infos.append(
-            {
-                "token": sample["token"],
-                "map_location": nusc.get("log", nusc.get("scene", sample["scene_token"])["log_token"])[
-                    "location"
-                ],
-                "lidar2ego_translation": cs["translation"],
-                "lidar2ego_rotation": cs["rotation"],
-                "ego2global_translation": pose["translation"],
-                "ego2global_rotation": pose["rotation"],
-            }
-        )
-    return infos
 
 
 def compare(dataroot: Path, version: str, maps: tuple[str, ...]) -> dict[str, Any]:
