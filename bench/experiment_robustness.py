@@ -1,13 +1,16 @@
 """The SD corruption suite's robustness table in miniature on a generated world, CPU (docs/model.md).
 
-Builds a 10-scene world (8 train / 2 val scenes), aligns, rasterizes (a 200 x 48 m tile with SD
-polylines and a 16 px SD margin), trains sd_only and concat twice each, on the clean SD prior and
-with the suite as augmentation (``--sd-corruption suite:3,mix``), for ``--epochs`` /
-``--camera-epochs`` (or ``--minutes`` of CPU) each, and evaluates every run with ``evaluate
---robustness`` on the held-out scenes. Prints the table of docs/model.md and writes every
+Builds a 10-scene world (8 train / 2 val scenes) of ``--blocks`` x ``--blocks`` districts, aligns,
+rasterizes (a 200 x 48 m tile with SD polylines and a 16 px SD margin), trains sd_only and concat
+twice each, on the clean SD prior and with the suite as augmentation (``--sd-corruption
+suite:3,mix``), for ``--epochs`` / ``--camera-epochs`` (or ``--minutes`` of CPU) each, and
+evaluates every run with ``evaluate --robustness`` on the held-out scenes, under ``--eval-seeds``
+seeds whose counts are pooled (the held-out scenes see a handful of ways: one draw of a city-level
+member is a few coin flips). Prints the table of docs/model.md and writes every
 evaluation JSON under the workdir.
 Usage (the table of docs/model.md):
-    python bench/experiment_robustness.py --epochs 4 --camera-epochs 2 --workdir W
+    python bench/experiment_robustness.py --blocks 3 --keyframes 24 --epochs 6 --camera-epochs 3 \
+        --eval-seeds 4 --workdir W
 """
 
 from __future__ import annotations
@@ -33,11 +36,18 @@ def main() -> None:
     parser.add_argument("--camera-epochs", type=int, default=None, help="epochs of concat (default --epochs)")
     parser.add_argument("--variants", nargs="*", default=["sd_only", "concat"])
     parser.add_argument("--keyframes", type=int, default=12, help="keyframes per scene")
+    parser.add_argument("--blocks", type=int, default=2, help="districts a side of the world")
     parser.add_argument("--image-width", type=int, default=176, help="rendered camera width (px)")
     parser.add_argument(
         "--tile", type=float, nargs=2, default=(200.0, 48.0), help="tile length and width (m, 1 m/px)"
     )
     parser.add_argument("--width", type=int, default=16)
+    parser.add_argument(
+        "--eval-seeds",
+        type=int,
+        default=1,
+        help="evaluate under this many seeds of the suite and pool their counts (few ways: many draws)",
+    )
     parser.add_argument("--workdir", type=Path, default=None)
     args = parser.parse_args()
     if args.workdir is not None:
@@ -67,7 +77,7 @@ def build(args: argparse.Namespace, t: Path) -> None:
     world = WorldConfig(
         seed=9,
         n_scenes=10,
-        blocks=(2, 2),
+        blocks=(args.blocks, args.blocks),
         keyframes_per_scene=args.keyframes,
         image_width_px=args.image_width,
         misalignment=Misalignment(4.0, -3.0, 0.3),
@@ -106,9 +116,17 @@ def run(args: argparse.Namespace, t: Path) -> None:
                     ),
                     log=functools.partial(print, f"  {variant}/{prior}:"),
                 )
-            doc = evaluate(
-                t / "mini_val.zarr", out / "checkpoint.pt", out=out / "robustness.json", robustness=True
-            )
+            docs = [
+                evaluate(
+                    t / "mini_val.zarr",
+                    out / "checkpoint.pt",
+                    out=out / ("robustness.json" if seed == 0 else f"robustness-seed{seed}.json"),
+                    robustness=True,
+                    seed=seed,
+                )
+                for seed in range(args.eval_seeds)
+            ]
+            doc = pooled(docs)
             results[f"{variant}/{prior}"] = doc
             print(
                 f"\n{variant} trained on the {prior} prior, held-out scenes:\n{format_robustness(doc)}",
@@ -119,6 +137,31 @@ def run(args: argparse.Namespace, t: Path) -> None:
     )
     print(markdown(results))
     print(f"total {time.perf_counter() - t0:.0f} s")
+
+
+def pooled(docs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The evaluations of one checkpoint on one store under several seeds, their counts added.
+
+    Not ``evaluate --merge`` (which joins disjoint parts under one seed): here every seed sees the
+    same samples, and the counts of each (member, level) are pooled over the seeds' draws, as one
+    evaluation of the store repeated once per seed. The clean counts are the same under every seed.
+    """
+    from sdprep.bev.evaluate import robustness_scores
+    from sdprep.bev.metrics import add_counts, iou_table
+
+    if len(docs) == 1:
+        return docs[0]
+    robust: dict[str, dict[str, dict[str, Any]]] = {}
+    for name, row in docs[0]["robustness"].items():
+        robust[name] = {}
+        for level in row:
+            counts = row[level]["counts"]
+            for doc in docs[1:]:
+                counts = add_counts(counts, doc["robustness"][name][level]["counts"])
+            robust[name][level] = {"iou": iou_table(counts), "counts": counts}
+    out = {**docs[0], "robustness": robust, "seeds": len(docs)}
+    out["robustness_score"] = robustness_scores(out["iou"], robust)
+    return out
 
 
 def markdown(results: dict[str, dict]) -> str:  # type: ignore[type-arg]

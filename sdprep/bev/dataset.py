@@ -48,11 +48,11 @@ from sdprep.raster.cameras import (
     shown_aspect,
 )
 from sdprep.raster.config import check_camera_choice
-from sdprep.raster.vectors import PolylineShard, read_shard
+from sdprep.raster.vectors import PolylineShard, decode_shard
 from sdprep.records import StoreManifest
-from sdprep.sdprior import CorruptionSpec, SdPolylines, corrupt_polylines, draw_sd, parse_corruption_spec
+from sdprep.sdprior import CorruptedSd, CorruptionSpec, SdBatch, corrupt_and_draw, parse_corruption_spec
 from sdprep.store import open_store
-from sdprep.store.shard_codec import ShardReader
+from sdprep.store.shard_codec import RecordReader, ShardReader
 from sdprep.store.zarr_store import vlen_bytes_quiet
 
 IMAGE_SIZE = CAMERA_INPUT_HW  # (H, W) of LSS's camera input; the store's camera cache uses the same
@@ -105,8 +105,9 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
 
     ``sd_corruption``: a SPEC (``"delete:2,offset:1,seed=3"``) or a
     :class:`sdprep.sdprior.CorruptionSpec`: each sample's stored polylines are corrupted
-    (:func:`sdprep.sdprior.corrupt_polylines`, keyed by its token, city, pose and the epoch) and its
-    ``sd`` tile is drawn from them (:func:`sdprep.sdprior.draw_sd`, the rasterizer's line drawing), so
+    (:func:`sdprep.sdprior.corrupt_polylines`, keyed by its token, city, pose and the epoch; a batch's
+    samples at once, :func:`sdprep.sdprior.corrupt_and_draw`) and its ``sd`` tile is drawn from them
+    (:func:`sdprep.sdprior.draw_sd`, the rasterizer's line drawing), so
     that ``sd`` and ``sd_polylines`` show the same corrupted map; ``noise`` then moves both. GT is
     never touched. It needs a store with SD polylines; a spec whose levels are all 0 leaves the stored
     tiles as they are (docs/model.md, "SD corruptions").
@@ -165,6 +166,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         self._pid = -1
         self._root: Any = None
         self._readers: dict[str, ShardReader] = {}
+        self._records: RecordReader | None = None
         self._pose: np.ndarray | None = None
         self._token: np.ndarray | None = None
         self._city: np.ndarray | None = None
@@ -181,6 +183,9 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             self._root = open_store(self.store).root
             names = (SD, GT, CAM_IMAGE) if self.cached and not self._jpeg_cache else (SD, GT)
             self._readers = {name: ShardReader(self._root[name]) for name in names}
+            if self.vectors or self.corruption is not None:
+                with vlen_bytes_quiet():
+                    self._records = RecordReader(self._root["sd_polylines"])
             self._pose = np.asarray(self._root[POSE][:])  # (N, 3) float64: 24 MB per million samples
             if self.corruption is not None:  # what the corruptions are keyed by
                 self._token = np.array([str(t) for t in self._root[SAMPLE_TOKEN][:]])
@@ -211,7 +216,9 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             "pose": self._pose[lo:hi],
         }
         if self.vectors or self.corruption is not None:  # one read per shard, like the tiles
-            block["sd_vectors"] = read_shard(self._open()["sd_polylines"], s, f"store {self.store}")
+            assert self._records is not None  # opened with the readers whenever polylines are read
+            record = self._records.read(s)  # one direct read (RecordReader), not zarr's 0.8 ms path
+            block["sd_vectors"] = decode_shard(record, f"store {self.store}, sd_polylines shard {s}")
         if self.cameras:  # one read per shard, not three per sample
             root = self._open()
             if self.cached and self._jpeg_cache:  # JPEG bytes: each decoded when its sample is read
@@ -234,29 +241,54 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             self._cache.popitem(last=False)
         return block
 
+    def _corrupted(self, ids: list[int], epoch: int) -> list[CorruptedSd | None]:
+        """Per sample of ``ids``: its corrupted tile (margin included) and polylines, or None.
+
+        None where the spec leaves the sample alone (:func:`sdprep.sdprior.corrupt_and_draw`, the
+        whole batch at once).
+        """
+        assert self.corruption is not None
+        self._open()
+        assert self._pose is not None and self._token is not None and self._city is not None
+        by_shard: dict[int, list[int]] = {}
+        for k, i in enumerate(ids):
+            by_shard.setdefault(i // self.shard, []).append(k)
+        parts, order = [], []
+        for s, ks in by_shard.items():
+            shard = self._shard(s)["sd_vectors"]
+            parts.append(SdBatch.from_shard(shard, [ids[k] % self.shard for k in ks]))
+            order.extend(ks)
+        clean = parts[0]
+        if len(parts) > 1:  # a batch across shards: back to the order of ids
+            joined = SdBatch.of([p.sample(r) for p in parts for r in range(p.n_samples)])
+            clean = joined.take_samples(np.argsort(np.asarray(order)))
+        at = np.asarray(ids)
+        return corrupt_and_draw(
+            clean,
+            self.corruption,
+            tokens=self._token[at].tolist(),
+            cities=self._city[at].tolist(),
+            poses=self._pose[at],
+            tile=self.sd_tile,
+            channels=self.manifest.sd_channels,
+            width_m=self._sd_width_m,
+            epoch=epoch,
+            with_shard=bool(self.vectors),
+        )
+
     def _sample_sd(
-        self, block: dict[str, Any], j: int, i: int, epoch: int
+        self, block: dict[str, Any], j: int, i: int, epoch: int, bad: CorruptedSd | None = None
     ) -> tuple[np.ndarray, SamplePolylines | None]:
-        """Row ``j``'s (``i``'s) SD tile and, with ``vectors``, polylines: corrupted, moved by the noise."""
+        """Row ``j``'s (``i``'s) SD tile and, with ``vectors``, polylines, moved by the noise.
+
+        ``bad``'s when the sample is corrupted (:meth:`_corrupted`), else the stored ones.
+        """
         sd: np.ndarray = block["sd"][j]
         shard: PolylineShard | None = block.get("sd_vectors")
         row, moved = j, False
-        if self.corruption is not None:
-            assert self._pose is not None and self._token is not None and self._city is not None
-            clean = SdPolylines.from_shard(block["sd_vectors"], j)
-            bad = corrupt_polylines(
-                clean,
-                self.corruption,
-                token=str(self._token[i]),
-                city=str(self._city[i]),
-                pose=(float(self._pose[i, 0]), float(self._pose[i, 1]), float(self._pose[i, 2])),
-                tile=self.sd_tile,
-                epoch=epoch,
-                clip=False,  # the drawing needs no clip, and sample_polylines clips to the tile
-            )
-            if bad is not clean:  # else the stored tile, as it is
-                sd = draw_sd(bad, self.sd_tile, self.manifest.sd_channels, self._sd_width_m)
-                shard, row, moved = (bad.to_shard() if self.vectors else None), 0, True
+        if bad is not None:
+            sd = sd if bad.tile is None else bad.tile
+            shard, row, moved = bad.shard, bad.row, True
         shift = None if self.noise is None else self.noise.draw(i, epoch)
         m = self.margin
         if shift is not None:
@@ -273,7 +305,8 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         i = self.indices[k]
         block = self._shard(i // self.shard)
         j = i % self.shard
-        sd, lines = self._sample_sd(block, j, i, self.epoch)
+        bad = self._corrupted([i], self.epoch)[0] if self.corruption is not None else None
+        sd, lines = self._sample_sd(block, j, i, self.epoch, bad)
         out: dict[str, Any] = {
             "sd": torch.from_numpy(np.ascontiguousarray(sd)),
             "gt": torch.from_numpy(np.ascontiguousarray(block["gt"][j])),
@@ -323,10 +356,11 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         sd_np, gt_np = sd.numpy(), gt.numpy()
         pose = np.empty((len(ids), 3))
         lines: list[SamplePolylines] = []
+        bad = self._corrupted(ids, epoch) if self.corruption is not None else [None] * len(ids)
         for k, i in enumerate(ids):
             block = self._shard(i // self.shard)
             j = i % self.shard
-            sd_np[k], sample_lines = self._sample_sd(block, j, i, epoch)
+            sd_np[k], sample_lines = self._sample_sd(block, j, i, epoch, bad[k])
             gt_np[k] = block["gt"][j]
             pose[k] = block["pose"][j]
             if sample_lines is not None:
@@ -613,9 +647,22 @@ def make_loader(
         num_workers=num_workers,
         persistent_workers=num_workers > 0,
         pin_memory=pin_memory,
+        worker_init_fn=one_blas_thread,
     )
     loader.epoch_batches = sampler
     return loader
+
+
+def one_blas_thread(worker_id: int) -> None:
+    """A loader worker's numpy BLAS (OpenBLAS) limited to one thread, as torch limits its own there.
+
+    OpenBLAS starts a thread per core and its idle threads spin: with two workers and the main
+    process on two cores, the SD corruptions' small matrix products (the warp field) ran 2x slower
+    with them (bench/bench_corrupt.py).
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
 
 
 def _shard_groups(dataset: StoreDataset, shuffle: bool, seed: int, epoch: int) -> list[list[int]]:

@@ -223,16 +223,38 @@ def draw_ego_lines(
     the arithmetic of :func:`to_pixels` (at yaw 0 its cross terms are zeros, so ``x * a0 + a2 - 0.5``
     is the same number), one ``cv2.polylines`` at the width's thickness. Vertices far outside the
     tile are not culled (:func:`cull_outside` changes no pixel; polylines clipped to the tile have
-    none). Returns ``canvas``.
+    none). Returns ``canvas``. :func:`draw_ego_lines_many` with one canvas.
+    """
+    draw_ego_lines_many(canvas[None], tile, xy_m, lengths, np.array([0, len(lengths)]), width_m)
+    return canvas
+
+
+def draw_ego_lines_many(
+    canvases: NDArray[np.uint8],
+    tile: TileSpec,
+    xy_m: F64,
+    lengths: I64,
+    line_offsets: I64,
+    width_m: float,
+) -> NDArray[np.uint8]:
+    """:func:`draw_ego_lines` for several tiles at once.
+
+    Polylines ``line_offsets[k] .. [k + 1]`` go into ``canvases[k]`` (``canvases`` (B, H, W), each
+    ``canvases[k]`` C-contiguous). The pixel coordinates of every vertex are computed in one pass; OpenCV then burns each tile's
+    polylines with one ``cv2.polylines`` call. Returns ``canvases``.
     """
     if len(lengths) == 0:
-        return canvas
+        return canvases
     thickness = line_thickness_px(width_m, tile.res_m_per_px)
     scale, shift = _identity_affine(tile)
     q = np.round((np.asarray(xy_m, np.float64) * scale + shift) * _ONE).astype(np.int32)
-    cuts = np.cumsum(lengths)[:-1].tolist()
-    cv2.polylines(canvas, np.split(q, cuts), False, 1, thickness, cv2.LINE_8, SHIFT)
-    return canvas
+    ends = np.cumsum(lengths).tolist()
+    lines = [q[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]  # np.split costs 5x more
+    o = np.asarray(line_offsets).tolist()
+    for k, (a, b) in enumerate(zip(o[:-1], o[1:], strict=True)):
+        if b > a:
+            cv2.polylines(canvases[k], lines[a:b], False, 1, thickness, cv2.LINE_8, SHIFT)
+    return canvases
 
 
 def _canvas(out: NDArray[np.uint8] | None, shape: tuple[int, ...]) -> NDArray[np.uint8]:

@@ -2,11 +2,15 @@
 
 :func:`corrupt_polylines` applies a :class:`sdprep.sdprior.spec.CorruptionSpec` to one sample's
 polylines (:class:`sdprep.sdprior.polylines.SdPolylines`, ego frame) and returns the corrupted ones,
-clipped to the sample's SD range. Its draws are keyed, never taken from a global generator:
+clipped to the sample's SD range; :func:`corrupt_batch` does the same for a batch of samples
+(:class:`sdprep.sdprior.polylines.SdBatch`) in one numpy pass per member, which is how the Dataset
+calls it (per-sample calls cost ~3x more in Python overhead than the corruption itself). Its draws
+are keyed, never taken from a global generator:
 
 - city-level members (``outdated``, ``delete``, ``reclass``, ``offset``, ``warp``) by (seed, epoch,
-  city, member) and the way's ``osm_id`` (a 64-bit mix of them, :func:`way_uniforms`), or a field of
-  the map frame (``warp``): a way deleted, re-classed or moved is so in every sample that sees it,
+  city, member) and the way's ``osm_id`` (a 64-bit mix of them,
+  :func:`sdprep.sdprior.keys.way_uniforms`), or a field of the map frame (``warp``,
+  :mod:`sdprep.sdprior.warp`): a way deleted, re-classed or moved is so in every sample that sees it,
   as in a stale or wrong map;
 - per-sample members (``simplify``, which draws nothing, ``mask``, ``pose``) by (seed, epoch, sample
   token, member): what changes from one drive to the next (the prior's coverage, the localisation).
@@ -16,70 +20,41 @@ clipped to the sample's SD range. Its draws are keyed, never taken from a global
 
 from __future__ import annotations
 
-import hashlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Final
+from typing import Final, NamedTuple
 
 import numpy as np
 import shapely
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
 from sdprep.raster.vectors import VECTOR_CLASSES
-from sdprep.sdprior.polylines import F64, SdPolylines, cut_on_grid
+from sdprep.sdprior.keys import BatchContext, way_uniforms
+from sdprep.sdprior.polylines import F64, SdBatch, SdPolylines, cut_on_grids
 from sdprep.sdprior.spec import BY_NAME, NAMES, CorruptionSpec
+from sdprep.sdprior.warp import warp_displacement
 
 #: Phantom ways of ``outdated``: a copy of a real way moved this far (metres, uniform), to its side.
 PHANTOM_DISTANCE_M: Final[tuple[float, float]] = (20.0, 60.0)
-#: Correlation length of the ``warp`` field (its RBF kernel's scale), metres.
-WARP_SCALE_M: Final[float] = 100.0
-#: Random Fourier features of the warp field (per component).
-WARP_FEATURES: Final[int] = 64
 #: P-MapNet's mask grids: cells a side of the prior (its ``mask_ratio`` patches).
 MASK_GRIDS: Final[tuple[int, ...]] = (25, 20, 10, 8)
-_GOLDEN: Final = np.uint64(0x9E3779B97F4A7C15)
-_M1: Final = np.uint64(0xBF58476D1CE4E5B9)
-_M2: Final = np.uint64(0x94D049BB133111EB)
 
 
-def stable_key(*parts: int | str) -> int:
-    """A 64-bit integer of ``parts`` that is the same in every process (Python's ``hash`` is salted)."""
-    digest = hashlib.blake2b("\x1f".join(str(p) for p in parts).encode(), digest_size=8).digest()
-    return int.from_bytes(digest, "little")
+def pose_shifts(u: F64, max_shift_m: ArrayLike, max_yaw_deg: ArrayLike) -> F64:
+    """(n, 3) (dx_m, dy_m, yaw_rad) of uniforms ``u`` (n, 3).
 
-
-def _mix64(x: NDArray[np.uint64]) -> NDArray[np.uint64]:
-    """splitmix64's finaliser, elementwise (wrapping uint64 arithmetic)."""
-    z = x + _GOLDEN
-    z = (z ^ (z >> np.uint64(30))) * _M1
-    z = (z ^ (z >> np.uint64(27))) * _M2
-    out: NDArray[np.uint64] = z ^ (z >> np.uint64(31))
-    return out
-
-
-def _mix64_int(x: int) -> int:
-    """:func:`_mix64` of one Python integer (the same bits)."""
-    mask = (1 << 64) - 1
-    z = (x + 0x9E3779B97F4A7C15) & mask
-    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & mask
-    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & mask
-    return z ^ (z >> 31)
-
-
-def way_uniforms(osm_id: NDArray[np.int64], key: int, salt: int | tuple[int, ...]) -> F64:
-    """(L,) uniforms in [0, 1), one per way: a function of (``key``, ``salt``, the way's id) only.
-
-    With a tuple of salts, (len(salts), L): one row per salt, in one pass.
+    A shift uniform in a disc of ``max_shift_m``, a yaw uniform in +-``max_yaw_deg`` (the bounds
+    broadcast against n).
     """
-    salts = (salt,) if isinstance(salt, int) else salt
-    k = np.array([_mix64_int(key ^ (x * 0x632BE59BD9B4E019 % (1 << 64))) for x in salts], np.uint64)
-    with np.errstate(over="ignore"):
-        h = _mix64(np.asarray(osm_id, np.int64).view(np.uint64)[None, :] ^ k[:, None])
-        h = h[0] if isinstance(salt, int) else h
-    out: F64 = (h >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
+    shift = np.asarray(max_shift_m, np.float64)
+    yaw_max = np.asarray(max_yaw_deg, np.float64)
+    r = shift * np.sqrt(u[:, 0])
+    a = 0.0 + (2.0 * math.pi - 0.0) * u[:, 1]  # rng.uniform(0, 2 pi)'s arithmetic
+    yaw = np.radians(-yaw_max + (yaw_max - -yaw_max) * u[:, 2])
+    out: F64 = np.stack([r * np.cos(a), r * np.sin(a), yaw], axis=1)
     return out
 
 
@@ -88,12 +63,11 @@ def draw_pose_shift(
 ) -> tuple[float, float, float]:
     """(dx_m, dy_m, yaw_rad): a shift uniform in a disc of ``max_shift_m``, a yaw in +-``max_yaw_deg``.
 
-    The paper's SD-position noise (its Table IV protocol); :class:`sdprep.bev.noise.SdNoise` draws it.
+    The paper's SD-position noise (its Table IV protocol); :class:`sdprep.bev.noise.SdNoise` draws it,
+    the suite's ``pose`` member draws the same :func:`pose_shifts` from hashed uniforms.
     """
-    r = max_shift_m * math.sqrt(rng.uniform())
-    a = rng.uniform(0.0, 2.0 * math.pi)
-    yaw = math.radians(rng.uniform(-max_yaw_deg, max_yaw_deg))
-    return r * math.cos(a), r * math.sin(a), yaw
+    dx, dy, yaw = pose_shifts(rng.random(3)[None, :], max_shift_m, max_yaw_deg)[0].tolist()
+    return dx, dy, yaw
 
 
 def shift_polylines(polys: SdPolylines, shift: tuple[float, float, float]) -> SdPolylines:
@@ -101,41 +75,22 @@ def shift_polylines(polys: SdPolylines, shift: tuple[float, float, float]) -> Sd
 
     The move :func:`sdprep.bev.noise.perturb_sd` makes of the tile (docs/model.md, SD noise).
     """
-    dx, dy, yaw = shift
-    c, s = math.cos(yaw), math.sin(yaw)
-    px, py = polys.xy_m[:, 0] - dx, polys.xy_m[:, 1] - dy
-    return polys.with_xy(np.stack([c * px + s * py, -s * px + c * py], axis=1))
+    return polys.with_xy(_shifted(polys.xy_m, np.asarray(shift, np.float64)[None, :]))
 
 
-@dataclass(frozen=True)
-class SampleContext:
-    """What a corruption may key its draws on, and the range its output is clipped to."""
-
-    seed: int
-    epoch: int
-    token: str
-    city: str
-    pose: tuple[float, float, float]  # the ego pose in the map frame (x_m, y_m, yaw_rad)
-    tile: TileSpec  # the range of the polylines (the store's SD tile, margin included)
-
-    def city_key(self, member: str) -> int:
-        """The key of a city-level member's draws."""
-        return stable_key("city", self.seed, self.epoch, self.city, member)
-
-    def sample_rng(self, member: str) -> np.random.Generator:
-        """The generator of a per-sample member's draws."""
-        return np.random.default_rng(stable_key("sample", self.seed, self.epoch, self.token, member))
-
-    def sample_uniforms(self, member: str, n: int) -> F64:
-        """(n,) uniforms in [0, 1) of a per-sample member (hashed: cheaper than a generator)."""
-        key = stable_key("sample", self.seed, self.epoch, self.token, member)
-        return way_uniforms(np.arange(n, dtype=np.int64), key, 0)
+def _shifted(xy: F64, shift: F64) -> F64:
+    """``xy`` (V, 2) seen from egos displaced by ``shift`` (V, 3) or (1, 3): R(yaw)^T (q - d)."""
+    c, s = np.cos(shift[:, 2]), np.sin(shift[:, 2])
+    px, py = xy[:, 0] - shift[:, 0], xy[:, 1] - shift[:, 1]
+    out: F64 = np.stack([c * px + s * py, -s * px + c * py], axis=1)
+    return out
 
 
-def _delete(polys: SdPolylines, share: float, ctx: SampleContext) -> SdPolylines:
+def _delete(b: SdBatch, share: F64, ctx: BatchContext) -> SdBatch:
     """Ways deleted with probability ``share`` each, uniformly over ways (docs/model.md says why)."""
-    u = way_uniforms(polys.osm_id, ctx.city_key("delete"), 0)
-    return polys.take(u >= share)
+    ls = b.line_sample
+    u = way_uniforms(b.polys.osm_id, ctx.city_keys("delete")[ls], 0)
+    return b.select(u >= share[ls])
 
 
 def _side_normals(polys: SdPolylines) -> F64:
@@ -154,41 +109,48 @@ def _side_normals(polys: SdPolylines) -> F64:
     return out
 
 
-def _outdated(polys: SdPolylines, share: float, ctx: SampleContext) -> SdPolylines:
+def _outdated(b: SdBatch, share: F64, ctx: BatchContext) -> SdBatch:
     """A stale map: ways deleted (``share``) and phantom ways added (``share`` of the ways).
 
     A phantom is a copy of a real way moved sideways (along the left normal of the piece's span, to
     a side and by a distance in :data:`PHANTOM_DISTANCE_M` drawn per way): the street that was
     planned, moved or closed. It keeps the way's attributes and takes the negated ``osm_id``.
     """
-    u_del, u_new, u_dist, u_side = way_uniforms(polys.osm_id, ctx.city_key("outdated"), (1, 2, 3, 4))
-    kept = polys.take(u_del >= share)
-    copy = np.flatnonzero(u_new < share)
+    polys, ls = b.polys, b.line_sample
+    u_del, u_new, u_dist, u_side = way_uniforms(polys.osm_id, ctx.city_keys("outdated")[ls], (1, 2, 3, 4))
+    level = share[ls]
+    kept = u_del >= level
+    copy = np.flatnonzero(u_new < level)
     if copy.size == 0:
-        return kept
+        return b.select(kept)
     lo, hi = PHANTOM_DISTANCE_M
     dist = lo + (hi - lo) * u_dist[copy]
     side = np.where(u_side[copy] < 0.5, 1.0, -1.0)
-    move = _side_normals(polys)[copy] * (side * dist)[:, None]
     src = polys.take(copy)
+    move = _side_normals(src) * (side * dist)[:, None]
     moved = src.xy_m + np.repeat(move, src.lengths, axis=0)
     phantom = SdPolylines(moved, src.offsets, src.road_class, -src.osm_id, src.oneway, src.lanes)
-    return SdPolylines.concat([kept, phantom])
+    both = SdPolylines.concat([polys.take(kept), phantom])
+    owner = np.concatenate([ls[kept], ls[copy]])
+    order = np.argsort(owner, kind="stable")  # each sample's real ways, then its phantoms
+    return b.with_polys(both.take(order), owner[order])
 
 
-def _reclass(polys: SdPolylines, share: float, ctx: SampleContext) -> SdPolylines:
+def _reclass(b: SdBatch, share: F64, ctx: BatchContext) -> SdBatch:
     """A ``share`` of the ways given the class next up or down the table (a tagging error is one step off)."""
-    key = ctx.city_key("reclass")
-    hit = way_uniforms(polys.osm_id, key, 1) < share
+    polys, ls = b.polys, b.line_sample
+    u_hit, u_up = way_uniforms(polys.osm_id, ctx.city_keys("reclass")[ls], (1, 2))
+    hit = u_hit < share[ls]
     if not hit.any():
-        return polys
-    up = way_uniforms(polys.osm_id, key, 2) < 0.5
+        return b
     top, bottom = 0, len(VECTOR_CLASSES) - 1
     cls = polys.road_class.astype(np.int64)
-    step = np.where(up, -1, 1)
+    step = np.where(u_up < 0.5, -1, 1)
     step = np.where(cls == top, 1, np.where(cls == bottom, -1, step))
     new = np.where(hit, cls + step, cls).astype(np.int8)
-    return SdPolylines(polys.xy_m, polys.offsets, new, polys.osm_id, polys.oneway, polys.lanes)
+    return SdBatch(
+        SdPolylines(polys.xy_m, polys.offsets, new, polys.osm_id, polys.oneway, polys.lanes), b.sample_offsets
+    )
 
 
 def vertex_normals(polys: SdPolylines) -> F64:
@@ -212,51 +174,49 @@ def vertex_normals(polys: SdPolylines) -> F64:
     return out
 
 
-def way_offsets_m(polys: SdPolylines, sigma_m: float, ctx: SampleContext) -> F64:
-    """(L,) the signed lateral offset of each way: normal with ``sigma_m``, a function of the way."""
-    u1, u2 = way_uniforms(polys.osm_id, ctx.city_key("offset"), (1, 2))
+def way_offsets_m(osm_id: NDArray[np.int64], sigma_m: F64, key: NDArray[np.uint64]) -> F64:
+    """(L,) the signed lateral offset of each way: normal with ``sigma_m`` (L,), a function of the way."""
+    u1, u2 = way_uniforms(osm_id, key, (1, 2))
     out: F64 = sigma_m * np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * math.pi * u2)  # Box-Muller
     return out
 
 
-def _offset(polys: SdPolylines, sigma_m: float, ctx: SampleContext) -> SdPolylines:
+def _offset(b: SdBatch, sigma_m: F64, ctx: BatchContext) -> SdBatch:
     """Every way moved sideways by its own offset (:func:`way_offsets_m`), along its vertex normals."""
-    d = way_offsets_m(polys, sigma_m, ctx)
-    return polys.with_xy(polys.xy_m + vertex_normals(polys) * d[polys.line_of_vertex][:, None])
+    polys, ls = b.polys, b.line_sample
+    d = way_offsets_m(polys.osm_id, sigma_m[ls], ctx.city_keys("offset")[ls])
+    moved = polys.xy_m + vertex_normals(polys) * d[polys.line_of_vertex][:, None]
+    return SdBatch(polys.with_xy(moved), b.sample_offsets)
 
 
-def warp_field(ctx: SampleContext, rms_m: float) -> Callable[[F64], F64]:
-    """The city's smooth displacement field (map frame -> (N, 2) metres) of RMS ``rms_m``.
-
-    Random Fourier features of a Gaussian kernel of scale :data:`WARP_SCALE_M`, independent per
-    component: E|D|^2 = rms_m^2, and the mean of |D|^2 over an area much larger than the scale is
-    rms_m^2 whatever the draw (the features' cross terms average out).
-    """
-    rng = np.random.default_rng(ctx.city_key("warp"))
-    w = rng.normal(0.0, 1.0 / WARP_SCALE_M, size=(2, WARP_FEATURES, 2))
-    phase = rng.uniform(0.0, 2.0 * math.pi, size=(2, WARP_FEATURES))
-    amp = rms_m / math.sqrt(2.0) * math.sqrt(2.0 / WARP_FEATURES)
-
-    def field(p: F64) -> F64:
-        out: F64 = np.stack([np.cos(p @ w[c].T + phase[c]).sum(axis=1) for c in range(2)], axis=1) * amp
-        return out
-
-    return field
+def _warp(b: SdBatch, rms_m: F64, ctx: BatchContext) -> SdBatch:
+    """Vertices moved by their city's warp field (:func:`warp_displacement`) where they lie (map frame)."""
+    polys = b.polys
+    vs = b.vertex_sample
+    rot = rotation_2d(ctx.poses[:, 2])[vs]  # (V, 2, 2) map_R_ego
+    p_map = np.einsum("vij,vj->vi", rot, polys.xy_m) + ctx.poses[vs, :2]
+    d_map = np.zeros_like(p_map)
+    city = np.asarray(ctx.cities, dtype=object)[vs] if len(set(ctx.cities)) > 1 else None
+    for name in sorted(set(ctx.cities)):
+        at = slice(None) if city is None else np.flatnonzero(city == name)
+        d_map[at] = warp_displacement(ctx.city_key(name, "warp"), p_map[at])
+    d_map *= rms_m[vs][:, None]
+    moved = polys.xy_m + np.einsum("vji,vj->vi", rot, d_map)  # ego_R_map d = R^T d
+    return SdBatch(polys.with_xy(moved), b.sample_offsets)
 
 
-def _warp(polys: SdPolylines, rms_m: float, ctx: SampleContext) -> SdPolylines:
-    """Vertices moved by the city's warp field, evaluated where they lie in the map frame."""
-    x, y, yaw = ctx.pose
-    rot = rotation_2d(yaw)  # map_R_ego
-    p_map = polys.xy_m @ rot.T + np.array([x, y])
-    d_map = warp_field(ctx, rms_m)(p_map)
-    return polys.with_xy(polys.xy_m + d_map @ rot)  # ego_R_map d = R^T d
-
-
-def _simplify(polys: SdPolylines, tolerance_m: float, ctx: SampleContext) -> SdPolylines:
+def _simplify(b: SdBatch, tolerance_m: F64, ctx: BatchContext) -> SdBatch:
     """Douglas-Peucker at ``tolerance_m`` (shapely's ``simplify``, no topology check): a navigation map."""
-    simple = shapely.simplify(polys.geometries(), tolerance_m, preserve_topology=False)
-    return polys.from_geometries(np.asarray(simple, dtype=object), np.arange(polys.n_lines, dtype=np.int64))
+    tol = tolerance_m[b.line_sample]
+    if bool((tol > 0).all()):
+        simple = shapely.simplify(b.polys.geometries(), tol, preserve_topology=False)
+        pieces, src = b.polys.pieces_of(np.asarray(simple, dtype=object), np.arange(b.polys.n_lines))
+        return b.with_polys(pieces, b.line_sample[src])
+    hit = np.flatnonzero(tol > 0)
+    geoms = b.polys.take(hit).geometries()
+    simple = shapely.simplify(geoms, tol[hit], preserve_topology=False)
+    pieces, src = b.polys.pieces_of(np.asarray(simple, dtype=object), hit)
+    return b.merged(tol <= 0, pieces, src)
 
 
 @dataclass(frozen=True)
@@ -281,52 +241,84 @@ class MaskGrid:
         return out
 
 
-def mask_cells(ctx: SampleContext, ratio: float) -> MaskGrid:
-    """The sample's mask: a grid drawn from :data:`MASK_GRIDS`, ``round(ratio * grid^2)`` cells masked.
+def mask_cells(ctx: BatchContext, ratio: F64) -> list[MaskGrid | None]:
+    """Each sample's mask (None where its ``ratio`` is 0).
 
-    The cells are drawn without replacement; their edges fall on the tile's pixel edges
-    (``round(k * W / grid)`` columns, likewise rows). A piece of line along an edge belongs to the
-    cell above it (or right of it).
+    A grid drawn from :data:`MASK_GRIDS`, ``round(ratio * grid^2)`` of its cells masked.
+    The cells are drawn without replacement (the smallest of a uniform per cell); their edges fall
+    on the tile's pixel edges (``round(k * W / grid)`` columns, likewise rows). A piece of line
+    along an edge belongs to the cell above it (or right of it).
     """
-    grid = MASK_GRIDS[int(ctx.sample_uniforms("mask grid", 1)[0] * len(MASK_GRIDS))]
     t = ctx.tile
     h, w = t.shape
-    xs = t.x_min_m + np.round(np.arange(grid + 1) * w / grid) * t.res_m_per_px
-    ys = t.y_min_m + np.round(np.arange(grid + 1) * h / grid) * t.res_m_per_px
-    masked = np.zeros(grid * grid, bool)
-    masked[np.argsort(ctx.sample_uniforms("mask", grid * grid))[: round(ratio * grid * grid)]] = True
-    return MaskGrid(xs, ys, masked.reshape(grid, grid))
+    pick = (ctx.sample_uniforms("mask grid", 1)[:, 0] * len(MASK_GRIDS)).astype(np.int64)
+    on = ratio > 0
+    out: list[MaskGrid | None] = [None] * ctx.n_samples
+    for g, grid in enumerate(MASK_GRIDS):
+        rows = np.flatnonzero(on & (pick == g))
+        if rows.size == 0:
+            continue
+        cells = grid * grid
+        xs = t.x_min_m + np.round(np.arange(grid + 1) * w / grid) * t.res_m_per_px
+        ys = t.y_min_m + np.round(np.arange(grid + 1) * h / grid) * t.res_m_per_px
+        rank = np.empty((rows.size, cells), np.int64)
+        draws = ctx.sample_uniforms("mask", cells, rows)
+        np.put_along_axis(rank, np.argsort(draws, axis=1), np.arange(cells)[None, :], axis=1)
+        count = np.round(ratio[rows] * cells)
+        masked = rank < count[:, None]
+        for r, k in enumerate(rows.tolist()):
+            out[k] = MaskGrid(xs, ys, masked[r].reshape(grid, grid))
+    return out
 
 
-def cut_by_mask(polys: SdPolylines, mask: MaskGrid) -> SdPolylines:
-    """The polylines less their parts inside the masked cells, cut exactly at the cells' edges.
+def _mask(b: SdBatch, ratio: F64, ctx: BatchContext) -> SdBatch:
+    """The parts of the polylines inside their sample's masked cells (:func:`mask_cells`) removed.
 
-    :func:`sdprep.sdprior.polylines.cut_on_grid` (numpy only: a shapely difference with the union of
-    the cells costs ten times more); what lies outside the grid is kept.
+    :func:`sdprep.sdprior.polylines.cut_on_grids` (numpy only: a shapely difference with the union
+    of the cells costs ten times more), one pass per grid size drawn in the batch (the samples of a
+    size share its edges); what lies outside the grid is kept.
     """
-    return cut_on_grid(polys, mask.xs_m, mask.ys_m, mask.masked, outside_hidden=False)
+    grids = mask_cells(ctx, ratio)
+    size = np.array([0 if g is None else g.grid for g in grids])
+    cut_any = size[b.line_sample] > 0
+    if not cut_any.any():
+        return b
+    parts, sources = [], []
+    for grid in sorted(set(size.tolist()) - {0}):
+        rows = np.flatnonzero(size == grid)
+        first = grids[int(rows[0])]
+        assert first is not None
+        index = np.full(ctx.n_samples, -1, np.int64)
+        index[rows] = np.arange(len(rows))  # sample -> its mask among this size's
+        lines = np.flatnonzero(size[b.line_sample] == grid)
+        hidden = np.stack([g.masked for g in (grids[k] for k in rows.tolist()) if g is not None])
+        pieces, src = cut_on_grids(
+            b.polys.take(lines),
+            first.xs_m,
+            first.ys_m,
+            hidden,
+            index[b.line_sample[lines]],
+            outside_hidden=False,
+        )
+        parts.append(pieces)
+        sources.append(lines[src])
+    return b.merged(~cut_any, SdPolylines.concat(parts), np.concatenate(sources))
 
 
-def _mask(polys: SdPolylines, ratio: float, ctx: SampleContext) -> SdPolylines:
-    """The parts of the polylines inside the sample's masked cells (:func:`mask_cells`) removed."""
-    if polys.n_lines == 0:
-        return polys
-    return cut_by_mask(polys, mask_cells(ctx, ratio))
-
-
-def pose_bounds(level_magnitude: float) -> tuple[float, float]:
+def pose_bounds(level_magnitude: F64) -> tuple[F64, F64]:
     """(max_shift_m, max_yaw_deg) of the ``pose`` member at a magnitude (both the same number)."""
     return level_magnitude, level_magnitude
 
 
-def _pose(polys: SdPolylines, magnitude: float, ctx: SampleContext) -> SdPolylines:
-    """The prior seen from a displaced ego (the SD noise, :func:`draw_pose_shift`), per sample."""
-    shift = draw_pose_shift(ctx.sample_rng("pose"), *pose_bounds(magnitude))
-    return shift_polylines(polys, shift)
+def _pose(b: SdBatch, magnitude: F64, ctx: BatchContext) -> SdBatch:
+    """The prior seen from a displaced ego (the SD noise, :func:`pose_shifts`), per sample."""
+    shifts = pose_shifts(ctx.sample_uniforms("pose", 3), *pose_bounds(magnitude))
+    moved = _shifted(b.polys.xy_m, shifts[b.vertex_sample])
+    return SdBatch(b.polys.with_xy(moved), b.sample_offsets)
 
 
-Corruption = Callable[[SdPolylines, float, SampleContext], SdPolylines]
-#: name -> function(polylines, magnitude, context), in the suite's order.
+Corruption = Callable[[SdBatch, F64, BatchContext], SdBatch]
+#: name -> function(batch, per-sample magnitudes (B,), context), in the suite's order.
 FUNCTIONS: Final[dict[str, Corruption]] = {
     "outdated": _outdated,
     "delete": _delete,
@@ -340,15 +332,115 @@ FUNCTIONS: Final[dict[str, Corruption]] = {
 assert tuple(FUNCTIONS) == NAMES
 #: The members that may move a vertex out of the range (the others delete, keep or cut vertices).
 MOVERS: Final[frozenset[str]] = frozenset({"outdated", "offset", "warp", "pose"})
+#: The members that change the polylines' classes only (not where any line runs).
+CLASS_ONLY: Final[frozenset[str]] = frozenset({"reclass"})
 
 
-def active_levels(spec: CorruptionSpec, ctx: SampleContext) -> list[tuple[str, float]]:
-    """The (member, level) pairs that apply to this sample: all of them, or one drawn in ``mix`` mode."""
+class CorruptedBatch(NamedTuple):
+    """What :func:`corrupt_batch` returns: the polylines and, per sample (B,), what changed."""
+
+    batch: SdBatch
+    changed: NDArray[np.bool_]  # some member applied to the sample (its level > 0)
+    lines_changed: NDArray[np.bool_]  # some member that moves, adds, deletes or cuts lines applied
+
+
+def member_magnitudes(spec: CorruptionSpec, ctx: BatchContext) -> dict[str, F64]:
+    """Per member that applies to some sample of the batch, its magnitude per sample (B,).
+
+    Every member of ``spec`` at its level; in ``mix`` mode one member per sample, drawn uniformly
+    among the spec's, at a level drawn uniformly in [0, its LEVEL] (0 elsewhere).
+    """
+    n = ctx.n_samples
     if not spec.mix:
-        return [(n, lv) for n, lv in spec.levels if lv > 0]
-    pick, level = ctx.sample_uniforms("mix", 2)
-    name, top = spec.levels[int(pick * len(spec.levels))]
-    return [(name, float(level * top))] if top > 0 else []
+        return {name: np.full(n, BY_NAME[name].magnitude(level)) for name, level in spec.levels if level > 0}
+    u = ctx.sample_uniforms("mix", 2)
+    pick = (u[:, 0] * len(spec.levels)).astype(np.int64)
+    top = np.array([lv for _, lv in spec.levels])[pick]
+    level = u[:, 1] * top
+    out: dict[str, F64] = {}
+    for m, (name, _) in enumerate(spec.levels):
+        on = (pick == m) & (level > 0)
+        if on.any():
+            out[name] = np.where(on, BY_NAME[name].magnitudes(np.where(on, level, 0.0)), 0.0)
+    return out
+
+
+def _apply_all(batch: SdBatch, mags: dict[str, F64], ctx: BatchContext) -> SdBatch:
+    """Every member of ``mags`` on the whole batch, in the suite's order."""
+    out = batch
+    for name, mag in mags.items():
+        out = FUNCTIONS[name](out, mag, ctx)
+    return out
+
+
+def _apply_mix(batch: SdBatch, mags: dict[str, F64], ctx: BatchContext) -> SdBatch:
+    """``mix``: each member on the samples that drew it only (one member per sample).
+
+    The samples are grouped by member (one reorder), each member runs on its group's contiguous
+    slice, and the groups are joined and put back in order (one more): a member's fixed cost is
+    paid once per batch, not once per sample.
+    """
+    groups = [(name, np.flatnonzero(mag > 0)) for name, mag in mags.items()]
+    drawn = np.concatenate([rows for _, rows in groups])
+    assert len(np.unique(drawn)) == len(drawn), "mix draws one member per sample"
+    rest = np.setdiff1d(np.arange(ctx.n_samples), drawn)
+    order = np.concatenate([drawn, rest])
+    grouped = batch.take_samples(order)
+    parts, at = [], 0
+    for name, rows in groups:
+        part = grouped.slice_samples(at, at + len(rows))
+        parts.append(FUNCTIONS[name](part, mags[name][rows], ctx.subset(rows)))
+        at += len(rows)
+    parts.append(grouped.slice_samples(at, ctx.n_samples))
+    return SdBatch.concat(parts).take_samples(np.argsort(order))
+
+
+def corrupt_batch(
+    batch: SdBatch,
+    spec: CorruptionSpec,
+    *,
+    tokens: Sequence[str],
+    cities: Sequence[str],
+    poses: ArrayLike,
+    tile: TileSpec,
+    seed: int | None = None,
+    epoch: int = 0,
+    clip: bool = True,
+) -> CorruptedBatch:
+    """A batch's polylines under ``spec`` (module docstring), and which samples it changed and how.
+
+    Per sample k: ``tokens[k]``, ``cities[k]`` (its map's name) and ``poses[k]`` (x_m, y_m, yaw_rad,
+    map frame) key the draws as :func:`corrupt_polylines` says; the result is the same as corrupting
+    each sample alone (tests/sdprior/test_batch.py), one numpy pass per member for the whole batch.
+    A sample no member changes (every level 0, or ``mix`` drew level 0) keeps its polylines.
+    """
+    ctx = BatchContext(
+        spec.seed if seed is None else int(seed),
+        int(epoch),
+        tuple(str(t) for t in tokens),
+        tuple(str(c) for c in cities),
+        np.asarray(poses, np.float64).reshape(-1, 3),
+        tile,
+    )
+    if not (ctx.n_samples == batch.n_samples == len(ctx.cities) == len(ctx.poses)):
+        raise ValueError(
+            f"corrupt_batch: {batch.n_samples} samples, {ctx.n_samples} tokens, {len(ctx.cities)} cities, "
+            f"{len(ctx.poses)} poses"
+        )
+    mags = member_magnitudes(spec, ctx)
+    changed = np.zeros(ctx.n_samples, bool)
+    lines = np.zeros(ctx.n_samples, bool)
+    for name, mag in mags.items():
+        changed |= mag > 0
+        if name not in CLASS_ONLY:
+            lines |= mag > 0
+    if not spec.mix:
+        out = _apply_all(batch, mags, ctx)
+    else:
+        out = _apply_mix(batch, mags, ctx) if changed.any() else batch
+    if clip and any(n in MOVERS for n in mags):
+        out = out.clipped(tile)
+    return CorruptedBatch(out, changed, lines)
 
 
 def corrupt_polylines(
@@ -371,37 +463,39 @@ def corrupt_polylines(
     of ``spec.seed``; ``epoch``: training augmentation's epoch (0 to evaluate); ``clip``: False leaves
     moved vertices beyond the range (for a caller that clips or draws anyway: the Dataset draws the
     tile from them, which lights the range's edge pixels as the rasterizer would, and clips the
-    polylines it returns to its own tile once). A spec whose levels are all 0 returns ``polylines``
-    itself.
+    polylines it returns to its own tile once). A spec that changes nothing here (levels all 0, or
+    ``mix`` drew level 0) returns ``polylines`` itself. :func:`corrupt_batch` of one sample.
     """
-    ctx = SampleContext(
-        spec.seed if seed is None else int(seed), int(epoch), str(token), str(city), pose, tile
+    bad, changed, _ = corrupt_batch(
+        SdBatch.of([polylines]),
+        spec,
+        tokens=[token],
+        cities=[city],
+        poses=[pose],
+        tile=tile,
+        seed=seed,
+        epoch=epoch,
+        clip=clip,
     )
-    out = polylines
-    levels = active_levels(spec, ctx)
-    for name, level in levels:
-        out = FUNCTIONS[name](out, BY_NAME[name].magnitude(level), ctx)
-    return out.clipped(tile) if clip and any(n in MOVERS for n, _ in levels) else out
+    return bad.polys if bool(changed[0]) else polylines
 
 
 __all__ = [
+    "CLASS_ONLY",
     "FUNCTIONS",
     "MASK_GRIDS",
+    "MOVERS",
     "PHANTOM_DISTANCE_M",
-    "WARP_FEATURES",
-    "WARP_SCALE_M",
+    "CorruptedBatch",
     "MaskGrid",
-    "SampleContext",
-    "active_levels",
+    "corrupt_batch",
     "corrupt_polylines",
-    "cut_by_mask",
     "draw_pose_shift",
     "mask_cells",
+    "member_magnitudes",
     "pose_bounds",
+    "pose_shifts",
     "shift_polylines",
-    "stable_key",
     "vertex_normals",
-    "warp_field",
     "way_offsets_m",
-    "way_uniforms",
 ]

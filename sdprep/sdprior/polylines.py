@@ -20,6 +20,7 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 
 from sdprep.frames.tile import TileSpec
+from sdprep.raster.tiles import ranges
 from sdprep.raster.vectors import VECTOR_CLASSES, PolylineShard
 
 F64 = NDArray[np.float64]
@@ -123,8 +124,12 @@ class SdPolylines:
 
         Parts that are not lines of >= 2 vertices are dropped (a clip that leaves a point).
         """
+        return self.pieces_of(geoms, source)[0]
+
+    def pieces_of(self, geoms: NDArray[np.object_], source: I64) -> tuple[SdPolylines, I64]:
+        """:meth:`from_geometries` and, per output polyline, the ``source`` value it comes from."""
         if len(geoms) == 0:
-            return self.take(np.zeros(0, np.int64))
+            return self.take(np.zeros(0, np.int64)), np.zeros(0, np.int64)
         parts, where = shapely.get_parts(geoms, return_index=True)
         keep = (shapely.get_type_id(parts) == shapely.GeometryType.LINESTRING) & (
             shapely.get_num_coordinates(parts) >= 2
@@ -133,13 +138,26 @@ class SdPolylines:
         src = np.asarray(source, np.int64)[where]
         xy, vidx = shapely.get_coordinates(parts, return_index=True)
         counts = np.bincount(vidx, minlength=len(parts)).astype(np.int64)
-        return SdPolylines(
+        out = SdPolylines(
             np.asarray(xy, np.float64).reshape(-1, 2),
             np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
             self.road_class[src],
             self.osm_id[src],
             self.oneway[src],
             self.lanes[src],
+        )
+        return out, src
+
+    def slice(self, a: int, b: int) -> SdPolylines:
+        """Polylines ``a`` .. ``b - 1`` (views of the arrays)."""
+        v0, v1 = int(self.offsets[a]), int(self.offsets[b])
+        return SdPolylines(
+            self.xy_m[v0:v1],
+            self.offsets[a : b + 1] - v0,
+            self.road_class[a:b],
+            self.osm_id[a:b],
+            self.oneway[a:b],
+            self.lanes[a:b],
         )
 
     def clipped(self, tile: TileSpec) -> SdPolylines:
@@ -236,6 +254,147 @@ class SdPolylines:
         )
 
 
+@dataclass(frozen=True, eq=False)
+class SdBatch:
+    """Several samples' polylines packed in one :class:`SdPolylines`, sample after sample.
+
+    Sample k owns polylines ``sample_offsets[k] .. sample_offsets[k + 1]`` of ``polys``. The
+    corruption suite and the ``sd`` drawing run on a whole batch at once (one numpy pass per member
+    instead of one per sample, :func:`sdprep.sdprior.corrupt.corrupt_batch`).
+    """
+
+    polys: SdPolylines
+    sample_offsets: I64  # (B + 1,)
+
+    def __post_init__(self) -> None:
+        o = self.sample_offsets
+        if len(o) < 1 or int(o[0]) != 0 or int(o[-1]) != self.polys.n_lines:
+            raise ValueError(
+                f"SdBatch: sample_offsets {o.tolist()[:8]} do not split {self.polys.n_lines} polylines"
+            )
+
+    @property
+    def n_samples(self) -> int:
+        """B: samples."""
+        return len(self.sample_offsets) - 1
+
+    @cached_property
+    def line_sample(self) -> I64:
+        """(L,) the sample each polyline belongs to."""
+        out: I64 = np.repeat(np.arange(self.n_samples, dtype=np.int64), np.diff(self.sample_offsets))
+        return out
+
+    @property
+    def vertex_sample(self) -> I64:
+        """(V,) the sample each vertex belongs to."""
+        out: I64 = self.line_sample[self.polys.line_of_vertex]
+        return out
+
+    def sample(self, k: int) -> SdPolylines:
+        """Sample ``k``'s polylines."""
+        return self.polys.slice(int(self.sample_offsets[k]), int(self.sample_offsets[k + 1]))
+
+    def with_polys(self, polys: SdPolylines, line_sample: I64) -> SdBatch:
+        """A batch of the same samples: ``polys``, whose polyline l belongs to sample ``line_sample[l]``.
+
+        ``line_sample`` must not decrease (the samples' polylines stay in their order).
+        """
+        counts = np.bincount(np.asarray(line_sample, np.int64), minlength=self.n_samples)
+        return SdBatch(polys, np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
+
+    def select(self, keep: NDArray[np.bool_]) -> SdBatch:
+        """The polylines where ``keep`` (L,) is set, each in its sample."""
+        return self.with_polys(self.polys.take(keep), self.line_sample[keep])
+
+    def take_samples(self, which: ArrayLike) -> SdBatch:
+        """Samples ``which`` (indices), in that order."""
+        idx = np.asarray(which, np.int64)
+        lines = ranges(self.sample_offsets[idx], self.sample_offsets[idx + 1])
+        counts = self.sample_offsets[idx + 1] - self.sample_offsets[idx]
+        return SdBatch(self.polys.take(lines), np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
+
+    def slice_samples(self, a: int, b: int) -> SdBatch:
+        """Samples ``a`` .. ``b - 1`` (views of the arrays)."""
+        o = self.sample_offsets
+        return SdBatch(self.polys.slice(int(o[a]), int(o[b])), o[a : b + 1] - o[a])
+
+    @classmethod
+    def concat(cls, parts: Sequence[SdBatch]) -> SdBatch:
+        """The samples of ``parts`` one after the other."""
+        offsets, n = [np.zeros(1, np.int64)], 0
+        for p in parts:
+            offsets.append(p.sample_offsets[1:] + n)
+            n += p.polys.n_lines
+        return cls(SdPolylines.concat([p.polys for p in parts]), np.concatenate(offsets).astype(np.int64))
+
+    def clipped(self, tile: TileSpec) -> SdBatch:
+        """Each sample's polylines clipped to ``tile`` (:meth:`SdPolylines.clipped`), inner ones untouched."""
+        xy = self.polys.xy_m
+        out_v = ~(
+            (xy[:, 0] >= tile.x_min_m)
+            & (xy[:, 0] <= tile.x_max_m)
+            & (xy[:, 1] >= tile.y_min_m)
+            & (xy[:, 1] <= tile.y_max_m)
+        )
+        if not bool(out_v.any()):
+            return self
+        leaves = np.zeros(self.polys.n_lines, bool)
+        leaves[self.polys.line_of_vertex[out_v]] = True
+        xs, ys = np.array([tile.x_min_m, tile.x_max_m]), np.array([tile.y_min_m, tile.y_max_m])
+        cut = self.polys.take(leaves)
+        pieces, src = cut_on_grids(
+            cut, xs, ys, np.zeros((1, 1, 1), bool), np.zeros(cut.n_lines, np.int64), outside_hidden=True
+        )
+        return self.merged(~leaves, pieces, np.flatnonzero(leaves)[src])
+
+    def merged(self, keep: NDArray[np.bool_], new: SdPolylines, new_source: I64) -> SdBatch:
+        """The polylines where ``keep`` is set and ``new``, whose polyline l replaces ``new_source[l]``.
+
+        Each keeps the place (and the sample) of the polyline it comes from.
+        """
+        kept = np.flatnonzero(keep)
+        source = np.concatenate([kept, np.asarray(new_source, np.int64)])
+        order = np.argsort(source, kind="stable")
+        both = SdPolylines.concat([self.polys.take(kept), new]).take(order)
+        return self.with_polys(both, self.line_sample[source[order]])
+
+    @classmethod
+    def of(cls, samples: Sequence[SdPolylines]) -> SdBatch:
+        """A batch of ``samples``, in that order."""
+        counts = [p.n_lines for p in samples]
+        return cls(SdPolylines.concat(samples), np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
+
+    @classmethod
+    def from_shard(cls, shard: PolylineShard, rows: ArrayLike) -> SdBatch:
+        """Rows ``rows`` of a store's polyline shard (:meth:`SdPolylines.from_shard` of each, in one pass)."""
+        r = np.asarray(rows, np.int64)
+        a, b = shard.sample_offsets[r], shard.sample_offsets[r + 1]
+        lines = ranges(a, b)
+        v0, v1 = shard.vertex_offsets[lines], shard.vertex_offsets[lines + 1]
+        polys = SdPolylines(
+            shard.xy_m[ranges(v0, v1)].astype(np.float64).reshape(-1, 2),
+            np.concatenate([[0], np.cumsum(v1 - v0)]).astype(np.int64),
+            shard.road_class[lines].astype(np.int8),
+            shard.osm_id[lines].astype(np.int64),
+            shard.oneway[lines].astype(np.int8),
+            shard.lanes[lines].astype(np.int16),
+        )
+        return cls(polys, np.concatenate([[0], np.cumsum(b - a)]).astype(np.int64))
+
+    def to_shard(self) -> PolylineShard:
+        """The batch as a :class:`PolylineShard` (float32 vertices, as a store holds), sample k its row k."""
+        p = self.polys
+        return PolylineShard(
+            self.sample_offsets.astype(np.int64),
+            p.offsets.astype(np.int64),
+            p.xy_m.astype(np.float32),
+            p.road_class.astype(np.int8),
+            p.osm_id.astype(np.int64),
+            p.oneway.astype(np.int8),
+            p.lanes.astype(np.int16),
+        )
+
+
 def _crossings(a: F64, b: F64, edges: F64) -> tuple[I64, F64]:
     """(segment, t) of every crossing of the segments a -> b (S, one axis each) with ``edges``."""
     lo, hi = np.minimum(a, b), np.maximum(a, b)
@@ -258,11 +417,31 @@ def cut_on_grid(
     one-cell grid then clips to a rectangle). Every segment is split where it crosses an edge; each
     piece lies in one cell (the one of its midpoint: a piece along an edge belongs to the cell above
     or right of it) and is kept unless that cell is hidden; consecutive kept pieces of a polyline
-    join into one output polyline.
+    join into one output polyline. :func:`cut_on_grids` with one mask.
     """
     if polys.n_lines == 0:
         return polys
+    group = np.zeros(polys.n_lines, np.int64)
+    return cut_on_grids(polys, xs_m, ys_m, hidden[None], group, outside_hidden)[0]
+
+
+def cut_on_grids(
+    polys: SdPolylines,
+    xs_m: F64,
+    ys_m: F64,
+    hidden: NDArray[np.bool_],
+    line_mask: I64,
+    outside_hidden: bool,
+) -> tuple[SdPolylines, I64]:
+    """:func:`cut_on_grid` on one grid with a mask per polyline, in one pass.
+
+    ``hidden`` (G, rows, columns) holds the masks, ``line_mask`` (L,) which one each polyline is cut by.
+    Returns the pieces and, per piece, the polyline it comes from (increasing). The arithmetic is
+    that of one grid and one mask, whatever the batch (a batch's pieces are each sample's alone).
+    """
     xy, line = polys.xy_m, polys.line_of_vertex
+    if polys.n_lines == 0 or len(xy) == 0:
+        return polys.take(np.zeros(0, np.int64)), np.zeros(0, np.int64)
     joined = line[1:] == line[:-1]
     a, b, seg_line = xy[:-1][joined], xy[1:][joined], line[:-1][joined]
     n_seg = len(a)
@@ -282,12 +461,13 @@ def cut_on_grid(
     mid = 0.5 * (p0 + p1)
     col = np.searchsorted(xs_m, mid[:, 0], side="right") - 1
     row = np.searchsorted(ys_m, mid[:, 1], side="right") - 1
-    inside = (col >= 0) & (col < hidden.shape[1]) & (row >= 0) & (row < hidden.shape[0])
+    _, rows, cols = hidden.shape
+    inside = (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
     gone = np.full(len(mid), outside_hidden)
-    gone[inside] = hidden[row[inside], col[inside]]
+    gone[inside] = hidden[line_mask[seg_line[s[inside]]], row[inside], col[inside]]
     kept = np.flatnonzero(~gone)
     if kept.size == 0:
-        return polys.take(np.zeros(0, np.int64))
+        return polys.take(np.zeros(0, np.int64)), np.zeros(0, np.int64)
     kl = seg_line[s[kept]]
     start = np.ones(len(kept), bool)
     start[1:] = (kept[1:] != kept[:-1] + 1) | (kl[1:] != kl[:-1])
@@ -297,7 +477,7 @@ def cut_on_grid(
     key = np.concatenate([2 * np.arange(len(kept)), 2 * np.flatnonzero(end) + 1])
     run_len = np.bincount(np.cumsum(start) - 1) + 1
     src = kl[start]
-    return SdPolylines(
+    out = SdPolylines(
         pts[np.argsort(key, kind="stable")],
         np.concatenate([[0], np.cumsum(run_len)]).astype(np.int64),
         polys.road_class[src],
@@ -305,6 +485,7 @@ def cut_on_grid(
         polys.oneway[src],
         polys.lanes[src],
     )
+    return out, src.astype(np.int64)
 
 
-__all__ = ["SdPolylines", "cut_on_grid"]
+__all__ = ["SdBatch", "SdPolylines", "cut_on_grid", "cut_on_grids"]

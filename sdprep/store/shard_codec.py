@@ -5,7 +5,8 @@ This module is the only place that depends on how zarr lays out a shard and on z
 (pyproject bounds zarr to the same range), and tests/raster/test_shard_codec_conformance.py fails
 on any other zarr, and holds both paths to zarr's own reads and writes byte for byte.
 
-Reads (the Dataset). A zarr read call costs event-loop and thread hand-offs whatever it decodes,
+Reads (the Dataset). :class:`RecordReader` does the same for the one-record chunks of the
+``sd_polylines`` array. A zarr read call costs event-loop and thread hand-offs whatever it decodes,
 which caps a two-worker Dataset well below the decode rate (bench/RESULTS.md has the figures).
 For the layout :func:`sdprep.store.zarr_store.create_store` writes (shards along the sample axis of
 ``sharding_indexed`` with the index at the end, ``bytes`` + ``zstd`` inside (or ``blosc``, the codec of
@@ -191,6 +192,56 @@ class ShardReader:
         return out
 
 
+class RecordReader:
+    """Reads record ``k`` of a 1-D variable-length bytes array stored one record per chunk (``sd_polylines``).
+
+    For the layout :func:`sdprep.store.zarr_store.create_store` writes (zarr v3, chunks of one
+    element, codecs ``vlen-bytes`` + ``zstd``) the chunk object is fetched in one read, zstd-decoded
+    and split by numcodecs' ``VLenBytes`` (the codec zarr's ``vlen-bytes`` runs): zarr's own read of
+    one element costs ~0.8 ms of event-loop hand-offs, more than decoding it (bench/bench_corrupt.py
+    reads one per shard). Any other layout, and an absent record, go through zarr.
+    """
+
+    def __init__(self, array: Any) -> None:
+        from zarr.codecs.vlen_utf8 import VLenBytesCodec
+
+        self.array = array
+        codecs = array.metadata.codecs if array.metadata.zarr_format == 3 else ()
+        ok = (
+            len(array.shape) == 1
+            and tuple(array.chunks) == (1,)
+            and [type(c) for c in codecs] == [VLenBytesCodec, ZstdCodec]
+        )
+        self._fetch = _fetcher(array) if ok else None
+
+    @property
+    def direct(self) -> bool:
+        """Whether records are decoded directly (else through zarr)."""
+        return self._fetch is not None
+
+    def read(self, k: int) -> bytes:
+        """Record ``k``'s bytes (the fill value, ``b""``, where it was never written)."""
+        n = int(self.array.shape[0])
+        if not 0 <= k < n:
+            raise IndexError(f"record {k} out of range for {n}")
+        if self._fetch is None:
+            return bytes(self.array[k : k + 1][0])
+        from numcodecs.vlen import VLenBytes
+
+        fetch, where = self._fetch
+        key = self.array.metadata.encode_chunk_key((k,))
+        data = fetch(key)
+        if data is None:
+            return bytes(self.array[k : k + 1][0])
+        try:
+            items = VLenBytes().decode(numcodecs.zstd.decompress(data))
+        except (RuntimeError, ValueError) as exc:
+            raise InputFileError(f"{where}/{key} does not decode ({exc}; corrupt file)") from None
+        if len(items) != 1:
+            raise InputFileError(f"{where}/{key} holds {len(items)} records, not 1 (corrupt file)")
+        return bytes(items[0])
+
+
 def _zstd_chunk(src: bytes, chunk_bytes: int, where: str) -> NDArray[np.uint8]:
     """One zstd chunk decoded, (chunk_bytes,) uint8; a damaged or wrong-sized one is an error."""
     try:
@@ -257,4 +308,12 @@ def shard_encoder(array: Any) -> ShardEncoder | None:
     return ShardEncoder(array, *layout)
 
 
-__all__ = ["MISSING", "ZARR_SUPPORTED", "ShardEncoder", "ShardReader", "shard_encoder", "tile_layout"]
+__all__ = [
+    "MISSING",
+    "ZARR_SUPPORTED",
+    "RecordReader",
+    "ShardEncoder",
+    "ShardReader",
+    "shard_encoder",
+    "tile_layout",
+]

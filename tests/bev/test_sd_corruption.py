@@ -169,3 +169,43 @@ def test_robustness_holds_every_member_and_level_with_counts_that_merge(bev_stor
     assert run.exit_code == 0, run.output
     assert "score" in run.output and all(name in run.output for name in NAMES)
     assert json.loads(out.read_text())["robustness"] == halves[0]["robustness"]
+
+
+def test_a_batch_is_its_samples_read_one_by_one(bev_stores):
+    store = bev_stores["mini_train"]
+    ds = StoreDataset(store, vectors=True, sd_corruption="suite:3,mix,seed=2")
+    positions = list(range(len(ds)))
+    for epoch in (0, 3):
+        ds.epoch = epoch
+        whole = ds.batch(positions, epoch=epoch)
+        items = [ds[k] for k in positions]
+        assert whole["sd"].numpy().tobytes() == np.stack([it["sd"].numpy() for it in items]).tobytes()
+        packed = ds.collate(items)
+        assert all(torch.equal(whole[key], packed[key]) for key in packed if key.startswith("sd_polyline"))
+
+
+def test_reclassed_ways_keep_the_stored_road_tile_and_change_their_class(bev_stores):
+    store = bev_stores["mini_train"]
+    clean = StoreDataset(store, vectors=True)
+    bad = StoreDataset(store, vectors=True, sd_corruption="reclass:3")
+    assert clean.manifest.sd_channels == ("road",)
+    positions = list(range(len(clean)))
+    a, b = clean.batch(positions), bad.batch(positions)
+    assert a["sd"].numpy().tobytes() == b["sd"].numpy().tobytes()  # no channel draws a class
+    assert torch.equal(a["sd_polyline_offsets"], b["sd_polyline_offsets"])
+    assert not torch.equal(a["sd_polyline_class"], b["sd_polyline_class"])
+
+
+def test_loader_workers_run_one_blas_thread():
+    from threadpoolctl import threadpool_info
+
+    from sdprep.bev.dataset import one_blas_thread
+
+    before = {i["internal_api"]: i["num_threads"] for i in threadpool_info()}
+    try:
+        one_blas_thread(0)
+        assert all(i["num_threads"] == 1 for i in threadpool_info())
+    finally:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(max(before.values(), default=1))

@@ -74,3 +74,60 @@ def test_a_damaged_shard_is_an_error_naming_the_file(tmp_path, damage, codec):
     path.write_bytes(bytes(raw))
     with pytest.raises(InputFileError, match=str(path)):
         ShardReader(arr).read(0)
+
+
+def record_array(tmp_path):
+    """An sd_polylines-like array: one variable-length record per chunk, zstd; record 2 never written."""
+    from sdprep.store.zarr_store import _create_polylines, vlen_bytes_quiet
+
+    root = zarr.open_group(str(tmp_path / "r.zarr"), mode="w", zarr_format=3)
+    records = [b"first", bytes(range(256)) * 40, None, b""]
+    with vlen_bytes_quiet():
+        _create_polylines(root, len(records))
+        arr = root["sd_polylines"]
+        for k, rec in enumerate(records):
+            if rec is not None:
+                arr[k : k + 1] = np.array([rec], dtype=object)
+    return arr, records
+
+
+def test_records_read_directly_equal_zarr_and_an_absent_one_is_the_fill_value(tmp_path):
+    from sdprep.store.shard_codec import RecordReader
+    from sdprep.store.zarr_store import vlen_bytes_quiet
+
+    arr, records = record_array(tmp_path)
+    with vlen_bytes_quiet():
+        reader = RecordReader(arr)
+        assert reader.direct
+        for k, rec in enumerate(records):
+            assert reader.read(k) == bytes(arr[k : k + 1][0]) == (rec or b"")
+        with pytest.raises(IndexError):
+            reader.read(len(records))
+
+
+def test_a_damaged_record_is_an_error_naming_its_file(tmp_path):
+    from sdprep.store.shard_codec import RecordReader
+    from sdprep.store.zarr_store import vlen_bytes_quiet
+
+    arr, _ = record_array(tmp_path)
+    chunk = tmp_path / "r.zarr" / "sd_polylines" / "c" / "1"
+    chunk.write_bytes(chunk.read_bytes()[:-7])
+    with vlen_bytes_quiet(), pytest.raises(InputFileError, match=r"c/1.*corrupt file"):
+        RecordReader(arr).read(1)
+
+
+def test_records_of_another_layout_are_read_through_zarr(tmp_path):
+    from zarr.core.dtype import VariableLengthBytes
+
+    from sdprep.store.shard_codec import RecordReader
+    from sdprep.store.zarr_store import vlen_bytes_quiet
+
+    root = zarr.open_group(str(tmp_path / "g.zarr"), mode="w", zarr_format=3)
+    with vlen_bytes_quiet():
+        arr = root.create_array(
+            "v", shape=(4,), dtype=VariableLengthBytes(), chunks=(2,), compressors=[GzipCodec()]
+        )
+        arr[:] = np.array([b"a", b"bb", b"ccc", b"dddd"], dtype=object)
+        reader = RecordReader(arr)
+        assert not reader.direct
+        assert [reader.read(k) for k in range(4)] == [b"a", b"bb", b"ccc", b"dddd"]

@@ -10,7 +10,8 @@ from sdprep.errors import ConfigError
 from sdprep.frames.tile import TileSpec
 from sdprep.raster.vectors import VECTOR_CLASSES
 from sdprep.sdprior import NAMES, CorruptionSpec, SdPolylines, corrupt_polylines, parse_corruption_spec
-from sdprep.sdprior.corrupt import PHANTOM_DISTANCE_M, SampleContext, mask_cells
+from sdprep.sdprior.corrupt import PHANTOM_DISTANCE_M, mask_cells
+from sdprep.sdprior.keys import BatchContext
 from sdprep.sdprior.spec import BY_NAME
 
 # a range no corruption leaves, for measuring what a member does before the clip to the tile
@@ -232,10 +233,11 @@ def test_mask_removes_the_lines_in_the_masked_patches(city_samples, level):
         clean, bad = cs.clean[k], run(cs, f"mask:{level}", k)
         total += float(shapely.length(clean.geometries()).sum())
         left += float(shapely.length(bad.geometries()).sum()) if bad.n_lines else 0.0
-        if k % 10:
+        if k % 4:
             continue
-        ctx = SampleContext(0, 0, cs.tokens[k], cs.city, tuple(cs.poses[k]), cs.tile)
-        mask = mask_cells(ctx, ratio)
+        ctx = BatchContext(0, 0, (cs.tokens[k],), (cs.city,), cs.poses[k : k + 1], cs.tile)
+        mask = mask_cells(ctx, np.array([ratio]))[0]
+        assert mask is not None
         grid, boxes = mask.grid, mask.boxes()
         assert grid in (25, 20, 10, 8) and len(boxes) == round(ratio * grid * grid)
         if bad.n_lines:  # what is left lies outside the masked cells' interiors
@@ -255,7 +257,7 @@ def test_mask_removes_the_lines_in_the_masked_patches(city_samples, level):
             theirs += float(
                 shapely.length(shapely.difference(clean.geometries(), shapely.union_all(boxes))).sum()
             )
-    assert compared >= 20 and mine == pytest.approx(theirs, rel=1e-9)
+    assert compared >= 40 and mine == pytest.approx(theirs, rel=1e-9)  # of the 250 samples looked at
     assert abs((1 - left / total) - ratio) <= 0.03
 
 
