@@ -1,7 +1,7 @@
 """Seeded SD-position noise (the paper's protocol: shift <= 10 m, yaw <= 10 deg). GT is never touched.
 
-The draw is :func:`sdprep.sdprior.corrupt.draw_pose_shift`, which the corruption suite's ``pose``
-member draws with too.
+The draw is :func:`sdprep.sdprior.corrupt.draw_pose_shift`: :func:`sdprep.sdprior.corrupt.pose_shifts`
+of a generator's uniforms, the formula the corruption suite's ``pose`` member applies to hashed ones.
 """
 
 from __future__ import annotations
