@@ -38,6 +38,7 @@ bench: install
 	$(BIN)/python bench/bench_bev.py
 	$(BIN)/python bench/bench_cameras.py
 	$(BIN)/python bench/bench_vectors.py --keyframes 4000
+	$(BIN)/python bench/bench_corrupt.py
 
 # Every stage at the real dataset sizes (34,850 nuScenes samples on the four maps' real extents, a 10 M-node
 # PBF, a 700-log av2 city): wall time, samples/s and peak RSS per process; tens of minutes, several GB of disk.
