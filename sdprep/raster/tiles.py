@@ -240,8 +240,8 @@ def draw_ego_lines_many(
     """:func:`draw_ego_lines` for several tiles at once.
 
     Polylines ``line_offsets[k] .. [k + 1]`` go into ``canvases[k]`` (``canvases`` (B, H, W), each
-    ``canvases[k]`` C-contiguous). The pixel coordinates of every vertex are computed in one pass; OpenCV then burns each tile's
-    polylines with one ``cv2.polylines`` call. Returns ``canvases``.
+    ``canvases[k]`` C-contiguous). The pixel coordinates of every vertex are computed in one pass;
+    OpenCV then burns each tile's polylines with one ``cv2.polylines`` call. Returns ``canvases``.
     """
     if len(lengths) == 0:
         return canvases
