@@ -23,7 +23,8 @@ def dataset_rates(store: Path) -> None:
     Naive per-sample zarr reads; per-sample items from decoded shards + default_collate; make_loader
     (whole batches into shared memory).
     """
-    from sdprep.bev.dataset import ShardBatchSampler, StoreDataset, make_loader
+    from sdprep.bev.dataset import StoreDataset
+    from sdprep.bev.loader import ShardBatchSampler, make_loader
     from sdprep.store import open_store
 
     class Naive(torch.utils.data.Dataset):  # type: ignore[type-arg]

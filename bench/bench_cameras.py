@@ -49,7 +49,8 @@ def _one_core() -> None:
 
 def _loader_rate(store: Path, **kw: Any) -> float:
     """Samples/s of the second epoch of make_loader(batch 8, 2 workers) over ``store`` with cameras."""
-    from sdprep.bev.dataset import StoreDataset, make_loader
+    from sdprep.bev.dataset import StoreDataset
+    from sdprep.bev.loader import make_loader
 
     loader = make_loader(StoreDataset(store, cameras=True, **kw), batch_size=8, num_workers=2)
     loader.set_epoch(0)

@@ -25,7 +25,8 @@ SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 def rate(store: Path, spec: str | None, epochs: int) -> float:
     """SD + GT samples/s of make_loader (2 workers, batches of 32, workers warm) under ``spec``."""
-    from sdprep.bev.dataset import StoreDataset, make_loader
+    from sdprep.bev.dataset import StoreDataset
+    from sdprep.bev.loader import make_loader
 
     loader = make_loader(StoreDataset(store, sd_corruption=spec), 32, num_workers=2)
     sum(len(b["gt"]) for b in loader)  # epoch 0 starts the workers

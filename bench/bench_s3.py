@@ -29,7 +29,8 @@ def loader_rate(store: str, timed_epochs: int, **kw: Any) -> float:
 
     Epoch 0 (workers starting, each opening the store) is not timed.
     """
-    from sdprep.bev.dataset import StoreDataset, make_loader
+    from sdprep.bev.dataset import StoreDataset
+    from sdprep.bev.loader import make_loader
 
     loader = make_loader(StoreDataset(store, **kw), batch_size=8, num_workers=2)
     loader.set_epoch(0)

@@ -198,7 +198,8 @@ def stage_verify(a: dict[str, Any]) -> dict[str, Any]:
 
 def stage_epoch(a: dict[str, Any]) -> dict[str, Any]:
     """One epoch of StoreDataset through make_loader (2 workers, batch 32, no cameras)."""
-    from sdprep.bev.dataset import StoreDataset, make_loader
+    from sdprep.bev.dataset import StoreDataset
+    from sdprep.bev.loader import make_loader
 
     ds = StoreDataset(Path(a["store"]))
     loader = make_loader(ds, batch_size=32, num_workers=2)

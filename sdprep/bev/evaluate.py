@@ -28,8 +28,9 @@ from sdprep import __version__
 from sdprep.atomic import sha256_of, write_json_atomic
 from sdprep.bev.checkpoint import load_checkpoint
 from sdprep.bev.config import EvalOptions
-from sdprep.bev.dataset import StoreDataset, make_loader
+from sdprep.bev.dataset import StoreDataset
 from sdprep.bev.distributed import Ranks, rank_share
+from sdprep.bev.loader import make_loader
 from sdprep.bev.metrics import Counts, IouMeter, add_counts, format_table, iou_table
 from sdprep.bev.model import BlosBev
 from sdprep.bev.noise import SdNoise

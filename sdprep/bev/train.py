@@ -32,9 +32,10 @@ from sdprep.bev.checkpoint import (
     save_checkpoint,
 )
 from sdprep.bev.config import FINAL_LR_FRACTION, ImageTrunkName, ModelConfig, TrainConfig, Variant
-from sdprep.bev.dataset import StoreDataset, StoreLoader, make_loader
+from sdprep.bev.dataset import StoreDataset
 from sdprep.bev.distributed import Ranks, rank_share, shares_of
 from sdprep.bev.evaluate import evaluate, evaluate_model
+from sdprep.bev.loader import StoreLoader, make_loader
 from sdprep.bev.model import BlosBev
 from sdprep.bev.noise import SdNoise, sd_margin_warning
 from sdprep.sdprior import parse_corruption_spec

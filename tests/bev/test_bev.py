@@ -9,7 +9,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from sdprep.bev.dataset import ShardBatchSampler, ShardSampler, StoreDataset, make_loader  # noqa: E402
+from sdprep.bev.dataset import StoreDataset  # noqa: E402
+from sdprep.bev.loader import ShardBatchSampler, ShardSampler, make_loader  # noqa: E402
 from sdprep.bev.model import VARIANTS, BlosBev, ModelConfig  # noqa: E402
 from sdprep.bev.noise import SdNoise, perturb_sd  # noqa: E402
 from sdprep.store import open_store  # noqa: E402

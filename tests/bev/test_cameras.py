@@ -15,7 +15,8 @@ import torch
 from click.testing import CliRunner
 from sdprep_cli.main import cli
 
-from sdprep.bev.dataset import IMAGE_MEAN, IMAGE_STD, StoreDataset, make_loader
+from sdprep.bev.dataset import IMAGE_MEAN, IMAGE_STD, StoreDataset
+from sdprep.bev.loader import make_loader
 from sdprep.errors import InputFileError
 from sdprep.raster.job import RasterConfig, rasterize
 from sdprep.store import open_store

@@ -199,7 +199,7 @@ def test_reclassed_ways_keep_the_stored_road_tile_and_change_their_class(bev_sto
 def test_loader_workers_run_one_blas_thread():
     from threadpoolctl import threadpool_info
 
-    from sdprep.bev.dataset import one_blas_thread
+    from sdprep.bev.loader import one_blas_thread
 
     before = {i["internal_api"]: i["num_threads"] for i in threadpool_info()}
     try:

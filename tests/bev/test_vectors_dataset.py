@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from sdprep.bev.dataset import StoreDataset, make_loader
+from sdprep.bev.dataset import StoreDataset
+from sdprep.bev.loader import make_loader
 from sdprep.bev.noise import SdNoise
 from sdprep.errors import ConfigError
 
