@@ -70,8 +70,6 @@ def real_store(work: Path) -> Path | None:
     """The store of the real nuScenes excerpts with their real OSM (None without ../shared/data)."""
     if not (SHARED / "nuscenes-real-subset").is_dir():
         return None
-    from sdprep.raster import RasterConfig, rasterize
-
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' real dataroots
     import real_roots  # type: ignore[import-not-found]
 
@@ -80,19 +78,7 @@ def real_store(work: Path) -> Path | None:
     if not store.exists():
         if not (root / "align").is_dir():
             real_roots.nuscenes_root(SHARED, root)
-        rasterize(
-            RasterConfig(
-                dataset="nuscenes",
-                dataroot=root / "dataroot",
-                align_dir=root / "align",
-                store=store,
-                split="all",
-                version="v1.0-mini",
-                split_file=root / "split.json",
-                camera_cache=False,
-                sd_margin_px=16,
-            )
-        )
+        real_roots.nuscenes_store(root, store, sd_margin_px=16)
     return store
 
 

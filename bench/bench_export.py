@@ -13,16 +13,19 @@ from __future__ import annotations
 import argparse
 import io
 import pickle
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from sdprep.align import AlignConfig, align_city
 from sdprep.datasets.maptr_infos import Av2Frames, av2_static_map
 from sdprep.export.config import MaptrExportConfig
 from sdprep.export.maptrv2 import export_maptrv2
 from sdprep.export.safe_pickle import dumps, safe_load
 from sdprep.vectors.av2 import Av2VectorMap
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the real dataroots the tests build
+import real_roots  # type: ignore[import-not-found]  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 
@@ -35,22 +38,8 @@ def main() -> None:
     a = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         work = a.workdir or Path(tmp)
-        split = work / "dataroot" / "val"
-        split.mkdir(parents=True, exist_ok=True)
-        for log in sorted((SHARED / "av2").iterdir()):
-            if (log / "city_SE3_egovehicle.feather").is_file() and not (split / log.name).exists():
-                (split / log.name).symlink_to(log.resolve(), target_is_directory=True)
-        for city in ("PIT", "MIA"):
-            if not (work / "align" / "alignment" / f"{city}.json").is_file():
-                align_city(
-                    AlignConfig(
-                        dataset="av2",
-                        city=city,
-                        dataroot=work / "dataroot",
-                        osm=SHARED / "osm" / f"av2_{city}_sd.osm.gz",
-                        out=work / "align",
-                    )
-                )
+        if not (work / "align").is_dir():  # the logs linked as users lay them out, their SD aligned
+            real_roots.av2_root(SHARED, work, split="val", refine=False)
         frames = Av2Frames(work / "dataroot", "val", a.stride)
         n, seconds = 0, 0.0
         for log in frames.logs():

@@ -25,7 +25,6 @@ from numpy.typing import NDArray
 from sdprep.align import read_skeleton
 from sdprep.align.skeleton import write_skeleton
 from sdprep.osm.reader import RoadWays
-from sdprep.raster import RasterConfig, rasterize
 from sdprep.verify.run import verify_store
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the real dataroots the tests build
@@ -93,29 +92,8 @@ def store(dataset: str, root: Path, align_dir: Path, path: Path) -> Path:
     """The store of ``align_dir`` (rasterized unless it exists)."""
     if path.exists():
         return path
-    if dataset == "nuscenes":
-        cfg = RasterConfig(
-            dataset="nuscenes",
-            dataroot=root / "dataroot",
-            align_dir=align_dir,
-            store=path,
-            split="all",
-            version="v1.0-mini",
-            split_file=root / "split.json",
-            camera_cache=False,
-        )
-    else:
-        cfg = RasterConfig(
-            dataset="av2",
-            dataroot=root / "dataroot",
-            align_dir=align_dir,
-            store=path,
-            split="train",
-            version=None,
-            frame_stride=20,
-        )
-    rasterize(cfg)
-    return path
+    build = real_roots.nuscenes_store if dataset == "nuscenes" else real_roots.av2_store
+    return Path(build(root, path, align_dir))
 
 
 def xy(v: list[float] | None) -> str:

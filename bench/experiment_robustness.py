@@ -146,19 +146,11 @@ def pooled(docs: list[dict[str, Any]]) -> dict[str, Any]:
     same samples, and the counts of each (member, level) are pooled over the seeds' draws, as one
     evaluation of the store repeated once per seed. The clean counts are the same under every seed.
     """
-    from sdprep.bev.evaluate import robustness_scores
-    from sdprep.bev.metrics import add_counts, iou_table
+    from sdprep.bev.evaluate import robustness_scores, sum_robustness
 
     if len(docs) == 1:
         return docs[0]
-    robust: dict[str, dict[str, dict[str, Any]]] = {}
-    for name, row in docs[0]["robustness"].items():
-        robust[name] = {}
-        for level in row:
-            counts = row[level]["counts"]
-            for doc in docs[1:]:
-                counts = add_counts(counts, doc["robustness"][name][level]["counts"])
-            robust[name][level] = {"iou": iou_table(counts), "counts": counts}
+    robust = sum_robustness([d["robustness"] for d in docs])
     out = {**docs[0], "robustness": robust, "seeds": len(docs)}
     out["robustness_score"] = robustness_scores(out["iou"], robust)
     return out

@@ -1,6 +1,7 @@
 """Dataroots of the real data in ../shared/data, laid out as users lay them out, with OSM aligned.
 
-The tests and ``bench/bench_verify_shift.py`` build their real stores from these; the callers hold
+The tests, ``bench/bench_verify_shift.py`` and ``bench/bench_corrupt.py`` build their real stores from
+these (:func:`nuscenes_store`, :func:`av2_store`); the callers hold
 ../shared/data (the ``shared_data`` fixture of tests/conftest.py skips where it is absent).
 """
 
@@ -12,6 +13,7 @@ import shutil
 from pathlib import Path
 
 from sdprep.align import AlignConfig, align_city
+from sdprep.raster import RasterConfig, rasterize
 from sdprep.records import AlignmentRecord
 
 AV2_CITIES = ("PIT", "MIA")
@@ -67,3 +69,41 @@ def nuscenes_root(shared: Path, root: Path, *, refine: bool = True) -> dict[str,
         ).record
         for name in NUSCENES_MAPS
     }
+
+
+def nuscenes_store(root: Path, store: Path, align_dir: Path | None = None, **options: object) -> Path:
+    """The store of the split ``all`` of :func:`nuscenes_root`'s dataroot ``root`` (no camera cache).
+
+    ``align_dir``: another align folder than ``root/align`` (a moved copy); ``options``: more
+    :class:`RasterConfig` fields (``sd_margin_px``, ...).
+    """
+    rasterize(
+        RasterConfig(
+            dataset="nuscenes",
+            dataroot=root / "dataroot",
+            align_dir=align_dir or root / "align",
+            store=store,
+            split="all",
+            version="v1.0-mini",
+            split_file=root / "split.json",
+            camera_cache=False,
+            **options,  # type: ignore[arg-type]
+        )
+    )
+    return store
+
+
+def av2_store(root: Path, store: Path, align_dir: Path | None = None) -> Path:
+    """The store of the split ``train`` of :func:`av2_root`'s dataroot ``root``, every 20th frame."""
+    rasterize(
+        RasterConfig(
+            dataset="av2",
+            dataroot=root / "dataroot",
+            align_dir=align_dir or root / "align",
+            store=store,
+            split="train",
+            version=None,
+            frame_stride=20,
+        )
+    )
+    return store

@@ -258,8 +258,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             order.extend(ks)
         clean = parts[0]
         if len(parts) > 1:  # a batch across shards: back to the order of ids
-            joined = SdBatch.of([p.sample(r) for p in parts for r in range(p.n_samples)])
-            clean = joined.take_samples(np.argsort(np.asarray(order)))
+            clean = SdBatch.concat(parts).take_samples(np.argsort(np.asarray(order)))
         at = np.asarray(ids)
         return corrupt_and_draw(
             clean,

@@ -283,6 +283,26 @@ def _levels_of(doc: dict[str, Any]) -> dict[str, list[str]] | None:
     return None if rob is None else {name: sorted(row) for name, row in rob.items()}
 
 
+Robustness = dict[str, dict[str, dict[str, Any]]]  # member -> level -> {"iou", "counts"}
+
+
+def sum_robustness(tables: list[Robustness]) -> Robustness:
+    """Robustness tables (``doc["robustness"]``) of the same members and levels, their counts added.
+
+    Per (member, level) the pixel counts of every table summed and the IoU taken of the sum (what
+    :func:`merge_evaluations` does for disjoint parts; a pooling over seeds, for the same samples).
+    """
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for name, row in tables[0].items():
+        out[name] = {}
+        for level in row:
+            c: Counts = row[level]["counts"]
+            for table in tables[1:]:
+                c = add_counts(c, table[name][level]["counts"])
+            out[name][level] = {"iou": iou_table(c), "counts": c}
+    return out
+
+
 def merge_evaluations(docs: list[dict[str, Any]], names: list[str] | None = None) -> dict[str, Any]:
     """One evaluation from evaluations of disjoint parts: counts added exactly, IoU recomputed.
 
@@ -298,16 +318,7 @@ def merge_evaluations(docs: list[dict[str, Any]], names: list[str] | None = None
     counts: Counts = docs[0]["counts"]
     for doc in docs[1:]:
         counts = add_counts(counts, doc["counts"])
-    robust: dict[str, dict[str, dict[str, Any]]] | None = None
-    if "robustness" in docs[0]:
-        robust = {}
-        for name, row in docs[0]["robustness"].items():
-            robust[name] = {}
-            for level in row:
-                c: Counts = row[level]["counts"]
-                for doc in docs[1:]:
-                    c = add_counts(c, doc["robustness"][name][level]["counts"])
-                robust[name][level] = {"iou": iou_table(c), "counts": c}
+    robust = sum_robustness([d["robustness"] for d in docs]) if "robustness" in docs[0] else None
     parts = sorted((p for d in docs for p in d["parts"]), key=lambda p: (p["store"], p["samples"][0]))
     stores = {p["store"] for p in parts}
     merged: dict[str, Any] = {
@@ -346,4 +357,5 @@ __all__ = [
     "merge_files",
     "read_evaluation",
     "robustness_scores",
+    "sum_robustness",
 ]

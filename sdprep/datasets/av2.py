@@ -16,6 +16,7 @@ from typing import Final
 
 import numpy as np
 import shapely
+from numpy.typing import NDArray
 
 from sdprep.core.layers import CityLayers, Layer, valid_polygons
 from sdprep.core.samples import CameraCalib, KeyframeTable, Sample
@@ -166,12 +167,12 @@ class Av2Samples:
 
     def __iter__(self) -> Iterator[Sample]:
         """The samples, log by log (sorted by log id), each log's in timestamp order."""
-        from av2.utils.io import read_city_SE3_ego, read_feather
+        from av2.utils.io import read_city_SE3_ego
 
         for log_dir in self.logs:
             city = log_city(log_dir)
             poses = read_city_SE3_ego(log_dir)
-            cams = _cameras(log_dir, read_feather)
+            cams = ring_cameras(log_dir)
             rel = log_dir.relative_to(self.dataroot)
             for k, ts in enumerate(sorted(poses)):
                 if k % self.stride:
@@ -202,7 +203,15 @@ def load_samples(
     return list(Av2Samples(dataroot, split, stride, split_file))
 
 
-def _cameras(log_dir: Path, read_feather):  # type: ignore[no-untyped-def]
+def ring_cameras(
+    log_dir: Path, names: tuple[str, ...] = RING_CAMERAS
+) -> list[tuple[str, NDArray[np.float64], NDArray[np.float64]]]:
+    """(name, K (3, 3), ego_T_camera (4, 4)) of the log's ring cameras ``names``, in that order.
+
+    The cameras its calibration holds; [] without calibration files.
+    """
+    from av2.utils.io import read_feather
+
     calib = log_dir / "calibration"
     if (
         not (calib / "intrinsics.feather").is_file()
@@ -213,13 +222,13 @@ def _cameras(log_dir: Path, read_feather):  # type: ignore[no-untyped-def]
     ext = read_feather(calib / "egovehicle_SE3_sensor.feather").set_index("sensor_name")
 
     rows = []
-    for name in RING_CAMERAS:
+    for name in names:
         if name not in intr.index or name not in ext.index:
             continue
         i, e = intr.loc[name], ext.loc[name]
         k3 = np.array([[i.fx_px, 0.0, i.cx_px], [0.0, i.fy_px, i.cy_px], [0.0, 0.0, 1.0]])
         t = Se3.from_quaternion([e.qw, e.qx, e.qy, e.qz], [e.tx_m, e.ty_m, e.tz_m]).matrix()
-        rows.append((name, k3, t))
+        rows.append((name, k3, np.asarray(t, np.float64)))
     return rows
 
 

@@ -31,10 +31,9 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
-from sdprep.datasets.av2 import Av2Samples, log_city
+from sdprep.datasets.av2 import Av2Samples, log_city, ring_cameras
 from sdprep.datasets.nuscenes import split_scenes
 from sdprep.errors import InputFileError
-from sdprep.frames.poses import Se3
 
 F64 = NDArray[np.float64]
 
@@ -318,27 +317,15 @@ def av2_static_map(archive: Path) -> Any:
 
 
 def _av2_cameras(log_dir: Path) -> list[tuple[str, F64, F64]]:
-    """(name, K (3, 3), ego -> camera (4, 4)) of the log's ring cameras; [] without calibration."""
-    from av2.utils.io import read_feather
+    """(name, K (3, 3), ego -> camera (4, 4)) of the log's ring cameras, in MapTRv2's order.
 
-    calib = Path(log_dir) / "calibration"
-    if (
-        not (calib / "intrinsics.feather").is_file()
-        or not (calib / "egovehicle_SE3_sensor.feather").is_file()
-    ):
-        return []
-    intr = read_feather(calib / "intrinsics.feather").set_index("sensor_name")
-    ext = read_feather(calib / "egovehicle_SE3_sensor.feather").set_index("sensor_name")
-    out: list[tuple[str, F64, F64]] = []
-    for name in AV2_CAMERAS:
-        if name not in intr.index or name not in ext.index:
-            continue
-        i, e = intr.loc[name], ext.loc[name]
-        k3 = np.array([[i.fx_px, 0.0, i.cx_px], [0.0, i.fy_px, i.cy_px], [0.0, 0.0, 1.0]])
-        ego_T_cam = Se3.from_quaternion([e.qw, e.qx, e.qy, e.qz], [e.tx_m, e.ty_m, e.tz_m]).matrix()
-        cam_T_ego = np.asarray(np.linalg.inv(ego_T_cam), np.float64)
-        out.append((name, k3, cam_T_ego))  # av2's PinholeCamera.extrinsics: ego -> cam
-    return out
+    av2's PinholeCamera.extrinsics (ego -> cam), the inverse of the adapter's ego_T_cam
+    (:func:`sdprep.datasets.av2.ring_cameras`); [] without calibration.
+    """
+    return [
+        (name, k3, np.asarray(np.linalg.inv(ego_T_cam), np.float64))
+        for name, k3, ego_T_cam in ring_cameras(Path(log_dir), AV2_CAMERAS)
+    ]
 
 
 __all__ = [

@@ -70,16 +70,11 @@ def draw_pose_shift(
     return dx, dy, yaw
 
 
-def shift_polylines(polys: SdPolylines, shift: tuple[float, float, float]) -> SdPolylines:
-    """The polylines seen from an ego displaced by ``shift`` = (dx_m, dy_m, yaw_rad): q -> R(yaw)^T (q - d).
+def _shifted(xy: F64, shift: F64) -> F64:
+    """``xy`` (V, 2) seen from egos displaced by ``shift`` (V, 3): q -> R(yaw)^T (q - d).
 
     The move :func:`sdprep.bev.noise.perturb_sd` makes of the tile (docs/model.md, SD noise).
     """
-    return polys.with_xy(_shifted(polys.xy_m, np.asarray(shift, np.float64)[None, :]))
-
-
-def _shifted(xy: F64, shift: F64) -> F64:
-    """``xy`` (V, 2) seen from egos displaced by ``shift`` (V, 3) or (1, 3): R(yaw)^T (q - d)."""
     c, s = np.cos(shift[:, 2]), np.sin(shift[:, 2])
     px, py = xy[:, 0] - shift[:, 0], xy[:, 1] - shift[:, 1]
     out: F64 = np.stack([c * px + s * py, -s * px + c * py], axis=1)
@@ -361,7 +356,10 @@ def member_magnitudes(spec: CorruptionSpec, ctx: BatchContext) -> dict[str, F64]
     for m, (name, _) in enumerate(spec.levels):
         on = (pick == m) & (level > 0)
         if on.any():
-            out[name] = np.where(on, BY_NAME[name].magnitudes(np.where(on, level, 0.0)), 0.0)
+            member = BY_NAME[name]
+            out[name] = np.array(
+                [member.magnitude(x) if o else 0.0 for x, o in zip(level.tolist(), on.tolist(), strict=True)]
+            )
     return out
 
 
@@ -414,7 +412,7 @@ def corrupt_batch(
     each sample alone (tests/sdprior/test_batch.py), one numpy pass per member for the whole batch.
     A sample no member changes (every level 0, or ``mix`` drew level 0) keeps its polylines.
     """
-    ctx = BatchContext(
+    ctx = BatchContext.create(
         spec.seed if seed is None else int(seed),
         int(epoch),
         tuple(str(t) for t in tokens),
@@ -495,7 +493,6 @@ __all__ = [
     "member_magnitudes",
     "pose_bounds",
     "pose_shifts",
-    "shift_polylines",
     "vertex_normals",
     "way_offsets_m",
 ]

@@ -79,7 +79,21 @@ class BatchContext:
     cities: tuple[str, ...]
     poses: F64  # (B, 3) the egos' poses in the map frame (x_m, y_m, yaw_rad)
     tile: TileSpec  # the range of the polylines (the store's SD tile, margin included)
-    keys: NDArray[np.uint64] | None = None  # the samples' keys (:meth:`sample_keys`), once computed
+    keys: NDArray[np.uint64]  # (B,) each sample's key: a hash of (seed, epoch, its token)
+
+    @classmethod
+    def create(
+        cls,
+        seed: int,
+        epoch: int,
+        tokens: tuple[str, ...],
+        cities: tuple[str, ...],
+        poses: F64,
+        tile: TileSpec,
+    ) -> BatchContext:
+        """The context of a batch, its samples' keys hashed once."""
+        keys = np.array([stable_key("sample", seed, epoch, t) for t in tokens], np.uint64)
+        return cls(seed, epoch, tokens, cities, poses, tile, keys)
 
     @property
     def n_samples(self) -> int:
@@ -96,7 +110,7 @@ class BatchContext:
             tuple(self.cities[k] for k in r),
             self.poses[rows],
             self.tile,
-            self.sample_keys()[rows],
+            self.keys[rows],
         )
 
     def city_key(self, city: str, member: str) -> int:
@@ -108,20 +122,12 @@ class BatchContext:
         keys = {c: self.city_key(c, member) for c in set(self.cities)}
         return np.array([keys[c] for c in self.cities], np.uint64)
 
-    def sample_keys(self) -> NDArray[np.uint64]:
-        """(B,) each sample's key: a hash of (seed, epoch, its token), computed once per batch."""
-        if self.keys is None:
-            keys = [stable_key("sample", self.seed, self.epoch, t) for t in self.tokens]
-            object.__setattr__(self, "keys", np.array(keys, np.uint64))
-        assert self.keys is not None
-        return self.keys
-
     def sample_uniforms(self, member: str, n: int, rows: NDArray[np.int64] | None = None) -> F64:
         """(B, n) uniforms in [0, 1) of a per-sample member.
 
         Keyed by each sample's key and the member (hashed); ``rows``: of those samples only.
         """
-        keys = self.sample_keys() if rows is None else self.sample_keys()[rows]
+        keys = self.keys if rows is None else self.keys[rows]
         with np.errstate(over="ignore"):
             k = _mix64(keys ^ np.uint64(_member_key(member)))
             h = _mix64(np.arange(n, dtype=np.uint64)[None, :] ^ k[:, None])

@@ -5,8 +5,8 @@ polyline's vertices one after the other (``xy_m`` (V, 2) float64) with ``offsets
 l is ``xy_m[offsets[l]:offsets[l + 1]]``) and per-polyline attributes: ``road_class`` (an index into
 :data:`sdprep.raster.vectors.VECTOR_CLASSES`), ``osm_id`` (negative: a phantom way the suite added,
 the negated id of the way it copies), ``oneway`` (+1 / -1 / 0) and ``lanes`` (0 unknown). It converts
-from and to a row of the store's :class:`sdprep.raster.vectors.PolylineShard` and from lists of
-arrays (what an exporter holds).
+from a row of the store's :class:`sdprep.raster.vectors.PolylineShard` and from lists of arrays (what
+an exporter holds); :class:`SdBatch` holds several samples' and converts to and from a shard.
 """
 
 from __future__ import annotations
@@ -119,15 +119,12 @@ class SdPolylines:
         )
         return out
 
-    def from_geometries(self, geoms: NDArray[np.object_], source: I64) -> SdPolylines:
-        """The line parts of ``geoms`` (any lines, collections, empties), attributes of polyline ``source``.
-
-        Parts that are not lines of >= 2 vertices are dropped (a clip that leaves a point).
-        """
-        return self.pieces_of(geoms, source)[0]
-
     def pieces_of(self, geoms: NDArray[np.object_], source: I64) -> tuple[SdPolylines, I64]:
-        """:meth:`from_geometries` and, per output polyline, the ``source`` value it comes from."""
+        """The line parts of ``geoms`` (any lines, collections, empties) and the ``source`` of each.
+
+        A part takes the attributes of polyline ``source[k]`` of the geometry it is a part of; parts
+        that are not lines of >= 2 vertices are dropped (a clip that leaves a point).
+        """
         if len(geoms) == 0:
             return self.take(np.zeros(0, np.int64)), np.zeros(0, np.int64)
         parts, where = shapely.get_parts(geoms, return_index=True)
@@ -163,22 +160,10 @@ class SdPolylines:
     def clipped(self, tile: TileSpec) -> SdPolylines:
         """The polylines clipped to ``tile``'s range (a piece that leaves and re-enters gives two).
 
-        :func:`cut_on_grid` with one cell (numpy only); the pieces are shapely's ``clip_by_rect``'s
+        :meth:`SdBatch.clipped` of this one sample; the pieces are shapely's ``clip_by_rect``'s
         (tests/sdprior/test_corrupt.py).
         """
-        if self.n_lines == 0:
-            return self
-        xy = self.xy_m
-        inside = (
-            (xy[:, 0] >= tile.x_min_m)
-            & (xy[:, 0] <= tile.x_max_m)
-            & (xy[:, 1] >= tile.y_min_m)
-            & (xy[:, 1] <= tile.y_max_m)
-        )
-        if bool(inside.all()):
-            return self
-        xs, ys = np.array([tile.x_min_m, tile.x_max_m]), np.array([tile.y_min_m, tile.y_max_m])
-        return cut_on_grid(self, xs, ys, np.zeros((1, 1), bool), outside_hidden=True)
+        return SdBatch.of([self]).clipped(tile).polys
 
     @classmethod
     def concat(cls, parts: Sequence[SdPolylines]) -> SdPolylines:
@@ -230,28 +215,7 @@ class SdPolylines:
     @classmethod
     def from_shard(cls, shard: PolylineShard, j: int) -> SdPolylines:
         """Row ``j`` of a store's polyline shard (as stored: clipped to the SD tile, margin included)."""
-        a, b = int(shard.sample_offsets[j]), int(shard.sample_offsets[j + 1])
-        v0, v1 = int(shard.vertex_offsets[a]), int(shard.vertex_offsets[b])
-        return cls(
-            shard.xy_m[v0:v1].astype(np.float64),
-            (shard.vertex_offsets[a : b + 1] - v0).astype(np.int64),
-            shard.road_class[a:b].astype(np.int8),
-            shard.osm_id[a:b].astype(np.int64),
-            shard.oneway[a:b].astype(np.int8),
-            shard.lanes[a:b].astype(np.int16),
-        )
-
-    def to_shard(self) -> PolylineShard:
-        """A one-sample :class:`PolylineShard` of these polylines (float32 vertices, as a store holds)."""
-        return PolylineShard(
-            np.array([0, self.n_lines], np.int64),
-            self.offsets.astype(np.int64),
-            self.xy_m.astype(np.float32),
-            self.road_class.astype(np.int8),
-            self.osm_id.astype(np.int64),
-            self.oneway.astype(np.int8),
-            self.lanes.astype(np.int16),
-        )
+        return SdBatch.from_shard(shard, [j]).polys
 
 
 @dataclass(frozen=True, eq=False)
@@ -366,7 +330,7 @@ class SdBatch:
 
     @classmethod
     def from_shard(cls, shard: PolylineShard, rows: ArrayLike) -> SdBatch:
-        """Rows ``rows`` of a store's polyline shard (:meth:`SdPolylines.from_shard` of each, in one pass)."""
+        """Rows ``rows`` of a store's polyline shard (as stored: clipped to the SD tile, margin included)."""
         r = np.asarray(rows, np.int64)
         a, b = shard.sample_offsets[r], shard.sample_offsets[r + 1]
         lines = ranges(a, b)

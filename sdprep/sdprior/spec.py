@@ -6,21 +6,16 @@ interpolates linearly between them), ``seed=N`` the seed of every draw, ``mix`` 
 at a level drawn uniformly in [0, LEVEL] (training augmentation, M3TR-style) instead of every member
 applied. ``suite:LEVEL`` stands for every NAME at LEVEL. The members always apply in the order of
 :data:`CORRUPTIONS` (map content, then geometry, then the prior's coverage, then the ego pose),
-whatever the order of the text. docs/model.md, "SD corruptions". numpy loads only where a
-magnitude is computed for many samples, so that ``--help``, which lists the suite, stays quick.
+whatever the order of the text. docs/model.md, "SD corruptions".
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Final, Literal
+from typing import Final, Literal
 
 from sdprep.errors import ConfigError
-
-if TYPE_CHECKING:
-    import numpy as np
-    from numpy.typing import NDArray
 
 Scope = Literal["city", "sample"]
 
@@ -46,16 +41,6 @@ class Member:
         lo = min(int(math.floor(level)), 2)
         frac = level - lo
         return anchors[lo] + frac * (anchors[lo + 1] - anchors[lo])
-
-    def magnitudes(self, levels: NDArray[np.float64]) -> NDArray[np.float64]:
-        """:meth:`magnitude` of every level of ``levels`` (the same arithmetic, elementwise)."""
-        import numpy as np  # here, not at the top: the spec loads with ``--help`` (module docstring)
-
-        anchors = np.array((0.0, *self.severities))
-        lo = np.minimum(np.floor(levels), 2).astype(np.int64)
-        frac = levels - lo
-        out: NDArray[np.float64] = anchors[lo] + frac * (anchors[lo + 1] - anchors[lo])
-        return out
 
     def describe(self) -> str:
         """``name: what 1/2/3 unit`` for ``--help``."""

@@ -235,7 +235,7 @@ def test_mask_removes_the_lines_in_the_masked_patches(city_samples, level):
         left += float(shapely.length(bad.geometries()).sum()) if bad.n_lines else 0.0
         if k % 4:
             continue
-        ctx = BatchContext(0, 0, (cs.tokens[k],), (cs.city,), cs.poses[k : k + 1], cs.tile)
+        ctx = BatchContext.create(0, 0, (cs.tokens[k],), (cs.city,), cs.poses[k : k + 1], cs.tile)
         mask = mask_cells(ctx, np.array([ratio]))[0]
         assert mask is not None
         grid, boxes = mask.grid, mask.boxes()

@@ -8,10 +8,8 @@ must both find them. The same on real nuScenes maps: ``test_verify_real_nuscenes
 from __future__ import annotations
 
 import pytest
-from real_roots import AV2_CITIES, av2_root
+from real_roots import AV2_CITIES, av2_root, av2_store
 from real_shifts import SHIFT_IDS, SHIFTS, assert_shift_measured, shifted, verify
-
-from sdprep.raster import RasterConfig, rasterize
 
 pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
 CITIES = AV2_CITIES
@@ -23,23 +21,8 @@ def real_av2(shared_data, tmp_path_factory):
     return av2_root(shared_data, tmp_path_factory.mktemp("real_av2"))
 
 
-def _store(root, align_dir, store):
-    rasterize(
-        RasterConfig(
-            dataset="av2",
-            dataroot=root / "dataroot",
-            align_dir=align_dir,
-            store=store,
-            split="train",
-            version=None,
-            frame_stride=20,
-        )
-    )
-    return store
-
-
 def test_aligned_real_store_passes(real_av2, tmp_path):
-    result, doc = verify(_store(real_av2, real_av2 / "align", tmp_path / "good.zarr"), tmp_path / "v")
+    result, doc = verify(av2_store(real_av2, tmp_path / "good.zarr", real_av2 / "align"), tmp_path / "v")
     assert result.exit_code == 0, result.output
     assert set(doc["cities"]) == set(CITIES)
     for city in CITIES:
@@ -52,7 +35,7 @@ def test_aligned_real_store_passes(real_av2, tmp_path):
 @pytest.mark.parametrize(("dx_m", "dy_m"), SHIFTS, ids=SHIFT_IDS)
 def test_real_store_shifted_4_m_fails(real_av2, tmp_path, dx_m, dy_m):
     align_dir = shifted(real_av2 / "align", tmp_path / "align", dx_m, dy_m)
-    result, doc = verify(_store(real_av2, align_dir, tmp_path / "shifted.zarr"), tmp_path / "v")
+    result, doc = verify(av2_store(real_av2, tmp_path / "shifted.zarr", align_dir), tmp_path / "v")
     assert result.exit_code == 1
     for city in CITIES:
         assert f"FAIL {city}: consistent shift of the SD roads" in result.output

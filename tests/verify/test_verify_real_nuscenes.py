@@ -10,10 +10,8 @@ correctly aligned real map) passes, and fails moved 4 m. The same on real av2 lo
 from __future__ import annotations
 
 import pytest
-from real_roots import NUSCENES_MAPS, nuscenes_root
+from real_roots import NUSCENES_MAPS, nuscenes_root, nuscenes_store
 from real_shifts import SHIFT_IDS, SHIFTS, assert_shift_measured, one_direction_of_one_way, shifted, verify
-
-from sdprep.raster import RasterConfig, rasterize
 
 pytestmark = pytest.mark.slow  # run first (tests/conftest.py)
 
@@ -29,22 +27,6 @@ def real_nuscenes(shared_data, tmp_path_factory):
     return root, records
 
 
-def _nuscenes_store(root, align_dir, store):
-    rasterize(
-        RasterConfig(
-            dataset="nuscenes",
-            dataroot=root / "dataroot",
-            align_dir=align_dir,
-            store=store,
-            split="all",
-            version="v1.0-mini",
-            split_file=root / "split.json",
-            camera_cache=False,
-        )
-    )
-    return store
-
-
 def test_aligned_real_nuscenes_store_passes_and_reports_the_road_divider(real_nuscenes, tmp_path):
     root, records = real_nuscenes
     for name in NUSCENES_MAPS:
@@ -53,7 +35,7 @@ def test_aligned_real_nuscenes_store_passes_and_reports_the_road_divider(real_nu
         # the two-way OSM centrelines lie on the HD road divider, independently of the road surface fit
         # (0.47 / 0.58 m measured on these skeletons)
         assert divider.after.median < 1.0
-    store = _nuscenes_store(root, root / "align", tmp_path / "good.zarr")
+    store = nuscenes_store(root, tmp_path / "good.zarr", root / "align")
     result, doc = verify(store, tmp_path / "v")
     assert result.exit_code == 0, result.output
     for name in NUSCENES_MAPS:
@@ -84,7 +66,7 @@ def test_aligned_real_nuscenes_store_passes_and_reports_the_road_divider(real_nu
 def test_real_nuscenes_store_shifted_4_m_fails_and_reads_4_m(real_nuscenes, tmp_path, dx_m, dy_m):
     root, _ = real_nuscenes
     align_dir = shifted(root / "align", tmp_path / "align", dx_m, dy_m)
-    result, doc = verify(_nuscenes_store(root, align_dir, tmp_path / "shifted.zarr"), tmp_path / "v")
+    result, doc = verify(nuscenes_store(root, tmp_path / "shifted.zarr", align_dir), tmp_path / "v")
     assert result.exit_code == 1
     for name in NUSCENES_MAPS:
         assert f"FAIL {name}: consistent shift of the SD roads" in result.output
@@ -103,12 +85,12 @@ def test_one_carriageway_of_each_dual_carriageway_passes_and_moved_4_m_fails(rea
     """
     root, _ = real_nuscenes
     west = one_direction_of_one_way(root / "align", tmp_path / "west", 90.0, 270.0)
-    result, doc = verify(_nuscenes_store(root, west, tmp_path / "west.zarr"), tmp_path / "v")
+    result, doc = verify(nuscenes_store(root, tmp_path / "west.zarr", west), tmp_path / "v")
     assert result.exit_code == 0, result.output
     singapore = doc["cities"]["singapore-onenorth"]
     assert singapore["shift"]["shift_m"] < 1.2
     moved = shifted(west, tmp_path / "west_north", 0.0, 4.0)
-    result, doc = verify(_nuscenes_store(root, moved, tmp_path / "moved.zarr"), tmp_path / "v2")
+    result, doc = verify(nuscenes_store(root, tmp_path / "moved.zarr", moved), tmp_path / "v2")
     assert result.exit_code == 1
     assert "FAIL singapore-onenorth: consistent shift of the SD roads" in result.output
     assert_shift_measured(doc, ["singapore-onenorth"], 0.0, 4.0)
