@@ -48,6 +48,8 @@ from sdprep.raster.config import check_camera_choice
 from sdprep.raster.vectors import PolylineShard, decode_shard
 from sdprep.records import StoreManifest
 from sdprep.sdprior import CorruptedSd, CorruptionSpec, SdBatch, corrupt_and_draw, parse_corruption_spec
+from sdprep.sdprior.corrupt import then_shift
+from sdprep.sdprior.draw import needs_polylines
 from sdprep.store import open_store
 from sdprep.store.shard_codec import RecordReader, ShardReader
 from sdprep.store.zarr_store import vlen_bytes_quiet
@@ -181,7 +183,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             self._root = open_store(self.store).root
             names = (SD, GT, CAM_IMAGE) if self.cached and not self._jpeg_cache else (SD, GT)
             self._readers = {name: ShardReader(self._root[name]) for name in names}
-            if self.vectors or self.corruption is not None:
+            if self._reads_polylines:
                 with vlen_bytes_quiet():
                     self._records = RecordReader(self._root["sd_polylines"])
             self._pose = np.asarray(self._root[POSE][:])  # (N, 3) float64: 24 MB per million samples
@@ -201,6 +203,14 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         self._open()
         return all(r.direct for r in self._readers.values())
 
+    @property
+    def _reads_polylines(self) -> bool:
+        """Whether the items need the stored polylines: vectors asked for, or a corruption drawing lines."""
+        if self.vectors:
+            return True
+        c = self.corruption
+        return c is not None and needs_polylines(c, self.manifest.sd_channels, False)
+
     def _shard(self, s: int) -> dict[str, Any]:
         if s in self._cache:
             self._cache.move_to_end(s)
@@ -213,7 +223,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             "gt": self._readers[GT].read(s),
             "pose": self._pose[lo:hi],
         }
-        if self.vectors or self.corruption is not None:  # one read per shard, like the tiles
+        if self._reads_polylines:  # one read per shard, like the tiles
             assert self._records is not None  # opened with the readers whenever polylines are read
             record = self._records.read(s)  # one direct read (RecordReader), not zarr's 0.8 ms path
             block["sd_vectors"] = decode_shard(record, f"store {self.store}, sd_polylines shard {s}")
@@ -251,18 +261,28 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         by_shard: dict[int, list[int]] = {}
         for k, i in enumerate(ids):
             by_shard.setdefault(i // self.shard, []).append(k)
+        read = self._reads_polylines
         parts, order = [], []
+        stored: list[np.ndarray] = [np.empty(0, np.uint8)] * len(ids)
         for s, ks in by_shard.items():
-            shard = self._shard(s)["sd_vectors"]
-            parts.append(SdBatch.from_shard(shard, [ids[k] % self.shard for k in ks]))
+            block = self._shard(s)
+            rows = [ids[k] % self.shard for k in ks]
+            if read:
+                parts.append(SdBatch.from_shard(block["sd_vectors"], rows))
+            for k, j in zip(ks, rows, strict=True):
+                stored[k] = block["sd"][j]
             order.extend(ks)
-        clean = parts[0]
-        if len(parts) > 1:  # a batch across shards: back to the order of ids
+        if not read:  # the tiles follow from the stored ones and the draws (needs_polylines)
+            clean = SdBatch.empty(len(ids))
+        elif len(parts) > 1:  # a batch across shards: back to the order of ids
             clean = SdBatch.concat(parts).take_samples(np.argsort(np.asarray(order)))
+        else:
+            clean = parts[0]
         at = np.asarray(ids)
         return corrupt_and_draw(
             clean,
             self.corruption,
+            stored=stored,
             tokens=self._token[at].tolist(),
             cities=self._city[at].tolist(),
             poses=self._pose[at],
@@ -283,13 +303,16 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         sd: np.ndarray = block["sd"][j]
         shard: PolylineShard | None = block.get("sd_vectors")
         row, moved = j, False
+        shift = None if self.noise is None else self.noise.draw(i, epoch)
+        move = shift  # the tile's: the corruption's pose first (its polylines hold it already)
         if bad is not None:
             sd = sd if bad.tile is None else bad.tile
             shard, row, moved = bad.shard, bad.row, True
-        shift = None if self.noise is None else self.noise.draw(i, epoch)
+            if bad.pose is not None:
+                move = bad.pose if shift is None else then_shift(bad.pose, shift)
         m = self.margin
-        if shift is not None:
-            sd = perturb_sd(sd, m, self.res, shift, self.hw, self.ego_px)
+        if move is not None:
+            sd = perturb_sd(sd, m, self.res, move, self.hw, self.ego_px)
         elif m:
             sd = sd[:, m : m + self.hw[0], m : m + self.hw[1]]
         lines = None

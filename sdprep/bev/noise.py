@@ -1,7 +1,8 @@
 """Seeded SD-position noise (the paper's protocol: shift <= 10 m, yaw <= 10 deg). GT is never touched.
 
 The draw is :func:`sdprep.sdprior.corrupt.draw_pose_shift`: :func:`sdprep.sdprior.corrupt.pose_shifts`
-of a generator's uniforms, the formula the corruption suite's ``pose`` member applies to hashed ones.
+of a generator's uniforms, the formula the corruption suite's ``pose`` member applies to hashed ones;
+the tile moves by :func:`perturb_sd` (:mod:`sdprep.sdprior.draw`), as the ``pose`` member moves it.
 """
 
 from __future__ import annotations
@@ -10,9 +11,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
-from numpy.typing import NDArray
 
 from sdprep.bev.config import SD_NOISE_MAX_SHIFT_M, SD_NOISE_MAX_YAW_DEG, SD_NOISE_SEED
 from sdprep.errors import ConfigError
@@ -20,6 +19,7 @@ from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
 from sdprep.records import StoreManifest
 from sdprep.sdprior.corrupt import draw_pose_shift
+from sdprep.sdprior.draw import perturb_sd as perturb_sd  # the tile move of the noise, re-exported
 
 
 @dataclass(frozen=True)
@@ -39,44 +39,6 @@ class SdNoise:
         """(dx_m, dy_m, yaw_rad) for sample ``index`` (and ``epoch``, for training augmentation)."""
         rng = np.random.default_rng([self.seed, epoch, index])
         return draw_pose_shift(rng, self.max_shift_m, self.max_yaw_deg)
-
-
-def perturb_sd(
-    sd: NDArray[np.uint8],
-    margin_px: int,
-    res_m: float,
-    shift: tuple[float, float, float],
-    out_hw: tuple[int, int],
-    ego_px: tuple[float, float],
-) -> NDArray[np.uint8]:
-    """The SD tile as seen from an ego displaced by ``shift`` (ego frame), cropped to ``out_hw``.
-
-    ``sd`` (C, H + 2m, W + 2m) carries ``margin_px`` around the tile; content from outside it is 0.
-    Rows grow to the left (+y), columns forward (+x); rotation about the ego at ``ego_px`` (u, v) of the
-    margin-free tile.
-    """
-    dx, dy, yaw = shift
-    h, w = out_hw
-    # output pixel (u, v) at ego point p -> source point R p + t, in margin-tile pixels
-    cx, cy = ego_px
-    m = np.zeros((2, 3))
-    m[:, :2] = rotation_2d(yaw)
-    m[:, 2] = (
-        np.array([cx + margin_px, cy + margin_px])
-        - m[:, :2] @ np.array([cx, cy])
-        + np.array([dx, dy]) / res_m
-    )
-    out = np.empty((sd.shape[0], h, w), np.uint8)
-    for k in range(sd.shape[0]):
-        out[k] = cv2.warpAffine(
-            sd[k],
-            m,
-            (w, h),
-            flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=0,
-        )
-    return out
 
 
 def required_margin_m(noise: SdNoise, tile: TileSpec) -> float:

@@ -1,7 +1,7 @@
 """The Dataset's SD polylines: one sample's polylines as the model sees them, and their collate.
 
 A sample's stored polylines (``sd_polylines``, clipped to the SD tile, ego frame) are moved by the
-same SD noise as its tile (:func:`sdprep.bev.noise.perturb_sd` samples the source tile at
+same SD noise as its tile (:func:`sdprep.sdprior.draw.perturb_sd` samples the source tile at
 ``R(yaw) p + (dx, dy)`` for an output point ``p``, so a stored vertex ``q`` moves to
 ``R(yaw)^T (q - (dx, dy))``), clipped to the margin-free tile the Dataset returns (shapely's
 ``clip_by_rect``, all of a sample's polylines in one call; a piece that leaves and re-enters gives

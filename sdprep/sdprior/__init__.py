@@ -6,7 +6,8 @@
 - :mod:`sdprep.sdprior.corrupt`: ``corrupt_polylines`` / ``corrupt_batch``, the pure corruption functions,
   with their keyed draws in :mod:`sdprep.sdprior.keys` and the warp field in :mod:`sdprep.sdprior.warp`;
 - :mod:`sdprep.sdprior.draw`: ``draw_sd`` / ``draw_sd_batch``, the ``sd`` tile redrawn from polylines,
-  and ``corrupt_and_draw``, a batch's corrupted tiles (what the Dataset calls).
+  the raster members' edits of a tile (``mask_tiles``, ``perturb_sd``), and ``corrupt_and_draw``, a
+  batch's corrupted tiles (what the Dataset calls).
 
 The spec's names load at once; the others (numpy, shapely, OpenCV) on first use (PEP 562), so that
 ``sdprep train --help`` and ``evaluate --help``, which list the suite, stay quick. docs/model.md,

@@ -3,9 +3,10 @@
 :func:`corrupt_polylines` applies a :class:`sdprep.sdprior.spec.CorruptionSpec` to one sample's
 polylines (:class:`sdprep.sdprior.polylines.SdPolylines`, ego frame) and returns the corrupted ones,
 clipped to the sample's SD range; :func:`corrupt_batch` does the same for a batch of samples
-(:class:`sdprep.sdprior.polylines.SdBatch`) in one numpy pass per member, which is how the Dataset
-calls it (per-sample calls cost ~3x more in Python overhead than the corruption itself). Its draws
-are keyed, never taken from a global generator:
+(:class:`sdprep.sdprior.polylines.SdBatch`) in one numpy pass per member, and
+:func:`corrupt_stages` in the two stages the Dataset uses (the polylines a tile is drawn from, then
+the raster members, :data:`RASTER_MEMBERS`, whose tile edits :mod:`sdprep.sdprior.draw` makes). Its
+draws are keyed, never taken from a global generator:
 
 - city-level members (``outdated``, ``delete``, ``reclass``, ``offset``, ``warp``) by (seed, epoch,
   city, member) and the way's ``osm_id`` (a 64-bit mix of them,
@@ -29,7 +30,6 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
-from sdprep.frames.poses import rotation_2d
 from sdprep.frames.tile import TileSpec
 from sdprep.raster.vectors import VECTOR_CLASSES
 from sdprep.sdprior.keys import BatchContext, way_uniforms
@@ -73,12 +73,26 @@ def draw_pose_shift(
 def _shifted(xy: F64, shift: F64) -> F64:
     """``xy`` (V, 2) seen from egos displaced by ``shift`` (V, 3): q -> R(yaw)^T (q - d).
 
-    The move :func:`sdprep.bev.noise.perturb_sd` makes of the tile (docs/model.md, SD noise).
+    The move :func:`sdprep.sdprior.draw.perturb_sd` makes of the tile (docs/model.md, SD noise).
     """
     c, s = np.cos(shift[:, 2]), np.sin(shift[:, 2])
     px, py = xy[:, 0] - shift[:, 0], xy[:, 1] - shift[:, 1]
     out: F64 = np.stack([c * px + s * py, -s * px + c * py], axis=1)
     return out
+
+
+def then_shift(
+    first: tuple[float, float, float], second: tuple[float, float, float]
+) -> tuple[float, float, float]:
+    """The one ego displacement that is ``first``, then ``second`` in the displaced ego's frame.
+
+    q -> R2^T (R1^T (q - d1) - d2) = (R1 R2)^T (q - (d1 + R1 d2)): the ``pose`` member's draw
+    followed by the SD noise's, as one move of the tile.
+    """
+    dx1, dy1, yaw1 = first
+    dx2, dy2, yaw2 = second
+    c, s = math.cos(yaw1), math.sin(yaw1)
+    return dx1 + c * dx2 - s * dy2, dy1 + s * dx2 + c * dy2, yaw1 + yaw2
 
 
 def _delete(b: SdBatch, share: F64, ctx: BatchContext) -> SdBatch:
@@ -96,7 +110,12 @@ def _side_normals(polys: SdPolylines) -> F64:
     first = polys.xy_m[polys.offsets[:-1]]
     line = polys.line_of_vertex
     d2 = np.sum((polys.xy_m - first[line]) ** 2, axis=1)
-    far = np.lexsort((d2, line))[polys.offsets[1:] - 1]  # per line, its vertex of the largest d2
+    starts = polys.offsets[:-1]
+    if bool((polys.lengths > 0).all()):  # per line, its last vertex of the largest d2, in O(V)
+        top = np.maximum.reduceat(d2, starts)[line]
+        far = np.maximum.reduceat(np.where(d2 == top, np.arange(len(d2)), -1), starts)
+    else:
+        far = np.lexsort((d2, line))[polys.offsets[1:] - 1]
     span = polys.xy_m[far] - first
     length = np.hypot(span[:, 0], span[:, 1])
     out: F64 = np.stack([-span[:, 1], span[:, 0]], axis=1) / np.where(length > 0, length, 1.0)[:, None]
@@ -125,10 +144,11 @@ def _outdated(b: SdBatch, share: F64, ctx: BatchContext) -> SdBatch:
     move = _side_normals(src) * (side * dist)[:, None]
     moved = src.xy_m + np.repeat(move, src.lengths, axis=0)
     phantom = SdPolylines(moved, src.offsets, src.road_class, -src.osm_id, src.oneway, src.lanes)
-    both = SdPolylines.concat([polys.take(kept), phantom])
+    both = SdPolylines.concat([polys, phantom])  # every way, then the phantoms
+    which = np.concatenate([np.flatnonzero(kept), polys.n_lines + np.arange(copy.size)])
     owner = np.concatenate([ls[kept], ls[copy]])
-    order = np.argsort(owner, kind="stable")  # each sample's real ways, then its phantoms
-    return b.with_polys(both.take(order), owner[order])
+    order = np.argsort(owner, kind="stable")  # each sample's kept ways, then its phantoms
+    return b.with_polys(both.take(which[order]), owner[order])
 
 
 def _reclass(b: SdBatch, share: F64, ctx: BatchContext) -> SdBatch:
@@ -154,18 +174,24 @@ def vertex_normals(polys: SdPolylines) -> F64:
     v = len(xy)
     if v == 0:
         return np.zeros((0, 2))
-    seg = xy[1:] - xy[:-1]
+    x, y = xy[:, 0], xy[:, 1]
+    dx, dy = x[1:] - x[:-1], y[1:] - y[:-1]  # column by column: (V, 2) axis operations cost 3x more
     last = np.zeros(v, bool)
     last[polys.offsets[1:] - 1] = True
     valid = ~last[:-1]  # segment k joins vertices k and k + 1 of one polyline
-    length = np.hypot(seg[:, 0], seg[:, 1])
-    n = np.stack([-seg[:, 1], seg[:, 0]], axis=1) / np.where(length > 0, length, 1.0)[:, None]
-    n[~valid | (length == 0)] = 0.0
-    acc = np.zeros((v, 2))
-    acc[:-1] += n  # the segment after each vertex
-    acc[1:] += n  # the segment before it
-    norm = np.hypot(acc[:, 0], acc[:, 1])
-    out: F64 = acc / np.where(norm > 0, norm, 1.0)[:, None]
+    length = np.hypot(dx, dy)
+    safe = np.where(length > 0, length, 1.0)
+    off = ~valid | (length == 0)
+    nx, ny = -dy / safe, dx / safe
+    nx[off], ny[off] = 0.0, 0.0
+    ax, ay = np.zeros(v), np.zeros(v)
+    ax[:-1] += nx  # the segment after each vertex
+    ay[:-1] += ny
+    ax[1:] += nx  # the segment before it
+    ay[1:] += ny
+    norm = np.hypot(ax, ay)
+    scale = np.where(norm > 0, norm, 1.0)
+    out: F64 = np.stack([ax / scale, ay / scale], axis=1)
     return out
 
 
@@ -188,15 +214,16 @@ def _warp(b: SdBatch, rms_m: F64, ctx: BatchContext) -> SdBatch:
     """Vertices moved by their city's warp field (:func:`warp_displacement`) where they lie (map frame)."""
     polys = b.polys
     vs = b.vertex_sample
-    rot = rotation_2d(ctx.poses[:, 2])[vs]  # (V, 2, 2) map_R_ego
-    p_map = np.einsum("vij,vj->vi", rot, polys.xy_m) + ctx.poses[vs, :2]
+    c, s = np.cos(ctx.poses[:, 2])[vs], np.sin(ctx.poses[:, 2])[vs]  # map_R_ego per vertex
+    x, y = polys.xy_m[:, 0], polys.xy_m[:, 1]
+    p_map = np.stack([c * x - s * y + ctx.poses[vs, 0], s * x + c * y + ctx.poses[vs, 1]], axis=1)
     d_map = np.zeros_like(p_map)
     city = np.asarray(ctx.cities, dtype=object)[vs] if len(set(ctx.cities)) > 1 else None
     for name in sorted(set(ctx.cities)):
         at = slice(None) if city is None else np.flatnonzero(city == name)
         d_map[at] = warp_displacement(ctx.city_key(name, "warp"), p_map[at])
-    d_map *= rms_m[vs][:, None]
-    moved = polys.xy_m + np.einsum("vji,vj->vi", rot, d_map)  # ego_R_map d = R^T d
+    dx, dy = d_map[:, 0] * rms_m[vs], d_map[:, 1] * rms_m[vs]
+    moved = np.stack([x + (c * dx + s * dy), y + (-s * dx + c * dy)], axis=1)  # ego_R_map d = R^T d
     return SdBatch(polys.with_xy(moved), b.sample_offsets)
 
 
@@ -246,8 +273,10 @@ def mask_cells(ctx: BatchContext, ratio: F64) -> list[MaskGrid | None]:
     """
     t = ctx.tile
     h, w = t.shape
-    pick = (ctx.sample_uniforms("mask grid", 1)[:, 0] * len(MASK_GRIDS)).astype(np.int64)
     on = ratio > 0
+    pick = np.full(ctx.n_samples, -1, np.int64)
+    at = np.flatnonzero(on)
+    pick[at] = (ctx.sample_uniforms("mask grid", 1, at)[:, 0] * len(MASK_GRIDS)).astype(np.int64)
     out: list[MaskGrid | None] = [None] * ctx.n_samples
     for g, grid in enumerate(MASK_GRIDS):
         rows = np.flatnonzero(on & (pick == g))
@@ -256,24 +285,27 @@ def mask_cells(ctx: BatchContext, ratio: F64) -> list[MaskGrid | None]:
         cells = grid * grid
         xs = t.x_min_m + np.round(np.arange(grid + 1) * w / grid) * t.res_m_per_px
         ys = t.y_min_m + np.round(np.arange(grid + 1) * h / grid) * t.res_m_per_px
-        rank = np.empty((rows.size, cells), np.int64)
         draws = ctx.sample_uniforms("mask", cells, rows)
-        np.put_along_axis(rank, np.argsort(draws, axis=1), np.arange(cells)[None, :], axis=1)
-        count = np.round(ratio[rows] * cells)
-        masked = rank < count[:, None]
+        count = np.round(ratio[rows] * cells).astype(np.int64)
+        nth = np.sort(draws, axis=1)[np.arange(rows.size), np.maximum(count - 1, 0)]
+        masked = (draws <= nth[:, None]) & (count[:, None] > 0)  # the count smallest (53-bit: no ties)
         for r, k in enumerate(rows.tolist()):
             out[k] = MaskGrid(xs, ys, masked[r].reshape(grid, grid))
     return out
 
 
 def _mask(b: SdBatch, ratio: F64, ctx: BatchContext) -> SdBatch:
-    """The parts of the polylines inside their sample's masked cells (:func:`mask_cells`) removed.
+    """The parts of the polylines inside their sample's masked cells (:func:`mask_cells`) removed."""
+    return cut_masked(b, mask_cells(ctx, ratio))
+
+
+def cut_masked(b: SdBatch, grids: Sequence[MaskGrid | None]) -> SdBatch:
+    """The parts of each sample's polylines inside its masked cells (``grids[k]``, None: none) removed.
 
     :func:`sdprep.sdprior.polylines.cut_on_grids` (numpy only: a shapely difference with the union
-    of the cells costs ten times more), one pass per grid size drawn in the batch (the samples of a
-    size share its edges); what lies outside the grid is kept.
+    of the cells costs ten times more), one pass per grid size in the batch (the samples of a size
+    share its edges); what lies outside the grid is kept.
     """
-    grids = mask_cells(ctx, ratio)
     size = np.array([0 if g is None else g.grid for g in grids])
     cut_any = size[b.line_sample] > 0
     if not cut_any.any():
@@ -283,7 +315,7 @@ def _mask(b: SdBatch, ratio: F64, ctx: BatchContext) -> SdBatch:
         rows = np.flatnonzero(size == grid)
         first = grids[int(rows[0])]
         assert first is not None
-        index = np.full(ctx.n_samples, -1, np.int64)
+        index = np.full(len(grids), -1, np.int64)
         index[rows] = np.arange(len(rows))  # sample -> its mask among this size's
         lines = np.flatnonzero(size[b.line_sample] == grid)
         hidden = np.stack([g.masked for g in (grids[k] for k in rows.tolist()) if g is not None])
@@ -305,11 +337,25 @@ def pose_bounds(level_magnitude: F64) -> tuple[F64, F64]:
     return level_magnitude, level_magnitude
 
 
+def pose_draws(magnitude: F64, ctx: BatchContext) -> F64:
+    """(B, 3) each sample's (dx_m, dy_m, yaw_rad) of the ``pose`` member (0 where ``magnitude`` is)."""
+    return pose_shifts(ctx.sample_uniforms("pose", 3), *pose_bounds(magnitude))
+
+
 def _pose(b: SdBatch, magnitude: F64, ctx: BatchContext) -> SdBatch:
     """The prior seen from a displaced ego (the SD noise, :func:`pose_shifts`), per sample."""
-    shifts = pose_shifts(ctx.sample_uniforms("pose", 3), *pose_bounds(magnitude))
-    moved = _shifted(b.polys.xy_m, shifts[b.vertex_sample])
-    return SdBatch(b.polys.with_xy(moved), b.sample_offsets)
+    return moved_by(b, pose_draws(magnitude, ctx))
+
+
+def moved_by(b: SdBatch, shifts: F64, which: NDArray[np.bool_] | None = None) -> SdBatch:
+    """Each sample's polylines seen from its ego displaced by ``shifts[k]`` (B, 3); ``which``: those only."""
+    vs = b.vertex_sample
+    if which is None:
+        return SdBatch(b.polys.with_xy(_shifted(b.polys.xy_m, shifts[vs])), b.sample_offsets)
+    at = which[vs]
+    xy = b.polys.xy_m.copy()
+    xy[at] = _shifted(xy[at], shifts[vs[at]])
+    return SdBatch(b.polys.with_xy(xy), b.sample_offsets)
 
 
 Corruption = Callable[[SdBatch, F64, BatchContext], SdBatch]
@@ -327,8 +373,18 @@ FUNCTIONS: Final[dict[str, Corruption]] = {
 assert tuple(FUNCTIONS) == NAMES
 #: The members that may move a vertex out of the range (the others delete, keep or cut vertices).
 MOVERS: Final[frozenset[str]] = frozenset({"outdated", "offset", "warp", "pose"})
+#: The members that may leave a sample's lines exactly as they were at a level > 0 (none of its
+#: ways drawn, nothing to simplify); the others move every vertex.
+MAY_KEEP: Final[frozenset[str]] = frozenset({"outdated", "delete", "simplify"})
 #: The members that change the polylines' classes only (not where any line runs).
 CLASS_ONLY: Final[frozenset[str]] = frozenset({"reclass"})
+
+
+#: The members that come last and change a tile as a raster, not by drawing it again: ``mask``
+#: zeroes its masked cells (P-MapNet masks its prior's raster so), ``pose`` moves the tile as the SD
+#: noise moves it (:func:`sdprep.sdprior.draw.move_tile`). Their polylines are cut and moved as before.
+RASTER_MEMBERS: Final[tuple[str, ...]] = ("mask", "pose")
+assert NAMES[-len(RASTER_MEMBERS) :] == RASTER_MEMBERS
 
 
 class CorruptedBatch(NamedTuple):
@@ -336,7 +392,32 @@ class CorruptedBatch(NamedTuple):
 
     batch: SdBatch
     changed: NDArray[np.bool_]  # some member applied to the sample (its level > 0)
-    lines_changed: NDArray[np.bool_]  # some member that moves, adds, deletes or cuts lines applied
+    lines_changed: NDArray[np.bool_]  # where its lines run changed (moved, added, deleted or cut)
+
+
+@dataclass(frozen=True)
+class TileEdits:
+    """What the raster members (:data:`RASTER_MEMBERS`) do to each sample's tile of a batch."""
+
+    masks: list[MaskGrid | None]  # per sample its ``mask`` grid (None: not masked)
+    shifts: F64  # (B, 3) its ``pose`` draw (dx_m, dy_m, yaw_rad); 0 where not posed
+    posed: NDArray[np.bool_]  # (B,) ``pose`` applies
+
+    @property
+    def masked(self) -> NDArray[np.bool_]:
+        """(B,) ``mask`` applies."""
+        return np.array([g is not None for g in self.masks], bool)
+
+
+class CorruptionStages(NamedTuple):
+    """:func:`corrupt_stages`: a batch's polylines before and after the raster members, and what changed."""
+
+    lines: SdBatch  # after the members before RASTER_MEMBERS: what a tile is drawn from
+    final: SdBatch | None  # after every member (None when not asked for)
+    changed: NDArray[np.bool_]  # (B,) some member applied (its level > 0)
+    lines_changed: NDArray[np.bool_]  # (B,) ``lines`` may run elsewhere than the clean polylines
+    classes_changed: NDArray[np.bool_]  # (B,) a member that changes classes only applied
+    edits: TileEdits
 
 
 def member_magnitudes(spec: CorruptionSpec, ctx: BatchContext) -> dict[str, F64]:
@@ -356,10 +437,7 @@ def member_magnitudes(spec: CorruptionSpec, ctx: BatchContext) -> dict[str, F64]
     for m, (name, _) in enumerate(spec.levels):
         on = (pick == m) & (level > 0)
         if on.any():
-            member = BY_NAME[name]
-            out[name] = np.array(
-                [member.magnitude(x) if o else 0.0 for x, o in zip(level.tolist(), on.tolist(), strict=True)]
-            )
+            out[name] = np.where(on, BY_NAME[name].magnitudes(level), 0.0)
     return out
 
 
@@ -393,6 +471,75 @@ def _apply_mix(batch: SdBatch, mags: dict[str, F64], ctx: BatchContext) -> SdBat
     return SdBatch.concat(parts).take_samples(np.argsort(order))
 
 
+def corrupt_stages(
+    batch: SdBatch,
+    spec: CorruptionSpec,
+    *,
+    tokens: Sequence[str],
+    cities: Sequence[str],
+    poses: ArrayLike,
+    tile: TileSpec,
+    seed: int | None = None,
+    epoch: int = 0,
+    clip: bool = True,
+    final: bool = True,
+) -> CorruptionStages:
+    """:func:`corrupt_batch` in its two stages: the polylines a tile is drawn from, then the raster members.
+
+    ``lines``: the polylines after every member but :data:`RASTER_MEMBERS` (unclipped); ``edits``:
+    each sample's mask grid and pose draw; ``final`` (when asked for): ``lines`` cut by the masks and
+    moved by the poses, clipped to ``tile`` when ``clip`` and a member moved vertices. A sample's
+    ``lines_changed`` is False where no member before the raster ones changed where its lines run:
+    none applied, or those that may leave them as they were (:data:`MAY_KEEP`: a deletion that drew
+    none of its ways) left them vertex for vertex the clean ones.
+    """
+    ctx = BatchContext.create(
+        spec.seed if seed is None else int(seed),
+        int(epoch),
+        tuple(str(t) for t in tokens),
+        tuple(str(c) for c in cities),
+        np.asarray(poses, np.float64).reshape(-1, 3),
+        tile,
+    )
+    if not (ctx.n_samples == batch.n_samples == len(ctx.cities) == len(ctx.poses)):
+        raise ValueError(
+            f"corrupt_batch: {batch.n_samples} samples, {ctx.n_samples} tokens, {len(ctx.cities)} cities, "
+            f"{len(ctx.poses)} poses"
+        )
+    mags = member_magnitudes(spec, ctx)
+    changed = np.zeros(ctx.n_samples, bool)
+    moved = np.zeros(ctx.n_samples, bool)
+    classes = np.zeros(ctx.n_samples, bool)
+    for name, mag in mags.items():
+        changed |= mag > 0
+        if name in CLASS_ONLY:
+            classes |= mag > 0
+        elif name not in RASTER_MEMBERS:
+            moved |= mag > 0
+    before = {n: m for n, m in mags.items() if n not in RASTER_MEMBERS}
+    if not spec.mix:
+        lines = _apply_all(batch, before, ctx)
+    else:
+        lines = _apply_mix(batch, before, ctx) if (moved | classes).any() else batch
+    lines_changed = moved
+    if any(n in MAY_KEEP for n in before):  # members that may leave a sample's lines as they were
+        lines_changed = moved & ~lines.same_lines(batch)
+    zero = np.zeros(ctx.n_samples)
+    edits = TileEdits(
+        mask_cells(ctx, mags["mask"]) if "mask" in mags else [None] * ctx.n_samples,
+        pose_draws(mags["pose"], ctx) if "pose" in mags else np.zeros((ctx.n_samples, 3)),
+        mags.get("pose", zero) > 0,
+    )
+    out = None
+    if final:
+        out = cut_masked(lines, edits.masks)
+        if edits.posed.any():
+            out = moved_by(out, edits.shifts, edits.posed)
+        if clip and any(n in MOVERS for n in mags):
+            out = out.clipped(tile)
+    return CorruptionStages(lines, out, changed, lines_changed, classes, edits)
+
+
 def corrupt_batch(
     batch: SdBatch,
     spec: CorruptionSpec,
@@ -412,33 +559,11 @@ def corrupt_batch(
     each sample alone (tests/sdprior/test_batch.py), one numpy pass per member for the whole batch.
     A sample no member changes (every level 0, or ``mix`` drew level 0) keeps its polylines.
     """
-    ctx = BatchContext.create(
-        spec.seed if seed is None else int(seed),
-        int(epoch),
-        tuple(str(t) for t in tokens),
-        tuple(str(c) for c in cities),
-        np.asarray(poses, np.float64).reshape(-1, 3),
-        tile,
+    st = corrupt_stages(
+        batch, spec, tokens=tokens, cities=cities, poses=poses, tile=tile, seed=seed, epoch=epoch, clip=clip
     )
-    if not (ctx.n_samples == batch.n_samples == len(ctx.cities) == len(ctx.poses)):
-        raise ValueError(
-            f"corrupt_batch: {batch.n_samples} samples, {ctx.n_samples} tokens, {len(ctx.cities)} cities, "
-            f"{len(ctx.poses)} poses"
-        )
-    mags = member_magnitudes(spec, ctx)
-    changed = np.zeros(ctx.n_samples, bool)
-    lines = np.zeros(ctx.n_samples, bool)
-    for name, mag in mags.items():
-        changed |= mag > 0
-        if name not in CLASS_ONLY:
-            lines |= mag > 0
-    if not spec.mix:
-        out = _apply_all(batch, mags, ctx)
-    else:
-        out = _apply_mix(batch, mags, ctx) if changed.any() else batch
-    if clip and any(n in MOVERS for n in mags):
-        out = out.clipped(tile)
-    return CorruptedBatch(out, changed, lines)
+    assert st.final is not None
+    return CorruptedBatch(st.final, st.changed, st.lines_changed | st.edits.masked | st.edits.posed)
 
 
 def corrupt_polylines(
@@ -482,17 +607,26 @@ __all__ = [
     "CLASS_ONLY",
     "FUNCTIONS",
     "MASK_GRIDS",
+    "MAY_KEEP",
     "MOVERS",
     "PHANTOM_DISTANCE_M",
+    "RASTER_MEMBERS",
     "CorruptedBatch",
+    "CorruptionStages",
     "MaskGrid",
+    "TileEdits",
     "corrupt_batch",
     "corrupt_polylines",
+    "corrupt_stages",
+    "cut_masked",
     "draw_pose_shift",
     "mask_cells",
     "member_magnitudes",
+    "moved_by",
     "pose_bounds",
+    "pose_draws",
     "pose_shifts",
+    "then_shift",
     "vertex_normals",
     "way_offsets_m",
 ]

@@ -5,23 +5,27 @@ a class name: the ways of that class) at the store's SD line width, through
 :func:`sdprep.raster.tiles.draw_ego_lines` (the steps of the vector renderer that burnt the store's
 tiles), so that a corrupted tile and the corrupted polylines show the same map; :func:`draw_sd_batch`
 draws a batch of samples' tiles (:class:`sdprep.sdprior.polylines.SdBatch`) with one pixel
-conversion per channel. The clean polylines drawn back give the stored tile within the IoU
+conversion per channel. The raster members edit a tile instead: :func:`mask_tiles` zeroes the
+masked cells, :func:`perturb_sd` moves it as the SD noise does. The clean polylines drawn back give
+the stored tile within the IoU
 docs/model.md states (the polylines are clipped to the tile and stored as float32;
 tests/bev/test_sd_corruption.py measures it).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sdprep.frames.tile import TileSpec
 from sdprep.raster.tiles import draw_ego_lines_many
 from sdprep.raster.vectors import VECTOR_CLASSES, PolylineShard
-from sdprep.sdprior.corrupt import corrupt_batch
+from sdprep.sdprior.corrupt import CLASS_ONLY, RASTER_MEMBERS, MaskGrid, corrupt_stages
 from sdprep.sdprior.polylines import SdBatch, SdPolylines
 from sdprep.sdprior.spec import CorruptionSpec
 
@@ -66,23 +70,98 @@ def draw_sd_batch(
     return canvas
 
 
+def perturb_sd(
+    sd: NDArray[np.uint8],
+    margin_px: int,
+    res_m: float,
+    shift: tuple[float, float, float],
+    out_hw: tuple[int, int],
+    ego_px: tuple[float, float],
+) -> NDArray[np.uint8]:
+    """The SD tile as seen from an ego displaced by ``shift`` (ego frame), cropped to ``out_hw``.
+
+    ``sd`` (C, H + 2m, W + 2m) carries ``margin_px`` around the tile; content from outside it is 0.
+    Rows grow to the left (+y), columns forward (+x); rotation about the ego at ``ego_px`` (u, v) of the
+    margin-free tile. The SD noise's move (:class:`sdprep.bev.noise.SdNoise`) and the ``pose``
+    member's (with ``margin_px`` 0: the whole stored range in and out).
+    """
+    dx, dy, yaw = shift
+    h, w = out_hw
+    # output pixel (u, v) at ego point p -> source point R p + t, in margin-tile pixels
+    cx, cy = ego_px
+    c, s = math.cos(yaw), math.sin(yaw)  # rotation_2d(yaw), without numpy's cost on a 2 x 2
+    m = np.array(
+        [
+            [c, -s, cx + margin_px - (c * cx - s * cy) + dx / res_m],
+            [s, c, cy + margin_px - (s * cx + c * cy) + dy / res_m],
+        ]
+    )
+    out = np.empty((sd.shape[0], h, w), np.uint8)
+    for k in range(sd.shape[0]):
+        cv2.warpAffine(
+            sd[k],
+            m,
+            (w, h),
+            dst=out[k],
+            flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
+    return out
+
+
+def mask_tiles(tiles: NDArray[np.uint8], grids: Sequence[MaskGrid | None], tile: TileSpec) -> None:
+    """Zero, in place, the masked cells of ``grids[k]`` in ``tiles[k]`` ((B, C, H, W) of ``tile``).
+
+    The cells' edges lie on pixel edges (:func:`sdprep.sdprior.corrupt.mask_cells`), so a cell is a
+    block of whole pixels: P-MapNet's masking of the prior's raster.
+    """
+    for grid in sorted({g.grid for g in grids if g is not None}):
+        rows = [k for k, g in enumerate(grids) if g is not None and g.grid == grid]
+        first = grids[rows[0]]
+        assert first is not None
+        cols_px = np.asarray(np.diff(np.round((first.xs_m - tile.x_min_m) / tile.res_m_per_px)), np.int64)
+        rows_px = np.asarray(np.diff(np.round((first.ys_m - tile.y_min_m) / tile.res_m_per_px)), np.int64)
+        kept = ~np.stack([grids[k].masked for k in rows])  # type: ignore[union-attr]
+        keep = np.repeat(np.repeat(kept, cols_px, axis=2), rows_px, axis=1)  # (n, H, W): columns first
+        tiles[rows] *= keep[:, None].view(np.uint8)
+
+
 @dataclass(frozen=True)
 class CorruptedSd:
     """One sample's corrupted SD prior.
 
-    Its tile (C, H, W), or None where the stored tile shows it (only classes changed, and no channel
-    draws a class), and, when asked, its polylines: row ``row`` of ``shard``.
+    ``tile`` (C, H, W), or None where the stored tile shows it (only classes changed and no channel
+    draws a class, no line moved, or ``pose`` alone); ``pose``: the ``pose`` member's draw
+    (dx_m, dy_m, yaw_rad) still to apply to the tile, by :func:`perturb_sd` as the SD noise applies
+    its own (:func:`sdprep.sdprior.corrupt.then_shift` composes the two), or None; when asked, its
+    polylines (every member applied, ``pose`` included): row ``row`` of ``shard``.
     """
 
     tile: NDArray[np.uint8] | None
     shard: PolylineShard | None
     row: int
+    pose: tuple[float, float, float] | None = None
+
+
+def needs_polylines(spec: CorruptionSpec, channels: tuple[str, ...], with_shard: bool) -> bool:
+    """Whether :func:`corrupt_and_draw` reads the clean polylines for ``spec``.
+
+    Not when every member is a raster one (``mask``, ``pose``) or changes classes only while no
+    channel draws a class, and the polylines are not asked for: the tiles then follow from the
+    stored ones and the draws alone (a batch of :meth:`SdBatch.empty` samples gives them).
+    """
+    on = {name for name, level in spec.levels if level > 0}
+    classes = any(c != "road" for c in channels)
+    lines = any(n not in RASTER_MEMBERS and (n not in CLASS_ONLY or classes) for n in on)
+    return with_shard or lines
 
 
 def corrupt_and_draw(
     clean: SdBatch,
     spec: CorruptionSpec,
     *,
+    stored: Sequence[NDArray[np.uint8]],
     tokens: Sequence[str],
     cities: Sequence[str],
     poses: ArrayLike,
@@ -92,33 +171,66 @@ def corrupt_and_draw(
     epoch: int = 0,
     with_shard: bool = False,
 ) -> list[CorruptedSd | None]:
-    """A batch's SD prior under ``spec``: per sample its tile drawn from its corrupted polylines.
+    """A batch's SD prior under ``spec``: per sample its tile and, ``with_shard``, its polylines.
 
-    :func:`sdprep.sdprior.corrupt.corrupt_batch` (unclipped: the drawing lights the range's edge
-    pixels as the rasterizer would) and :func:`draw_sd_batch` of the samples whose drawn lines it
-    changed; None for a sample it leaves alone (every level 0, or ``mix`` drew level 0), which keeps
-    its stored tile and polylines. A sample whose classes alone changed (``reclass``) keeps its
-    stored tile when every channel is ``road`` (tile None): drawn again, it would only differ from
-    the stored one where OpenCV redraws a clipped line. ``with_shard``: the corrupted polylines too,
-    as one :class:`PolylineShard` of the changed samples.
+    ``stored``: each sample's stored tile (C, H, W) of ``tile`` (margin included). The members before
+    the raster ones (:func:`sdprep.sdprior.corrupt.corrupt_stages`, unclipped: the drawing lights the
+    range's edge pixels as the rasterizer would) give the polylines the tile is drawn from
+    (:func:`draw_sd_batch`), for the samples whose lines they moved, added, deleted or cut; the
+    others keep their stored tile. A sample whose classes alone changed (``reclass``) keeps its
+    stored tile when every channel is ``road``: drawn again, it would only differ from the stored
+    one where OpenCV redraws a clipped line. Then ``mask`` zeroes the masked cells
+    (:func:`mask_tiles`), and ``pose`` is left to the caller as a move of the tile
+    (:attr:`CorruptedSd.pose`, one resampling with the SD noise's when both apply). None for a
+    sample the spec leaves alone (every level 0, or ``mix`` drew level 0), which keeps its stored
+    tile and polylines. ``with_shard``: the polylines after every member, as one
+    :class:`PolylineShard` of the changed samples.
     """
-    bad, changed, lines = corrupt_batch(
-        clean, spec, tokens=tokens, cities=cities, poses=poses, tile=tile, epoch=epoch, clip=False
+    st = corrupt_stages(
+        clean,
+        spec,
+        tokens=tokens,
+        cities=cities,
+        poses=poses,
+        tile=tile,
+        epoch=epoch,
+        clip=False,
+        final=with_shard,
     )
     out: list[CorruptedSd | None] = [None] * clean.n_samples
-    keep = np.flatnonzero(changed)
+    keep = np.flatnonzero(st.changed)
     if keep.size == 0:
         return out
-    bad = bad.take_samples(keep)
-    redraw = lines[keep] | any(c != "road" for c in channels)
+    masked, posed = st.edits.masked, st.edits.posed
+    redraw = st.lines_changed | (st.classes_changed & any(c != "road" for c in channels))
     drawn = np.flatnonzero(redraw)
-    tiles = draw_sd_batch(bad.take_samples(drawn), tile, channels, width_m) if drawn.size else None
-    slot = np.cumsum(redraw) - 1
-    shard = bad.to_shard() if with_shard else None
+    tiles: list[NDArray[np.uint8] | None] = [None] * clean.n_samples
+    if drawn.size:
+        lines = st.lines if drawn.size == clean.n_samples else st.lines.take_samples(drawn)
+        for k, image in zip(drawn.tolist(), draw_sd_batch(lines, tile, channels, width_m), strict=True):
+            tiles[k] = image
+    edit = np.flatnonzero(masked).tolist()
+    if edit:  # drawn or stored, then masked
+        base = np.stack([stored[k] if tiles[k] is None else tiles[k] for k in edit])  # type: ignore[misc]
+        mask_tiles(base, [st.edits.masks[k] for k in edit], tile)
+        for r, k in enumerate(edit):
+            tiles[k] = base[r]
+    shard = None
+    if with_shard:
+        assert st.final is not None
+        shard = st.final.take_samples(keep).to_shard()
     for r, k in enumerate(keep.tolist()):
-        image = tiles[slot[r]] if tiles is not None and redraw[r] else None
-        out[k] = CorruptedSd(image, shard, r)
+        move = tuple(float(v) for v in st.edits.shifts[k]) if posed[k] else None
+        out[k] = CorruptedSd(tiles[k], shard, r, move)  # type: ignore[arg-type]
     return out
 
 
-__all__ = ["CorruptedSd", "corrupt_and_draw", "draw_sd", "draw_sd_batch"]
+__all__ = [
+    "CorruptedSd",
+    "corrupt_and_draw",
+    "draw_sd",
+    "draw_sd_batch",
+    "mask_tiles",
+    "needs_polylines",
+    "perturb_sd",
+]

@@ -92,7 +92,14 @@ class BatchContext:
         tile: TileSpec,
     ) -> BatchContext:
         """The context of a batch, its samples' keys hashed once."""
-        keys = np.array([stable_key("sample", seed, epoch, t) for t in tokens], np.uint64)
+        prefix = f"sample\x1f{seed}\x1f{epoch}\x1f"  # stable_key("sample", seed, epoch, t), token by token
+        keys = np.array(
+            [
+                int.from_bytes(hashlib.blake2b((prefix + t).encode(), digest_size=8).digest(), "little")
+                for t in tokens
+            ],
+            np.uint64,
+        )
         return cls(seed, epoch, tokens, cities, poses, tile, keys)
 
     @property

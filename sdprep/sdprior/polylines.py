@@ -127,10 +127,13 @@ class SdPolylines:
         """
         if len(geoms) == 0:
             return self.take(np.zeros(0, np.int64)), np.zeros(0, np.int64)
-        parts, where = shapely.get_parts(geoms, return_index=True)
-        keep = (shapely.get_type_id(parts) == shapely.GeometryType.LINESTRING) & (
-            shapely.get_num_coordinates(parts) >= 2
-        )
+        line = shapely.get_type_id(geoms) == shapely.GeometryType.LINESTRING
+        if bool(line.all()):  # LineStrings only (a simplification's): no split into parts
+            parts, where = geoms, np.arange(len(geoms))
+        else:
+            parts, where = shapely.get_parts(geoms, return_index=True)
+            line = shapely.get_type_id(parts) == shapely.GeometryType.LINESTRING
+        keep = line & (shapely.get_num_coordinates(parts) >= 2)
         parts, where = parts[keep], where[keep]
         src = np.asarray(source, np.int64)[where]
         xy, vidx = shapely.get_coordinates(parts, return_index=True)
@@ -311,6 +314,43 @@ class SdBatch:
         )
         return self.merged(~leaves, pieces, np.flatnonzero(leaves)[src])
 
+    def same_lines(self, other: SdBatch) -> NDArray[np.bool_]:
+        """(B,) where sample k's polylines run exactly where ``other``'s sample k's do, vertex for vertex.
+
+        Classes and the other attributes are not compared.
+        """
+        if other.n_samples != self.n_samples:
+            raise ValueError(f"same_lines: {self.n_samples} samples against {other.n_samples}")
+        lo, lo2 = self.sample_offsets, other.sample_offsets
+        if np.array_equal(lo, lo2) and np.array_equal(self.polys.offsets, other.polys.offsets):
+            moved = (self.polys.xy_m != other.polys.xy_m).any(axis=1)  # one structure: compare in place
+            hits = np.bincount(self.vertex_sample[moved], minlength=self.n_samples)
+            untouched: NDArray[np.bool_] = hits == 0
+            return untouched
+        vo, vo2 = self.polys.offsets[lo], other.polys.offsets[lo2]
+        same: NDArray[np.bool_] = (np.diff(lo) == np.diff(lo2)) & (np.diff(vo) == np.diff(vo2))
+        k = np.flatnonzero(same)
+        if k.size == 0:
+            return same
+        bad = np.zeros(k.size, np.int64)
+        for counts, eq in (
+            (
+                lo[k + 1] - lo[k],
+                self.polys.lengths[ranges(lo[k], lo[k + 1])]
+                == other.polys.lengths[ranges(lo2[k], lo2[k + 1])],
+            ),
+            (
+                vo[k + 1] - vo[k],
+                (
+                    self.polys.xy_m[ranges(vo[k], vo[k + 1])] == other.polys.xy_m[ranges(vo2[k], vo2[k + 1])]
+                ).all(axis=1),
+            ),
+        ):
+            owner = np.repeat(np.arange(k.size), counts)
+            bad += np.bincount(owner[~eq], minlength=k.size)
+        same[k] = bad == 0
+        return same
+
     def merged(self, keep: NDArray[np.bool_], new: SdPolylines, new_source: I64) -> SdBatch:
         """The polylines where ``keep`` is set and ``new``, whose polyline l replaces ``new_source[l]``.
 
@@ -321,6 +361,19 @@ class SdBatch:
         order = np.argsort(source, kind="stable")
         both = SdPolylines.concat([self.polys.take(kept), new]).take(order)
         return self.with_polys(both, self.line_sample[source[order]])
+
+    @classmethod
+    def empty(cls, n_samples: int) -> SdBatch:
+        """``n_samples`` samples without polylines."""
+        none = SdPolylines(
+            np.zeros((0, 2)),
+            np.zeros(1, np.int64),
+            np.zeros(0, np.int8),
+            np.zeros(0, np.int64),
+            np.zeros(0, np.int8),
+            np.zeros(0, np.int16),
+        )
+        return cls(none, np.zeros(n_samples + 1, np.int64))
 
     @classmethod
     def of(cls, samples: Sequence[SdPolylines]) -> SdBatch:

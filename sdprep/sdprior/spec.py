@@ -13,9 +13,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Final, Literal
+from typing import TYPE_CHECKING, Final, Literal
 
 from sdprep.errors import ConfigError
+
+if TYPE_CHECKING:  # numpy loads on first use: ``--help`` lists the suite without it
+    import numpy as np
+    from numpy.typing import NDArray
 
 Scope = Literal["city", "sample"]
 
@@ -41,6 +45,16 @@ class Member:
         lo = min(int(math.floor(level)), 2)
         frac = level - lo
         return anchors[lo] + frac * (anchors[lo + 1] - anchors[lo])
+
+    def magnitudes(self, levels: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`magnitude` of each of ``levels`` (the same arithmetic, elementwise)."""
+        import numpy as np
+
+        anchors = np.array((0.0, *self.severities))
+        lo = np.minimum(np.floor(levels).astype(np.int64), 2)
+        frac = levels - lo
+        out: NDArray[np.float64] = anchors[lo] + frac * (anchors[lo + 1] - anchors[lo])
+        return out
 
     def describe(self) -> str:
         """``name: what 1/2/3 unit`` for ``--help``."""

@@ -209,3 +209,102 @@ def test_loader_workers_run_one_blas_thread():
         from threadpoolctl import threadpool_limits
 
         threadpool_limits(max(before.values(), default=1))
+
+
+def _stages(ds: StoreDataset, k: int, spec: str):
+    """The corruption stages of sample ``k`` of ``ds`` as the Dataset keys them."""
+    from sdprep.sdprior import SdBatch, parse_corruption_spec
+    from sdprep.sdprior.corrupt import corrupt_stages
+
+    ds._open()
+    i = ds.indices[k]
+    block = ds._shard(i // ds.shard)
+    clean = SdBatch.from_shard(block["sd_vectors"], [i % ds.shard])
+    st = corrupt_stages(
+        clean,
+        parse_corruption_spec(spec),
+        tokens=[ds._token[i]],
+        cities=[ds._city[i]],
+        poses=ds._pose[i : i + 1],
+        tile=ds.sd_tile,
+        clip=False,
+    )
+    return st, block["sd"][i % ds.shard]
+
+
+def test_mask_zeroes_whole_cells_of_the_stored_tile_and_cuts_the_polylines_there(bev_stores):
+    """P-MapNet's patch masking of the tile: the stored tile, its masked cells zeroed, bit for bit."""
+    from sdprep.sdprior.draw import mask_tiles, needs_polylines
+
+    store = bev_stores["mini_train"]
+    ds = StoreDataset(store, vectors=True, sd_corruption="mask:2")
+    m, (h, w) = ds.margin, ds.hw
+    cleared = 0
+    for k in range(len(ds)):
+        st, stored = _stages(ds, k, "mask:2")
+        grid = st.edits.masks[0]
+        assert grid is not None and st.lines_changed[0] == False  # noqa: E712  (no line drawn again)
+        expect = stored[None].copy()
+        mask_tiles(expect, [grid], ds.sd_tile)
+        item = ds[k]
+        assert item["sd"].numpy().tobytes() == expect[0][:, m : m + h, m : m + w].tobytes()
+        cleared += int(stored.sum() - expect.sum())
+        # no polyline piece inside a masked cell (piece midpoints, as the cut assigns them)
+        xy = [t.numpy().astype(np.float64) for t in item["sd_polylines"]]
+        for line in xy:
+            mid = 0.5 * (line[1:] + line[:-1])
+            col = np.searchsorted(grid.xs_m, mid[:, 0], side="right") - 1
+            row = np.searchsorted(grid.ys_m, mid[:, 1], side="right") - 1
+            inside = (col >= 0) & (col < grid.grid) & (row >= 0) & (row < grid.grid)
+            assert not grid.masked[row[inside], col[inside]].any()
+    assert cleared > 0  # the masks did clear lit pixels
+    plain = StoreDataset(store, sd_corruption="mask:2,pose:1")  # no polylines read: the same tiles
+    assert not needs_polylines(plain.corruption, plain.manifest.sd_channels, False)
+    both = StoreDataset(store, vectors=True, sd_corruption="mask:2,pose:1")
+    positions = list(range(len(plain)))
+    assert plain.batch(positions)["sd"].numpy().tobytes() == both.batch(positions)["sd"].numpy().tobytes()
+
+
+def test_pose_moves_the_stored_tile_as_the_sd_noise_does_and_composes_with_it(bev_stores):
+    """``pose`` is the SD noise's move of the tile (one resampling, with the noise's when both apply)."""
+    from test_vectors_dataset import draw, mean_distance_px
+
+    from sdprep.bev.noise import SdNoise
+    from sdprep.sdprior.corrupt import then_shift
+    from sdprep.sdprior.draw import perturb_sd
+
+    store = bev_stores["mini_train"]
+    posed = StoreDataset(store, vectors=True, sd_corruption="pose:3")
+    both = StoreDataset(store, vectors=True, sd_corruption="pose:3", noise=SdNoise(seed=5))
+    t = posed.tile
+    for k in range(0, len(posed), 2):
+        st, stored = _stages(posed, k, "pose:3")
+        shift = tuple(st.edits.shifts[0].tolist())
+        assert st.edits.posed[0] and np.hypot(*shift[:2]) > 0
+        item = posed[k]
+        expect = perturb_sd(stored, posed.margin, posed.res, shift, posed.hw, posed.ego_px)
+        assert item["sd"].numpy().tobytes() == expect.tobytes()
+        noise = both.noise.draw(both.indices[k], 0)
+        item2 = both[k]
+        expect2 = perturb_sd(stored, both.margin, both.res, then_shift(shift, noise), both.hw, both.ego_px)
+        assert item2["sd"].numpy().tobytes() == expect2.tobytes()
+        for it in (item, item2):  # the polylines, moved exactly, lie on the moved tile
+            sd, drawn = it["sd"].numpy().max(axis=0), draw(it["sd_polylines"], t)
+            assert mean_distance_px(sd, drawn) < 0.5 and mean_distance_px(drawn, sd) < 0.5
+
+
+def test_a_deletion_that_drew_none_of_a_samples_ways_keeps_its_stored_tile(bev_stores):
+    """Not drawn again: the stored tile, not the redraw of the stored polylines (IoU 0.99 to it)."""
+    store = bev_stores["mini_train"]
+    clean = StoreDataset(store, vectors=True)
+    bad = StoreDataset(store, vectors=True, sd_corruption="delete:2.5")
+    kept = deleted = 0
+    for k in range(len(clean)):
+        a, b = clean[k], bad[k]
+        if len(b["sd_polylines"]) == len(a["sd_polylines"]):
+            assert b["sd"].numpy().tobytes() == a["sd"].numpy().tobytes()
+            assert all(torch.equal(x, y) for x, y in zip(a["sd_polylines"], b["sd_polylines"], strict=True))
+            kept += 1
+        else:
+            deleted += 1
+    assert kept > 0 and deleted > 0

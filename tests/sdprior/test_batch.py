@@ -99,3 +99,26 @@ def test_the_warp_grid_is_the_field_within_half_a_percent():
         rms = float(np.sqrt(np.mean(np.sum(exact**2, axis=1))))
         err = float(np.sqrt(np.mean(np.sum((exact - grid) ** 2, axis=1))))
         assert err <= 0.005 * rms and np.abs(exact - grid).max() <= 0.02 * rms
+
+
+def test_then_shift_is_the_two_ego_displacements_in_turn():
+    """The pose member's move then the SD noise's is one move (the Dataset resamples the tile once)."""
+    from sdprep.sdprior.corrupt import moved_by, then_shift
+
+    rng = np.random.default_rng(4)
+    xy = rng.normal(0.0, 60.0, (200, 2))
+    batch = SdBatch.of([one_polyline(xy)])
+    for _ in range(20):
+        a = (*rng.normal(0.0, 5.0, 2).tolist(), float(rng.uniform(-0.2, 0.2)))
+        b = (*rng.normal(0.0, 5.0, 2).tolist(), float(rng.uniform(-0.2, 0.2)))
+        twice = moved_by(moved_by(batch, np.array([a])), np.array([b])).polys.xy_m
+        once = moved_by(batch, np.array([then_shift(a, b)])).polys.xy_m
+        assert np.abs(twice - once).max() < 1e-9
+        assert np.abs(twice - moved_by(batch, np.array([a])).polys.xy_m).max() > 0.1  # b moved them
+
+
+def one_polyline(xy: np.ndarray):
+    """One polyline through ``xy``."""
+    from sdprep.sdprior import SdPolylines
+
+    return SdPolylines.from_lines([xy], np.zeros(1, np.int8), np.ones(1, np.int64))
