@@ -382,7 +382,7 @@ CLASS_ONLY: Final[frozenset[str]] = frozenset({"reclass"})
 
 #: The members that come last and change a tile as a raster, not by drawing it again: ``mask``
 #: zeroes its masked cells (P-MapNet masks its prior's raster so), ``pose`` moves the tile as the SD
-#: noise moves it (:func:`sdprep.sdprior.draw.move_tile`). Their polylines are cut and moved as before.
+#: noise moves it (:func:`sdprep.sdprior.draw.perturb_sd`). Their polylines are cut and moved as before.
 RASTER_MEMBERS: Final[tuple[str, ...]] = ("mask", "pose")
 assert NAMES[-len(RASTER_MEMBERS) :] == RASTER_MEMBERS
 
