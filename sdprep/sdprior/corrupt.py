@@ -294,11 +294,6 @@ def mask_cells(ctx: BatchContext, ratio: F64) -> list[MaskGrid | None]:
     return out
 
 
-def _mask(b: SdBatch, ratio: F64, ctx: BatchContext) -> SdBatch:
-    """The parts of the polylines inside their sample's masked cells (:func:`mask_cells`) removed."""
-    return cut_masked(b, mask_cells(ctx, ratio))
-
-
 def cut_masked(b: SdBatch, grids: Sequence[MaskGrid | None]) -> SdBatch:
     """The parts of each sample's polylines inside its masked cells (``grids[k]``, None: none) removed.
 
@@ -342,24 +337,24 @@ def pose_draws(magnitude: F64, ctx: BatchContext) -> F64:
     return pose_shifts(ctx.sample_uniforms("pose", 3), *pose_bounds(magnitude))
 
 
-def _pose(b: SdBatch, magnitude: F64, ctx: BatchContext) -> SdBatch:
-    """The prior seen from a displaced ego (the SD noise, :func:`pose_shifts`), per sample."""
-    return moved_by(b, pose_draws(magnitude, ctx))
-
-
 def moved_by(b: SdBatch, shifts: F64, which: NDArray[np.bool_] | None = None) -> SdBatch:
     """Each sample's polylines seen from its ego displaced by ``shifts[k]`` (B, 3); ``which``: those only."""
     vs = b.vertex_sample
-    if which is None:
-        return SdBatch(b.polys.with_xy(_shifted(b.polys.xy_m, shifts[vs])), b.sample_offsets)
-    at = which[vs]
+    at = np.ones(len(vs), bool) if which is None else which[vs]
     xy = b.polys.xy_m.copy()
     xy[at] = _shifted(xy[at], shifts[vs[at]])
     return SdBatch(b.polys.with_xy(xy), b.sample_offsets)
 
 
+#: The members that come last and change a tile as a raster, not by drawing it again: ``mask``
+#: zeroes its masked cells (P-MapNet masks its prior's raster so), ``pose`` moves the tile as the SD
+#: noise moves it (:func:`sdprep.sdprior.draw.perturb_sd`); :func:`corrupt_stages` cuts and moves
+#: their polylines (:func:`cut_masked`, :func:`moved_by`).
+RASTER_MEMBERS: Final[tuple[str, ...]] = ("mask", "pose")
+
 Corruption = Callable[[SdBatch, F64, BatchContext], SdBatch]
-#: name -> function(batch, per-sample magnitudes (B,), context), in the suite's order.
+#: name -> function(batch, per-sample magnitudes (B,), context) of the members a tile is drawn from
+#: (all but :data:`RASTER_MEMBERS`), in the suite's order.
 FUNCTIONS: Final[dict[str, Corruption]] = {
     "outdated": _outdated,
     "delete": _delete,
@@ -367,10 +362,8 @@ FUNCTIONS: Final[dict[str, Corruption]] = {
     "offset": _offset,
     "warp": _warp,
     "simplify": _simplify,
-    "mask": _mask,
-    "pose": _pose,
 }
-assert tuple(FUNCTIONS) == NAMES
+assert (*FUNCTIONS, *RASTER_MEMBERS) == NAMES
 #: The members that may move a vertex out of the range (the others delete, keep or cut vertices).
 MOVERS: Final[frozenset[str]] = frozenset({"outdated", "offset", "warp", "pose"})
 #: The members that may leave a sample's lines exactly as they were at a level > 0 (none of its
@@ -378,13 +371,6 @@ MOVERS: Final[frozenset[str]] = frozenset({"outdated", "offset", "warp", "pose"}
 MAY_KEEP: Final[frozenset[str]] = frozenset({"outdated", "delete", "simplify"})
 #: The members that change the polylines' classes only (not where any line runs).
 CLASS_ONLY: Final[frozenset[str]] = frozenset({"reclass"})
-
-
-#: The members that come last and change a tile as a raster, not by drawing it again: ``mask``
-#: zeroes its masked cells (P-MapNet masks its prior's raster so), ``pose`` moves the tile as the SD
-#: noise moves it (:func:`sdprep.sdprior.draw.perturb_sd`). Their polylines are cut and moved as before.
-RASTER_MEMBERS: Final[tuple[str, ...]] = ("mask", "pose")
-assert NAMES[-len(RASTER_MEMBERS) :] == RASTER_MEMBERS
 
 
 class CorruptedBatch(NamedTuple):

@@ -26,8 +26,12 @@ _M2: Final = np.uint64(0x94D049BB133111EB)
 
 def stable_key(*parts: int | str) -> int:
     """A 64-bit integer of ``parts`` that is the same in every process (Python's ``hash`` is salted)."""
-    digest = hashlib.blake2b("\x1f".join(str(p) for p in parts).encode(), digest_size=8).digest()
-    return int.from_bytes(digest, "little")
+    return _hash64("\x1f".join(str(p) for p in parts))
+
+
+def _hash64(text: str) -> int:
+    """64 bits of blake2b of ``text`` (:func:`stable_key` of parts joined)."""
+    return int.from_bytes(hashlib.blake2b(text.encode(), digest_size=8).digest(), "little")
 
 
 def _mix64(x: NDArray[np.uint64]) -> NDArray[np.uint64]:
@@ -93,13 +97,7 @@ class BatchContext:
     ) -> BatchContext:
         """The context of a batch, its samples' keys hashed once."""
         prefix = f"sample\x1f{seed}\x1f{epoch}\x1f"  # stable_key("sample", seed, epoch, t), token by token
-        keys = np.array(
-            [
-                int.from_bytes(hashlib.blake2b((prefix + t).encode(), digest_size=8).digest(), "little")
-                for t in tokens
-            ],
-            np.uint64,
-        )
+        keys = np.array([_hash64(prefix + t) for t in tokens], np.uint64)
         return cls(seed, epoch, tokens, cities, poses, tile, keys)
 
     @property

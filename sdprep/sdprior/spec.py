@@ -11,7 +11,6 @@ whatever the order of the text. docs/model.md, "SD corruptions".
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Final, Literal
 
@@ -41,13 +40,12 @@ class Member:
 
     def magnitude(self, level: float) -> float:
         """The magnitude at ``level`` in [0, 3]: 0 at 0, linear between the severities."""
-        anchors = (0.0, *self.severities)
-        lo = min(int(math.floor(level)), 2)
-        frac = level - lo
-        return anchors[lo] + frac * (anchors[lo + 1] - anchors[lo])
+        import numpy as np
+
+        return float(self.magnitudes(np.array([float(level)]))[0])
 
     def magnitudes(self, levels: NDArray[np.float64]) -> NDArray[np.float64]:
-        """:meth:`magnitude` of each of ``levels`` (the same arithmetic, elementwise)."""
+        """The magnitude at each of ``levels`` (in [0, 3]): 0 at 0, linear between the severities."""
         import numpy as np
 
         anchors = np.array((0.0, *self.severities))
