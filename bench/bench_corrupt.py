@@ -6,36 +6,78 @@ is beside the repository, the real nuScenes excerpts with their real OSM aligned
 OSM density: ~40 polylines and ~280 vertices a sample, ~15x the generated world's). The corrupted
 Dataset redraws every changed tile with OpenCV (the clean one reads stored tiles), so its cost
 grows with the polylines drawn; the report prints each store's density beside its rates. The
-machine is shared and its load moves during a run, so the clean rate is measured between every two
-corrupted ones and each corrupted rate is compared with the mean of the clean rates beside it.
-python bench/bench_corrupt.py [--workdir W] [--epochs N]   (W reused when it holds the stores)
+machine is shared and its load moves during a run, so clean and corrupted epochs alternate, each
+corrupted epoch is compared with the mean of the clean epochs beside it, and the median of those
+ratios is reported (:func:`ratio`); an epoch is at least 2,000 samples (:func:`repeats`).
+python bench/bench_corrupt.py [--workdir W] [--rounds N]   (W reused when it holds the stores)
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
-def rate(store: Path, spec: str | None, epochs: int) -> float:
-    """SD + GT samples/s of make_loader (2 workers, batches of 32, workers warm) under ``spec``."""
+#: Samples an epoch of a timed rate at least: a store of fewer is repeated in its epoch (below).
+EPOCH_SAMPLES = 2000
+
+
+def repeats(store: Path) -> int:
+    """How many times ``store``'s samples are listed in a timed epoch (>= :data:`EPOCH_SAMPLES` samples).
+
+    An epoch of the real excerpts' 202 samples is 7 batches: two workers spend much of it starting
+    and draining (the last worker's batch alone), more so for a corruption's longer batches, which
+    is not the rate of a real-size epoch; listed 10 times, the epoch runs in the steady state.
+    """
+    from sdprep.store import open_store
+
+    return -(-EPOCH_SAMPLES // open_store(store).manifest.n_samples)
+
+
+def loader(store: Path, spec: str | None) -> Any:
+    """make_loader (2 workers, batches of 32) of ``store`` under ``spec``, its workers started."""
     from sdprep.bev.dataset import StoreDataset
     from sdprep.bev.loader import make_loader
+    from sdprep.store import open_store
 
-    loader = make_loader(StoreDataset(store, sd_corruption=spec), 32, num_workers=2)
-    sum(len(b["gt"]) for b in loader)  # epoch 0 starts the workers
+    n = open_store(store).manifest.n_samples
+    ds = StoreDataset(store, indices=list(range(n)) * repeats(store), sd_corruption=spec)
+    out = make_loader(ds, 32, num_workers=2)
+    sum(len(b["gt"]) for b in out)  # epoch 0 starts the workers (persistent)
+    return out
+
+
+def epoch_rate(loader: Any, epoch: int) -> float:
+    """SD + GT samples/s of one epoch of ``loader``."""
+    loader.set_epoch(epoch)
     t = time.perf_counter()
-    n = 0
-    for epoch in range(1, epochs + 1):
-        loader.set_epoch(epoch)
-        n += sum(len(b["gt"]) for b in loader)
+    n = sum(len(b["gt"]) for b in loader)
     return n / (time.perf_counter() - t)
+
+
+def ratio(store: Path, spec: str, rounds: int) -> tuple[float, float, float]:
+    """(corrupted rate, clean rate, their ratio) of ``spec``: medians over ``rounds`` alternations.
+
+    The clean and the corrupted loaders are both kept warm and run one epoch in turn (clean,
+    corrupted, clean, ...); each corrupted epoch is compared with the mean of the clean epochs
+    before and after it, and the median of those ratios is reported: the machine's load moves on
+    the scale of seconds, an epoch here takes a fraction of one.
+    """
+    clean, bad = loader(store, None), loader(store, spec)
+    cr, br = [epoch_rate(clean, 1)], []
+    for r in range(1, rounds + 1):
+        br.append(epoch_rate(bad, r))
+        cr.append(epoch_rate(clean, r + 1))
+    ratios = [b / ((cr[k] + cr[k + 1]) / 2) for k, b in enumerate(br)]
+    return statistics.median(br), statistics.median(cr), statistics.median(ratios)
 
 
 def density(store: Path) -> str:
@@ -82,24 +124,18 @@ def real_store(work: Path) -> Path | None:
     return store
 
 
-def run(name: str, store: Path, epochs: int) -> list[float]:
+def run(name: str, store: Path, rounds: int) -> list[float]:
     """Print the clean and corrupted rates of ``store``; returns the corrupted ratios."""
     from sdprep.sdprior import NAMES
 
-    print(f"{name}: {density(store)}")
+    print(f"{name}: {density(store)}; an epoch lists them {repeats(store)} times")
     specs = [*(f"{n}:2" for n in NAMES), "suite:3,mix"]
-    clean = [rate(store, None, epochs)]
     ratios = []
     for spec in specs:
-        r = rate(store, spec, epochs)
-        clean.append(rate(store, None, epochs))
-        ref = (clean[-2] + clean[-1]) / 2
-        ratios.append(r / ref)
-        print(f"  {spec:<14} {r:>7.0f} samples/s  {100 * r / ref:>5.0f} % of clean ({ref:.0f} beside it)")
-    print(
-        f"  clean: {min(clean):.0f} to {max(clean):.0f} samples/s over the run; "
-        f"lowest ratio {100 * min(ratios):.0f} %"
-    )
+        bad, clean, r = ratio(store, spec, rounds)
+        ratios.append(r)
+        print(f"  {spec:<14} {bad:>7.0f} samples/s  {100 * r:>5.0f} % of clean ({clean:.0f} beside it)")
+    print(f"  lowest ratio {100 * min(ratios):.0f} % (median of {rounds} alternations each)")
     return ratios
 
 
@@ -107,7 +143,7 @@ def main() -> None:
     """Build (or reuse) the stores, then time the clean and corrupted Dataset on each."""
     p = argparse.ArgumentParser()
     p.add_argument("--workdir", type=Path, default=None)
-    p.add_argument("--epochs", type=int, default=8, help="epochs timed per rate (after one warm-up)")
+    p.add_argument("--rounds", type=int, default=5, help="clean / corrupted epochs alternated per member")
     a = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         work = a.workdir or Path(tmp)
@@ -119,7 +155,7 @@ def main() -> None:
             print(f"({SHARED} absent: the real excerpts are not measured)")
         print(f"load average before: {os.getloadavg()[0]:.1f} (2 cores)")
         for name, store in stores:
-            run(name, store, a.epochs)
+            run(name, store, a.rounds)
         print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 

@@ -174,6 +174,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         self._sd_width_m = float(self.manifest.line_widths_m["sd"])
         self._jpegs: Any = None
         self._cache: OrderedDict[int, dict[str, Any]] = OrderedDict()
+        self._scratch: np.ndarray | None = None  # _canvas
 
     def __len__(self) -> int:
         return len(self.indices)
@@ -249,11 +250,12 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             self._cache.popitem(last=False)
         return block
 
-    def _corrupted(self, ids: list[int], epoch: int) -> list[CorruptedSd | None]:
+    def _corrupted(self, ids: list[int], epoch: int, reuse: bool = False) -> list[CorruptedSd | None]:
         """Per sample of ``ids``: its corrupted tile (margin included) and polylines, or None.
 
         None where the spec leaves the sample alone (:func:`sdprep.sdprior.corrupt_and_draw`, the
-        whole batch at once).
+        whole batch at once). ``reuse``: the tiles are drawn into this process's kept buffer
+        (:meth:`_canvas`), views the caller copies out before it draws again.
         """
         assert self.corruption is not None
         self._open()
@@ -291,7 +293,19 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
             width_m=self._sd_width_m,
             epoch=epoch,
             with_shard=bool(self.vectors),
+            out=self._canvas(len(ids)) if reuse else None,
+            inner_px=self.margin if self.noise is None else 0,  # the noise moves the whole tile
         )
+
+    def _canvas(self, n: int) -> np.ndarray:
+        """A (n, C, H, W) uint8 buffer of the margin tile the corrupted tiles are drawn into.
+
+        Kept from batch to batch (this process's; grown when a batch is larger): a fresh one would
+        fault in new zero pages every batch. Its tiles are copied out before the next batch draws.
+        """
+        if self._scratch is None or len(self._scratch) < n:
+            self._scratch = np.zeros((n, len(self.manifest.sd_channels), *self.sd_tile.shape), np.uint8)
+        return self._scratch[:n]
 
     def _sample_sd(
         self, block: dict[str, Any], j: int, i: int, epoch: int, bad: CorruptedSd | None = None
@@ -376,7 +390,7 @@ class StoreDataset(Dataset[dict[str, torch.Tensor]]):
         sd_np, gt_np = sd.numpy(), gt.numpy()
         pose = np.empty((len(ids), 3))
         lines: list[SamplePolylines] = []
-        bad = self._corrupted(ids, epoch) if self.corruption is not None else [None] * len(ids)
+        bad = self._corrupted(ids, epoch, reuse=True) if self.corruption is not None else [None] * len(ids)
         for k, i in enumerate(ids):
             block = self._shard(i // self.shard)
             j = i % self.shard

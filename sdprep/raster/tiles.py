@@ -181,7 +181,7 @@ class VectorRasterizer:
         v0, v1 = ring[rings], ring[rings + 1]
         n = canvas.shape[0]
         counts = np.bincount(ring_tile, weights=v1 - v0, minlength=n).astype(np.int64)  # vertices per tile
-        q = to_pixels(self._xy[c][ranges(v0, v1)], affines, counts)
+        q = to_pixels(np.take(self._xy[c], ranges(v0, v1), axis=0), affines, counts)
         q, lengths = cull_outside(q, v1 - v0, canvas.shape[1:], self._margin_px[c])
         cuts = np.cumsum(lengths).tolist()
         pieces = [q[a:b] for a, b in zip([0, *cuts[:-1]], cuts, strict=True)]
@@ -236,25 +236,86 @@ def draw_ego_lines_many(
     lengths: I64,
     line_offsets: I64,
     width_m: float,
+    inner_px: NDArray[np.int64] | None = None,
+    samples: I64 | None = None,
 ) -> NDArray[np.uint8]:
     """:func:`draw_ego_lines` for several tiles at once.
 
     Polylines ``line_offsets[k] .. [k + 1]`` go into ``canvases[k]`` (``canvases`` (B, H, W), each
-    ``canvases[k]`` C-contiguous). The pixel coordinates of every vertex are computed in one pass;
-    OpenCV then burns each tile's polylines with one ``cv2.polylines`` call. Returns ``canvases``.
+    ``canvases[k]`` C-contiguous); with ``samples`` (K,), ``canvases`` (K, H, W) and canvas k gets
+    the polylines of ``samples[k]`` (the others are not drawn, and their vertices not gathered out).
+    The pixel coordinates of every vertex are computed in one pass; OpenCV then burns each tile's
+    polylines with one ``cv2.polylines`` call. ``inner_px`` (one per canvas): only canvas k less
+    ``inner_px[k]`` pixels on each side is wanted (0: all of it), and the segments that cannot light
+    it are not drawn (:func:`_seen_runs`): the window's pixels are those of the whole drawing, the
+    rest is not. Returns ``canvases``.
     """
     if len(lengths) == 0:
         return canvases
     thickness = line_thickness_px(width_m, tile.res_m_per_px)
     scale, shift = _identity_affine(tile)
     q = np.round((np.asarray(xy_m, np.float64) * scale + shift) * _ONE).astype(np.int32)
-    ends = np.cumsum(lengths).tolist()
-    lines = [q[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]  # np.split costs 5x more
-    o = np.asarray(line_offsets).tolist()
-    for k, (a, b) in enumerate(zip(o[:-1], o[1:], strict=True)):
+    ends = np.cumsum(lengths)
+    starts = ends - lengths
+    o = np.asarray(line_offsets, np.int64)
+    picked = np.arange(len(o) - 1) if samples is None else np.asarray(samples, np.int64)
+    inner = np.zeros(len(picked), np.int64) if inner_px is None else np.asarray(inner_px, np.int64)
+    if (samples is not None or bool((inner > 0).any())) and bool((lengths > 0).all()):
+        per_sample = np.full(len(o) - 1, _NOT_DRAWN, np.int64)  # a sample no canvas shows: no run
+        per_sample[picked] = inner
+        starts, ends, o = _seen_runs(q, starts, ends, o, per_sample, canvases.shape[1:], thickness)
+    a_list, b_list = starts.tolist(), ends.tolist()
+    lines = [q[a:b] for a, b in zip(a_list, b_list, strict=True)]  # np.split costs 5x more
+    first, last = o[picked].tolist(), o[picked + 1].tolist()
+    for k, (a, b) in enumerate(zip(first, last, strict=True)):
         if b > a:
             cv2.polylines(canvases[k], lines[a:b], False, 1, thickness, cv2.LINE_8, SHIFT)
     return canvases
+
+
+#: ``inner_px`` of a sample no canvas shows: a window grown past any canvas, so that no run is kept.
+_NOT_DRAWN: Final[int] = 1 << 24
+
+
+def _seen_runs(
+    q: NDArray[np.int32],
+    starts: I64,
+    ends: I64,
+    line_offsets: I64,
+    inner_px: I64,
+    shape: tuple[int, int],
+    thickness: int,
+) -> tuple[I64, I64, I64]:
+    """(starts, ends, line offsets) of the polylines' runs that can light canvas k less ``inner_px[k]``.
+
+    A segment both of whose ends lie on one side of that window, farther out than the line's
+    thickness and a pixel, lights none of it; each polyline is cut down to its first to last segment
+    that may (none: it goes). The dropped segments' pixels and their joints' round caps lie outside
+    the window, and a kept run's end caps are the joints the whole line had there, so the window's
+    pixels are the whole drawing's (``draw_ego_lines_many``).
+    """
+    h, w = shape
+    o = line_offsets
+    line_tile = np.repeat(np.arange(len(o) - 1), o[1:] - o[:-1])
+    vertex_tile = np.repeat(line_tile, ends - starts)
+    lo = (inner_px[vertex_tile] - thickness - 1) * _ONE  # the window, grown, per vertex
+    x, y = q[:, 0], q[:, 1]
+    side = np.zeros(len(q), np.int8)  # 1 left, 2 right, 4 below, 8 above the grown window, else 0
+    side |= (x < lo).view(np.int8)
+    side |= (x > (w - 1) * _ONE - lo).view(np.int8) << 1
+    side |= (y < lo).view(np.int8) << 2
+    side |= (y > (h - 1) * _ONE - lo).view(np.int8) << 3
+    # segment k joins vertices k and k + 1; it may be seen unless both ends share a side
+    seen = np.zeros(len(q), bool)
+    seen[:-1] = (side[:-1] & side[1:]) == 0
+    seen[ends - 1] = False  # a line's last vertex starts no segment of it
+    idx = np.arange(len(q))
+    first = np.minimum.reduceat(np.where(seen, idx, len(q)), starts)
+    last = np.maximum.reduceat(np.where(seen, idx, -1), starts)
+    keep = last >= 0
+    line_keep = np.flatnonzero(keep)
+    out_o = np.concatenate([[0], np.cumsum(np.bincount(line_tile[line_keep], minlength=len(o) - 1))])
+    return first[line_keep], last[line_keep] + 2, out_o
 
 
 def _canvas(out: NDArray[np.uint8] | None, shape: tuple[int, ...]) -> NDArray[np.uint8]:
@@ -300,7 +361,7 @@ def cull_outside(
     if not drop.any():
         return q, lengths
     kept = np.add.reduceat(~drop, ends - lengths).astype(np.int64)
-    return q[~drop], kept
+    return np.compress(~drop, q, axis=0), kept
 
 
 def to_pixels(xy: F64, affines: F64, counts: I64 | None = None) -> NDArray[np.int32]:

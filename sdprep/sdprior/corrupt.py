@@ -21,6 +21,7 @@ draws are keyed, never taken from a global generator:
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -33,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from sdprep.frames.tile import TileSpec
 from sdprep.raster.vectors import VECTOR_CLASSES
 from sdprep.sdprior.keys import BatchContext, way_uniforms
-from sdprep.sdprior.polylines import F64, SdBatch, SdPolylines, cut_on_grids
+from sdprep.sdprior.polylines import F64, SdBatch, SdPolylines, cut_on_grids, douglas_peucker
 from sdprep.sdprior.spec import BY_NAME, NAMES, CorruptionSpec
 from sdprep.sdprior.warp import warp_displacement
 
@@ -98,7 +99,7 @@ def then_shift(
 def _delete(b: SdBatch, share: F64, ctx: BatchContext) -> SdBatch:
     """Ways deleted with probability ``share`` each, uniformly over ways (docs/model.md says why)."""
     ls = b.line_sample
-    u = way_uniforms(b.polys.osm_id, ctx.city_keys("delete")[ls], 0)
+    u = way_uniforms(b.polys.osm_id, ctx.line_keys("delete", ls), 0)
     return b.select(u >= share[ls])
 
 
@@ -107,19 +108,23 @@ def _side_normals(polys: SdPolylines) -> F64:
 
     A polyline whose vertices all coincide gets (0, 1).
     """
-    first = polys.xy_m[polys.offsets[:-1]]
+    first = np.take(polys.xy_m, polys.offsets[:-1], axis=0)
     line = polys.line_of_vertex
-    d2 = np.sum((polys.xy_m - first[line]) ** 2, axis=1)
+    d = polys.xy_m - np.take(first, line, axis=0)
+    d2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]  # column by column: a (V, 2) axis sum costs more
     starts = polys.offsets[:-1]
     if bool((polys.lengths > 0).all()):  # per line, its last vertex of the largest d2, in O(V)
         top = np.maximum.reduceat(d2, starts)[line]
         far = np.maximum.reduceat(np.where(d2 == top, np.arange(len(d2)), -1), starts)
     else:
         far = np.lexsort((d2, line))[polys.offsets[1:] - 1]
-    span = polys.xy_m[far] - first
-    length = np.hypot(span[:, 0], span[:, 1])
-    out: F64 = np.stack([-span[:, 1], span[:, 0]], axis=1) / np.where(length > 0, length, 1.0)[:, None]
-    out[length == 0] = (0.0, 1.0)
+    span = np.take(polys.xy_m, far, axis=0) - first
+    sx, sy = span[:, 0], span[:, 1]
+    length = np.sqrt(sx * sx + sy * sy)
+    inv = np.divide(1.0, length, out=np.zeros(len(length)), where=length > 0)
+    out: F64 = np.empty((len(length), 2))
+    out[:, 0] = -sy * inv
+    out[:, 1] = np.where(length > 0, sx * inv, 1.0)  # all vertices at one point: (0, 1)
     return out
 
 
@@ -131,7 +136,7 @@ def _outdated(b: SdBatch, share: F64, ctx: BatchContext) -> SdBatch:
     planned, moved or closed. It keeps the way's attributes and takes the negated ``osm_id``.
     """
     polys, ls = b.polys, b.line_sample
-    u_del, u_new, u_dist, u_side = way_uniforms(polys.osm_id, ctx.city_keys("outdated")[ls], (1, 2, 3, 4))
+    u_del, u_new, u_dist, u_side = way_uniforms(polys.osm_id, ctx.line_keys("outdated", ls), (1, 2, 3, 4))
     level = share[ls]
     kept = u_del >= level
     copy = np.flatnonzero(u_new < level)
@@ -140,21 +145,24 @@ def _outdated(b: SdBatch, share: F64, ctx: BatchContext) -> SdBatch:
     lo, hi = PHANTOM_DISTANCE_M
     dist = lo + (hi - lo) * u_dist[copy]
     side = np.where(u_side[copy] < 0.5, 1.0, -1.0)
-    src = polys.take(copy)
-    move = _side_normals(src) * (side * dist)[:, None]
-    moved = src.xy_m + np.repeat(move, src.lengths, axis=0)
-    phantom = SdPolylines(moved, src.offsets, src.road_class, -src.osm_id, src.oneway, src.lanes)
-    both = SdPolylines.concat([polys, phantom])  # every way, then the phantoms
-    which = np.concatenate([np.flatnonzero(kept), polys.n_lines + np.arange(copy.size)])
-    owner = np.concatenate([ls[kept], ls[copy]])
+    kept_lines = np.flatnonzero(kept)
+    owner = np.concatenate([ls[kept_lines], ls[copy]])
     order = np.argsort(owner, kind="stable")  # each sample's kept ways, then its phantoms
-    return b.with_polys(both.take(which[order]), owner[order])
+    out = polys.take(np.concatenate([kept_lines, copy])[order])  # one gather: kept ways and the copies
+    ghost = order >= kept_lines.size  # out's line r is a phantom: the copy of way copy[order[r] - kept]
+    move = np.zeros((out.n_lines, 2))
+    k = order[ghost] - kept_lines.size  # the ghosts' copies, in out's order
+    move[ghost] = (_side_normals(polys.take(copy)) * (side * dist)[:, None])[k]
+    xy = out.xy_m + np.repeat(move, out.lengths, axis=0)
+    phantom_id = np.where(ghost, -out.osm_id, out.osm_id)
+    moved = SdPolylines(xy, out.offsets, out.road_class, phantom_id, out.oneway, out.lanes)
+    return b.with_polys(moved, owner[order])
 
 
 def _reclass(b: SdBatch, share: F64, ctx: BatchContext) -> SdBatch:
     """A ``share`` of the ways given the class next up or down the table (a tagging error is one step off)."""
     polys, ls = b.polys, b.line_sample
-    u_hit, u_up = way_uniforms(polys.osm_id, ctx.city_keys("reclass")[ls], (1, 2))
+    u_hit, u_up = way_uniforms(polys.osm_id, ctx.line_keys("reclass", ls), (1, 2))
     hit = u_hit < share[ls]
     if not hit.any():
         return b
@@ -176,26 +184,24 @@ def vertex_normals(polys: SdPolylines) -> F64:
         return np.zeros((0, 2))
     x, y = xy[:, 0], xy[:, 1]
     dx, dy = x[1:] - x[:-1], y[1:] - y[:-1]  # column by column: (V, 2) axis operations cost 3x more
-    last = np.zeros(v, bool)
-    last[polys.offsets[1:] - 1] = True
-    valid = ~last[:-1]  # segment k joins vertices k and k + 1 of one polyline
-    length = np.hypot(dx, dy)
-    safe = np.where(length > 0, length, 1.0)
-    off = ~valid | (length == 0)
-    nx, ny = -dy / safe, dx / safe
-    nx[off], ny[off] = 0.0, 0.0
+    length = np.sqrt(dx * dx + dy * dy)  # np.hypot costs 9x more
+    on = length > 0
+    on[polys.offsets[1:-1] - 1] = False  # segment k joins vertices k and k + 1 of one polyline
+    inv = np.divide(1.0, length, out=np.zeros(v - 1), where=on)
+    nx, ny = -dy * inv, dx * inv
     ax, ay = np.zeros(v), np.zeros(v)
-    ax[:-1] += nx  # the segment after each vertex
-    ay[:-1] += ny
+    ax[:-1] = nx  # the segment after each vertex
+    ay[:-1] = ny
     ax[1:] += nx  # the segment before it
     ay[1:] += ny
-    norm = np.hypot(ax, ay)
-    scale = np.where(norm > 0, norm, 1.0)
-    out: F64 = np.stack([ax / scale, ay / scale], axis=1)
+    norm = np.sqrt(ax * ax + ay * ay)
+    scale = np.divide(1.0, norm, out=np.zeros(v), where=norm > 0)
+    out: F64 = np.empty((v, 2))
+    out[:, 0], out[:, 1] = ax * scale, ay * scale
     return out
 
 
-def way_offsets_m(osm_id: NDArray[np.int64], sigma_m: F64, key: NDArray[np.uint64]) -> F64:
+def way_offsets_m(osm_id: NDArray[np.int64], sigma_m: F64, key: int | NDArray[np.uint64]) -> F64:
     """(L,) the signed lateral offset of each way: normal with ``sigma_m`` (L,), a function of the way."""
     u1, u2 = way_uniforms(osm_id, key, (1, 2))
     out: F64 = sigma_m * np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * math.pi * u2)  # Box-Muller
@@ -205,40 +211,39 @@ def way_offsets_m(osm_id: NDArray[np.int64], sigma_m: F64, key: NDArray[np.uint6
 def _offset(b: SdBatch, sigma_m: F64, ctx: BatchContext) -> SdBatch:
     """Every way moved sideways by its own offset (:func:`way_offsets_m`), along its vertex normals."""
     polys, ls = b.polys, b.line_sample
-    d = way_offsets_m(polys.osm_id, sigma_m[ls], ctx.city_keys("offset")[ls])
+    d = way_offsets_m(polys.osm_id, sigma_m[ls], ctx.line_keys("offset", ls))
     moved = polys.xy_m + vertex_normals(polys) * d[polys.line_of_vertex][:, None]
     return SdBatch(polys.with_xy(moved), b.sample_offsets)
 
 
 def _warp(b: SdBatch, rms_m: F64, ctx: BatchContext) -> SdBatch:
-    """Vertices moved by their city's warp field (:func:`warp_displacement`) where they lie (map frame)."""
+    """Vertices moved by their city's warp field (:func:`warp_displacement`) where they lie (map frame).
+
+    In complex numbers (a vertex x + iy, a rotation e^(i yaw)): the (V, 2) rows are viewed, not copied.
+    """
     polys = b.polys
     vs = b.vertex_sample
-    c, s = np.cos(ctx.poses[:, 2])[vs], np.sin(ctx.poses[:, 2])[vs]  # map_R_ego per vertex
-    x, y = polys.xy_m[:, 0], polys.xy_m[:, 1]
-    p_map = np.stack([c * x - s * y + ctx.poses[vs, 0], s * x + c * y + ctx.poses[vs, 1]], axis=1)
-    d_map = np.zeros_like(p_map)
+    z = np.ascontiguousarray(polys.xy_m).view(np.complex128).ravel()  # ego frame
+    turn = np.exp(1j * ctx.poses[:, 2])[vs]  # map_R_ego per vertex
+    p_map = turn * z + (ctx.poses[:, 0] + 1j * ctx.poses[:, 1])[vs]
+    d_map = np.zeros(len(z), np.complex128)
     city = np.asarray(ctx.cities, dtype=object)[vs] if len(set(ctx.cities)) > 1 else None
     for name in sorted(set(ctx.cities)):
         at = slice(None) if city is None else np.flatnonzero(city == name)
-        d_map[at] = warp_displacement(ctx.city_key(name, "warp"), p_map[at])
-    dx, dy = d_map[:, 0] * rms_m[vs], d_map[:, 1] * rms_m[vs]
-    moved = np.stack([x + (c * dx + s * dy), y + (-s * dx + c * dy)], axis=1)  # ego_R_map d = R^T d
-    return SdBatch(polys.with_xy(moved), b.sample_offsets)
+        pts = np.ascontiguousarray(p_map[at]).view(np.float64).reshape(-1, 2)
+        d_map[at] = warp_displacement(ctx.city_key(name, "warp"), pts).view(np.complex128).ravel()
+    moved = z + np.conj(turn) * (d_map * rms_m[vs])  # ego_R_map d = R^T d
+    return SdBatch(polys.with_xy(moved.view(np.float64).reshape(-1, 2)), b.sample_offsets)
 
 
 def _simplify(b: SdBatch, tolerance_m: F64, ctx: BatchContext) -> SdBatch:
-    """Douglas-Peucker at ``tolerance_m`` (shapely's ``simplify``, no topology check): a navigation map."""
+    """Douglas-Peucker at ``tolerance_m`` (shapely's ``simplify``, no topology check): a navigation map.
+
+    :func:`sdprep.sdprior.polylines.douglas_peucker`, the same vertices as shapely's without a
+    GEOS geometry per polyline.
+    """
     tol = tolerance_m[b.line_sample]
-    if bool((tol > 0).all()):
-        simple = shapely.simplify(b.polys.geometries(), tol, preserve_topology=False)
-        pieces, src = b.polys.pieces_of(np.asarray(simple, dtype=object), np.arange(b.polys.n_lines))
-        return b.with_polys(pieces, b.line_sample[src])
-    hit = np.flatnonzero(tol > 0)
-    geoms = b.polys.take(hit).geometries()
-    simple = shapely.simplify(geoms, tol[hit], preserve_topology=False)
-    pieces, src = b.polys.pieces_of(np.asarray(simple, dtype=object), hit)
-    return b.merged(tol <= 0, pieces, src)
+    return SdBatch(b.polys.with_vertices(douglas_peucker(b.polys, tol)), b.sample_offsets)
 
 
 @dataclass(frozen=True)
@@ -263,6 +268,26 @@ class MaskGrid:
         return out
 
 
+@functools.lru_cache(maxsize=32)
+def cell_pixel_edges(t: TileSpec, grid: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(column edges, row edges) in pixels of ``t`` of a ``grid`` x ``grid`` mask: ``round(k * W / grid)``."""
+    h, w = t.shape
+    cols = np.round(np.arange(grid + 1) * w / grid).astype(np.int64)
+    rows = np.round(np.arange(grid + 1) * h / grid).astype(np.int64)
+    cols.flags.writeable = rows.flags.writeable = False  # kept and shared
+    return cols, rows
+
+
+@functools.lru_cache(maxsize=32)
+def _cell_edges(t: TileSpec, grid: int) -> tuple[F64, F64]:
+    """(column edges, row edges) in metres of a ``grid`` x ``grid`` mask on ``t``: on pixel edges."""
+    cols, rows = cell_pixel_edges(t, grid)
+    xs: F64 = t.x_min_m + cols.astype(np.float64) * t.res_m_per_px
+    ys: F64 = t.y_min_m + rows.astype(np.float64) * t.res_m_per_px
+    xs.flags.writeable = ys.flags.writeable = False  # shared by every MaskGrid of this grid
+    return xs, ys
+
+
 def mask_cells(ctx: BatchContext, ratio: F64) -> list[MaskGrid | None]:
     """Each sample's mask (None where its ``ratio`` is 0).
 
@@ -272,20 +297,21 @@ def mask_cells(ctx: BatchContext, ratio: F64) -> list[MaskGrid | None]:
     along an edge belongs to the cell above it (or right of it).
     """
     t = ctx.tile
-    h, w = t.shape
     on = ratio > 0
     pick = np.full(ctx.n_samples, -1, np.int64)
     at = np.flatnonzero(on)
     pick[at] = (ctx.sample_uniforms("mask grid", 1, at)[:, 0] * len(MASK_GRIDS)).astype(np.int64)
     out: list[MaskGrid | None] = [None] * ctx.n_samples
+    # a sample's first n cell draws are the same whatever n: draw the most cells once for them all
+    every = ctx.sample_uniforms("mask", max(MASK_GRIDS) ** 2, at) if at.size else np.zeros((0, 0))
     for g, grid in enumerate(MASK_GRIDS):
-        rows = np.flatnonzero(on & (pick == g))
-        if rows.size == 0:
+        mine = np.flatnonzero(pick[at] == g)
+        if mine.size == 0:
             continue
+        rows = at[mine]
         cells = grid * grid
-        xs = t.x_min_m + np.round(np.arange(grid + 1) * w / grid) * t.res_m_per_px
-        ys = t.y_min_m + np.round(np.arange(grid + 1) * h / grid) * t.res_m_per_px
-        draws = ctx.sample_uniforms("mask", cells, rows)
+        xs, ys = _cell_edges(t, grid)
+        draws = every[mine, :cells]
         count = np.round(ratio[rows] * cells).astype(np.int64)
         nth = np.sort(draws, axis=1)[np.arange(rows.size), np.maximum(count - 1, 0)]
         masked = (draws <= nth[:, None]) & (count[:, None] > 0)  # the count smallest (53-bit: no ties)
@@ -340,9 +366,9 @@ def pose_draws(magnitude: F64, ctx: BatchContext) -> F64:
 def moved_by(b: SdBatch, shifts: F64, which: NDArray[np.bool_] | None = None) -> SdBatch:
     """Each sample's polylines seen from its ego displaced by ``shifts[k]`` (B, 3); ``which``: those only."""
     vs = b.vertex_sample
-    at = np.ones(len(vs), bool) if which is None else which[vs]
-    xy = b.polys.xy_m.copy()
-    xy[at] = _shifted(xy[at], shifts[vs[at]])
+    xy = _shifted(b.polys.xy_m, np.take(shifts, vs, axis=0))  # every vertex: cheaper than a masked write
+    if which is not None:
+        xy = np.where(which[vs][:, None], xy, b.polys.xy_m)
     return SdBatch(b.polys.with_xy(xy), b.sample_offsets)
 
 
@@ -419,12 +445,17 @@ def member_magnitudes(spec: CorruptionSpec, ctx: BatchContext) -> dict[str, F64]
     pick = (u[:, 0] * len(spec.levels)).astype(np.int64)
     top = np.array([lv for _, lv in spec.levels])[pick]
     level = u[:, 1] * top
+    # every sample's magnitude of the member it drew at once: Member.magnitudes' arithmetic
+    anchors = np.array([(0.0, *BY_NAME[name].severities) for name, _ in spec.levels])[pick]  # (B, 4)
+    lo = np.minimum(np.floor(level).astype(np.int64), 2)
+    rows = np.arange(n)
+    base = anchors[rows, lo]
+    mag = base + (level - lo) * (anchors[rows, lo + 1] - base)
     out: dict[str, F64] = {}
-    for m, (name, _) in enumerate(spec.levels):
-        on = (pick == m) & (level > 0)
-        if on.any():
-            out[name] = np.where(on, BY_NAME[name].magnitudes(level), 0.0)
-    return out
+    for m in np.unique(pick[level > 0]).tolist():
+        name = spec.levels[m][0]
+        out[name] = np.where((pick == m) & (level > 0), mag, 0.0)
+    return {name: out[name] for name, _ in spec.levels if name in out}  # in the suite's order
 
 
 def _apply_all(batch: SdBatch, mags: dict[str, F64], ctx: BatchContext) -> SdBatch:
@@ -444,8 +475,9 @@ def _apply_mix(batch: SdBatch, mags: dict[str, F64], ctx: BatchContext) -> SdBat
     """
     groups = [(name, np.flatnonzero(mag > 0)) for name, mag in mags.items()]
     drawn = np.concatenate([rows for _, rows in groups])
-    assert len(np.unique(drawn)) == len(drawn), "mix draws one member per sample"
-    rest = np.setdiff1d(np.arange(ctx.n_samples), drawn)
+    taken = np.bincount(drawn, minlength=ctx.n_samples)
+    assert int(taken.max(initial=0)) <= 1, "mix draws one member per sample"
+    rest = np.flatnonzero(taken == 0)
     order = np.concatenate([drawn, rest])
     grouped = batch.take_samples(order)
     parts, at = [], 0
@@ -496,20 +528,24 @@ def corrupt_stages(
     changed = np.zeros(ctx.n_samples, bool)
     moved = np.zeros(ctx.n_samples, bool)
     classes = np.zeros(ctx.n_samples, bool)
+    surely = np.zeros(ctx.n_samples, bool)  # a member that moves every line it is on applied
     for name, mag in mags.items():
         changed |= mag > 0
         if name in CLASS_ONLY:
             classes |= mag > 0
         elif name not in RASTER_MEMBERS:
             moved |= mag > 0
+            if name not in MAY_KEEP:
+                surely |= mag > 0
     before = {n: m for n, m in mags.items() if n not in RASTER_MEMBERS}
     if not spec.mix:
         lines = _apply_all(batch, before, ctx)
     else:
         lines = _apply_mix(batch, before, ctx) if (moved | classes).any() else batch
     lines_changed = moved
-    if any(n in MAY_KEEP for n in before):  # members that may leave a sample's lines as they were
-        lines_changed = moved & ~lines.same_lines(batch)
+    maybe = moved & ~surely  # only members that may leave a sample's lines as they were applied
+    if maybe.any():
+        lines_changed = moved & ~lines.same_lines(batch, maybe)
     zero = np.zeros(ctx.n_samples)
     edits = TileEdits(
         mask_cells(ctx, mags["mask"]) if "mask" in mags else [None] * ctx.n_samples,
@@ -601,6 +637,7 @@ __all__ = [
     "CorruptionStages",
     "MaskGrid",
     "TileEdits",
+    "cell_pixel_edges",
     "corrupt_batch",
     "corrupt_polylines",
     "corrupt_stages",

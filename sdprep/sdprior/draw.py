@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from sdprep.frames.tile import TileSpec
 from sdprep.raster.tiles import draw_ego_lines_many
 from sdprep.raster.vectors import VECTOR_CLASSES, PolylineShard
-from sdprep.sdprior.corrupt import CLASS_ONLY, RASTER_MEMBERS, MaskGrid, corrupt_stages
+from sdprep.sdprior.corrupt import CLASS_ONLY, RASTER_MEMBERS, MaskGrid, cell_pixel_edges, corrupt_stages
 from sdprep.sdprior.polylines import SdBatch, SdPolylines
 from sdprep.sdprior.spec import CorruptionSpec
 
@@ -52,12 +52,19 @@ def draw_sd_batch(
     channels: tuple[str, ...],
     width_m: float,
     out: NDArray[np.uint8] | None = None,
+    inner_px: NDArray[np.int64] | None = None,
+    samples: NDArray[np.int64] | None = None,
 ) -> NDArray[np.uint8]:
     """(B, C, H, W) uint8 0/1: sample k's polylines of ``batch`` drawn as :func:`draw_sd` draws them.
 
-    ``out``: a zero (B, C, H, W) uint8 array to draw into (returned), else a new one.
+    ``samples`` (K,): those samples only, tile k of (K, C, H, W) showing sample ``samples[k]``.
+    ``out``: a zero array of that shape to draw into (returned), else a new one. ``inner_px`` (one
+    per tile): only tile k less ``inner_px[k]`` pixels on each side is wanted; the segments that
+    cannot light it are not drawn (:func:`sdprep.raster.tiles.draw_ego_lines_many`: that window's
+    pixels are the whole drawing's, the rest is not).
     """
-    canvas = np.zeros((batch.n_samples, len(channels), *tile.shape), np.uint8) if out is None else out
+    n = batch.n_samples if samples is None else len(samples)
+    canvas = np.zeros((n, len(channels), *tile.shape), np.uint8) if out is None else out
     polys = batch.polys
     for c, name in enumerate(channels):
         if name == "road":
@@ -66,7 +73,9 @@ def draw_sd_batch(
             keep = polys.road_class == VECTOR_CLASSES.index(name)
             sub = batch.select(keep)
             chosen, offsets = sub.polys, sub.sample_offsets
-        draw_ego_lines_many(canvas[:, c], tile, chosen.xy_m, chosen.lengths, offsets, width_m)
+        draw_ego_lines_many(
+            canvas[:, c], tile, chosen.xy_m, chosen.lengths, offsets, width_m, inner_px, samples
+        )
     return canvas
 
 
@@ -113,18 +122,18 @@ def perturb_sd(
 def mask_tiles(tiles: NDArray[np.uint8], grids: Sequence[MaskGrid | None], tile: TileSpec) -> None:
     """Zero, in place, the masked cells of ``grids[k]`` in ``tiles[k]`` ((B, C, H, W) of ``tile``).
 
-    The cells' edges lie on pixel edges (:func:`sdprep.sdprior.corrupt.mask_cells`), so a cell is a
-    block of whole pixels: P-MapNet's masking of the prior's raster.
+    The cells' edges lie on pixel edges (:func:`sdprep.sdprior.corrupt.cell_pixel_edges`, the grids'
+    metres are those pixels), so a cell is a block of whole pixels: P-MapNet's masking of the
+    prior's raster.
     """
     for grid in sorted({g.grid for g in grids if g is not None}):
         rows = [k for k, g in enumerate(grids) if g is not None and g.grid == grid]
-        first = grids[rows[0]]
-        assert first is not None
-        cols_px = np.asarray(np.diff(np.round((first.xs_m - tile.x_min_m) / tile.res_m_per_px)), np.int64)
-        rows_px = np.asarray(np.diff(np.round((first.ys_m - tile.y_min_m) / tile.res_m_per_px)), np.int64)
+        col_edges, row_edges = cell_pixel_edges(tile, grid)
+        cols_px, rows_px = col_edges[1:] - col_edges[:-1], row_edges[1:] - row_edges[:-1]
         kept = ~np.stack([grids[k].masked for k in rows])  # type: ignore[union-attr]
-        keep = np.repeat(np.repeat(kept, cols_px, axis=2), rows_px, axis=1)  # (n, H, W): columns first
-        tiles[rows] *= keep[:, None].view(np.uint8)
+        keep = np.repeat(np.repeat(kept, cols_px, axis=2), rows_px, axis=1).view(np.uint8)  # (n, H, W)
+        for r, k in enumerate(rows):  # in place, tile by tile: a fancy-indexed *= copies them twice
+            np.multiply(tiles[k], keep[r], out=tiles[k])
 
 
 @dataclass(frozen=True)
@@ -170,6 +179,8 @@ def corrupt_and_draw(
     width_m: float,
     epoch: int = 0,
     with_shard: bool = False,
+    out: NDArray[np.uint8] | None = None,
+    inner_px: int = 0,
 ) -> list[CorruptedSd | None]:
     """A batch's SD prior under ``spec``: per sample its tile and, ``with_shard``, its polylines.
 
@@ -184,7 +195,12 @@ def corrupt_and_draw(
     (:attr:`CorruptedSd.pose`, one resampling with the SD noise's when both apply). None for a
     sample the spec leaves alone (every level 0, or ``mix`` drew level 0), which keeps its stored
     tile and polylines. ``with_shard``: the polylines after every member, as one
-    :class:`PolylineShard` of the changed samples.
+    :class:`PolylineShard` of the changed samples. ``out``: a (>= B, C, H, W) uint8 array, C-contiguous,
+    the drawn tiles are drawn into (a caller's buffer kept from batch to batch: no fresh pages to
+    fault in per batch); the returned tiles are then views of it, valid until it is drawn into again.
+    ``inner_px``: only the tile less that many pixels on each side is read of a sample that ``pose``
+    leaves in place (the caller crops the margin and moves nothing): lines that light none of it
+    are not drawn there, whose pixels are then the whole drawing's only inside it.
     """
     st = corrupt_stages(
         clean,
@@ -197,17 +213,23 @@ def corrupt_and_draw(
         clip=False,
         final=with_shard,
     )
-    out: list[CorruptedSd | None] = [None] * clean.n_samples
+    result: list[CorruptedSd | None] = [None] * clean.n_samples
     keep = np.flatnonzero(st.changed)
     if keep.size == 0:
-        return out
+        return result
     masked, posed = st.edits.masked, st.edits.posed
     redraw = st.lines_changed | (st.classes_changed & any(c != "road" for c in channels))
     drawn = np.flatnonzero(redraw)
     tiles: list[NDArray[np.uint8] | None] = [None] * clean.n_samples
     if drawn.size:
-        lines = st.lines if drawn.size == clean.n_samples else st.lines.take_samples(drawn)
-        for k, image in zip(drawn.tolist(), draw_sd_batch(lines, tile, channels, width_m), strict=True):
+        canvas = None
+        if out is not None:
+            canvas = out[: drawn.size]
+            canvas[...] = 0
+        inner = np.where(posed[drawn], 0, inner_px) if inner_px else None  # a posed tile moves: all of it
+        some = None if drawn.size == clean.n_samples else drawn  # the others: not gathered out
+        images = draw_sd_batch(st.lines, tile, channels, width_m, canvas, inner, some)
+        for k, image in zip(drawn.tolist(), images, strict=True):
             tiles[k] = image
     edit = np.flatnonzero(masked).tolist()
     if edit:  # drawn or stored, then masked
@@ -221,8 +243,8 @@ def corrupt_and_draw(
         shard = st.final.take_samples(keep).to_shard()
     for r, k in enumerate(keep.tolist()):
         move = tuple(float(v) for v in st.edits.shifts[k]) if posed[k] else None
-        out[k] = CorruptedSd(tiles[k], shard, r, move)  # type: ignore[arg-type]
-    return out
+        result[k] = CorruptedSd(tiles[k], shard, r, move)  # type: ignore[arg-type]
+    return result
 
 
 __all__ = [

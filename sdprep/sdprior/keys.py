@@ -61,14 +61,18 @@ def way_uniforms(
     of salts, (len(salts), L): one row per salt, in one pass.
     """
     salts = (salt,) if isinstance(salt, int) else salt
-    mult = np.array([x * 0x632BE59BD9B4E019 % (1 << 64) for x in salts], np.uint64)
-    with np.errstate(over="ignore"):
-        if isinstance(key, int):
-            k = np.array([_mix64_int(key ^ int(m)) for m in mult], np.uint64)[:, None]
-        else:
-            k = _mix64(np.asarray(key, np.uint64)[None, :] ^ mult[:, None])
-        h = _mix64(np.asarray(osm_id, np.int64).view(np.uint64)[None, :] ^ k)
-        h = h[0] if isinstance(salt, int) else h
+    mult = [x * 0x632BE59BD9B4E019 % (1 << 64) for x in salts]
+    if not isinstance(key, int):
+        keys = np.asarray(key, np.uint64)
+        if len(keys) and bool((keys == keys[0]).all()):  # one city: its key once, not per way
+            key = int(keys[0])
+    # arrays only (ndim >= 1): numpy's uint64 array arithmetic wraps without a warning
+    if isinstance(key, int):
+        k = np.array([_mix64_int(key ^ m) for m in mult], np.uint64)[:, None]
+    else:
+        k = _mix64(keys[None, :] ^ np.array(mult, np.uint64)[:, None])
+    h = _mix64(np.asarray(osm_id, np.int64).view(np.uint64)[None, :] ^ k)
+    h = h[0] if isinstance(salt, int) else h
     out: F64 = (h >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
     return out
 
@@ -122,6 +126,12 @@ class BatchContext:
         """The key of a city-level member's draws in ``city``."""
         return stable_key("city", self.seed, self.epoch, city, member)
 
+    def line_keys(self, member: str, line_sample: NDArray[np.int64]) -> int | NDArray[np.uint64]:
+        """The city key of ``member`` for each line (its sample's city), or one key for one city."""
+        if len(set(self.cities)) == 1:
+            return self.city_key(self.cities[0], member)
+        return self.city_keys(member)[line_sample]
+
     def city_keys(self, member: str) -> NDArray[np.uint64]:
         """(B,) each sample's city key of ``member``."""
         keys = {c: self.city_key(c, member) for c in set(self.cities)}
@@ -133,9 +143,9 @@ class BatchContext:
         Keyed by each sample's key and the member (hashed); ``rows``: of those samples only.
         """
         keys = self.keys if rows is None else self.keys[rows]
-        with np.errstate(over="ignore"):
-            k = _mix64(keys ^ np.uint64(_member_key(member)))
-            h = _mix64(np.arange(n, dtype=np.uint64)[None, :] ^ k[:, None])
+        # arrays only (ndim >= 1): numpy's uint64 array arithmetic wraps without a warning
+        k = _mix64(keys ^ np.uint64(_member_key(member)))
+        h = _mix64(np.arange(n, dtype=np.uint64)[None, :] ^ k[:, None])
         out: F64 = (h >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
         return out
 

@@ -42,11 +42,12 @@ class SdPolylines:
         n = len(self.offsets) - 1
         if self.xy_m.ndim != 2 or self.xy_m.shape[1] != 2 or n < 0 or int(self.offsets[-1]) != len(self.xy_m):
             raise ValueError(f"SdPolylines: xy_m {self.xy_m.shape} and offsets {self.offsets.shape} disagree")
-        for name in ("road_class", "osm_id", "oneway", "lanes"):
-            if len(getattr(self, name)) != n:
-                raise ValueError(
-                    f"SdPolylines: {name} has {len(getattr(self, name))} values for {n} polylines"
-                )
+        if not len(self.road_class) == len(self.osm_id) == len(self.oneway) == len(self.lanes) == n:
+            for name in ("road_class", "osm_id", "oneway", "lanes"):
+                if len(getattr(self, name)) != n:
+                    raise ValueError(
+                        f"SdPolylines: {name} has {len(getattr(self, name))} values for {n} polylines"
+                    )
 
     @property
     def n_lines(self) -> int:
@@ -56,10 +57,10 @@ class SdPolylines:
     @cached_property
     def lengths(self) -> I64:
         """(L,) vertices per polyline."""
-        out: I64 = np.diff(self.offsets)
+        out: I64 = self.offsets[1:] - self.offsets[:-1]  # np.diff's Python wrapper costs more
         return out
 
-    @property
+    @cached_property
     def line_of_vertex(self) -> I64:
         """(V,) the polyline each vertex belongs to."""
         out: I64 = np.repeat(np.arange(self.n_lines, dtype=np.int64), self.lengths)
@@ -88,7 +89,7 @@ class SdPolylines:
         if sel.dtype == bool:  # a mask keeps the order: the vertices by one repeat of it
             lengths = self.lengths[sel]
             return SdPolylines(
-                self.xy_m[np.repeat(sel, self.lengths)],
+                np.compress(np.repeat(sel, self.lengths), self.xy_m, axis=0),
                 np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
                 self.road_class[sel],
                 self.osm_id[sel],
@@ -96,14 +97,10 @@ class SdPolylines:
                 self.lanes[sel],
             )
         idx = sel.astype(np.int64)
-        lengths = self.lengths[idx]
-        starts = self.offsets[:-1][idx]
-        total = int(lengths.sum())
-        ends = np.cumsum(lengths)
-        verts = np.arange(total, dtype=np.int64) + np.repeat(starts - (ends - lengths), lengths)
+        starts, stops = self.offsets[:-1][idx], self.offsets[1:][idx]
         return SdPolylines(
-            self.xy_m[verts].reshape(-1, 2),
-            np.concatenate([[0], ends]).astype(np.int64),
+            np.take(self.xy_m, ranges(starts, stops), axis=0),
+            np.concatenate([[0], np.cumsum(stops - starts)]).astype(np.int64),
             self.road_class[idx],
             self.osm_id[idx],
             self.oneway[idx],
@@ -119,34 +116,18 @@ class SdPolylines:
         )
         return out
 
-    def pieces_of(self, geoms: NDArray[np.object_], source: I64) -> tuple[SdPolylines, I64]:
-        """The line parts of ``geoms`` (any lines, collections, empties) and the ``source`` of each.
-
-        A part takes the attributes of polyline ``source[k]`` of the geometry it is a part of; parts
-        that are not lines of >= 2 vertices are dropped (a clip that leaves a point).
-        """
-        if len(geoms) == 0:
-            return self.take(np.zeros(0, np.int64)), np.zeros(0, np.int64)
-        line = shapely.get_type_id(geoms) == shapely.GeometryType.LINESTRING
-        if bool(line.all()):  # LineStrings only (a simplification's): no split into parts
-            parts, where = geoms, np.arange(len(geoms))
-        else:
-            parts, where = shapely.get_parts(geoms, return_index=True)
-            line = shapely.get_type_id(parts) == shapely.GeometryType.LINESTRING
-        keep = line & (shapely.get_num_coordinates(parts) >= 2)
-        parts, where = parts[keep], where[keep]
-        src = np.asarray(source, np.int64)[where]
-        xy, vidx = shapely.get_coordinates(parts, return_index=True)
-        counts = np.bincount(vidx, minlength=len(parts)).astype(np.int64)
-        out = SdPolylines(
-            np.asarray(xy, np.float64).reshape(-1, 2),
+    def with_vertices(self, keep: NDArray[np.bool_]) -> SdPolylines:
+        """The same polylines and attributes with the vertices where ``keep`` (V,) is set only."""
+        counts = np.add.reduceat(keep, self.offsets[:-1]) if self.n_lines else np.zeros(0, np.int64)
+        counts = np.where(self.lengths > 0, counts, 0)  # reduceat of an empty range reads its start
+        return SdPolylines(
+            np.compress(keep, self.xy_m, axis=0),
             np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
-            self.road_class[src],
-            self.osm_id[src],
-            self.oneway[src],
-            self.lanes[src],
+            self.road_class,
+            self.osm_id,
+            self.oneway,
+            self.lanes,
         )
-        return out, src
 
     def slice(self, a: int, b: int) -> SdPolylines:
         """Polylines ``a`` .. ``b - 1`` (views of the arrays)."""
@@ -248,13 +229,15 @@ class SdBatch:
     @cached_property
     def line_sample(self) -> I64:
         """(L,) the sample each polyline belongs to."""
-        out: I64 = np.repeat(np.arange(self.n_samples, dtype=np.int64), np.diff(self.sample_offsets))
+        o = self.sample_offsets
+        out: I64 = np.repeat(np.arange(self.n_samples, dtype=np.int64), o[1:] - o[:-1])
         return out
 
     @property
     def vertex_sample(self) -> I64:
         """(V,) the sample each vertex belongs to."""
-        out: I64 = self.line_sample[self.polys.line_of_vertex]
+        vo = self.polys.offsets[self.sample_offsets]  # sample k's vertices: vo[k] .. vo[k + 1]
+        out: I64 = np.repeat(np.arange(self.n_samples, dtype=np.int64), vo[1:] - vo[:-1])
         return out
 
     def sample(self, k: int) -> SdPolylines:
@@ -314,10 +297,11 @@ class SdBatch:
         )
         return self.merged(~leaves, pieces, np.flatnonzero(leaves)[src])
 
-    def same_lines(self, other: SdBatch) -> NDArray[np.bool_]:
+    def same_lines(self, other: SdBatch, which: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
         """(B,) where sample k's polylines run exactly where ``other``'s sample k's do, vertex for vertex.
 
-        Classes and the other attributes are not compared.
+        Classes and the other attributes are not compared. ``which`` (B,): compare those samples only
+        (the others are reported False).
         """
         if other.n_samples != self.n_samples:
             raise ValueError(f"same_lines: {self.n_samples} samples against {other.n_samples}")
@@ -326,9 +310,13 @@ class SdBatch:
             moved = (self.polys.xy_m != other.polys.xy_m).any(axis=1)  # one structure: compare in place
             hits = np.bincount(self.vertex_sample[moved], minlength=self.n_samples)
             untouched: NDArray[np.bool_] = hits == 0
-            return untouched
+            return untouched if which is None else untouched & which
         vo, vo2 = self.polys.offsets[lo], other.polys.offsets[lo2]
-        same: NDArray[np.bool_] = (np.diff(lo) == np.diff(lo2)) & (np.diff(vo) == np.diff(vo2))
+        same: NDArray[np.bool_] = (lo[1:] - lo[:-1] == lo2[1:] - lo2[:-1]) & (
+            vo[1:] - vo[:-1] == vo2[1:] - vo2[:-1]
+        )
+        if which is not None:
+            same &= which
         k = np.flatnonzero(same)
         if k.size == 0:
             return same
@@ -342,7 +330,8 @@ class SdBatch:
             (
                 vo[k + 1] - vo[k],
                 (
-                    self.polys.xy_m[ranges(vo[k], vo[k + 1])] == other.polys.xy_m[ranges(vo2[k], vo2[k + 1])]
+                    np.take(self.polys.xy_m, ranges(vo[k], vo[k + 1]), axis=0)
+                    == np.take(other.polys.xy_m, ranges(vo2[k], vo2[k + 1]), axis=0)
                 ).all(axis=1),
             ),
         ):
@@ -389,7 +378,7 @@ class SdBatch:
         lines = ranges(a, b)
         v0, v1 = shard.vertex_offsets[lines], shard.vertex_offsets[lines + 1]
         polys = SdPolylines(
-            shard.xy_m[ranges(v0, v1)].astype(np.float64).reshape(-1, 2),
+            np.take(shard.xy_m, ranges(v0, v1), axis=0).astype(np.float64).reshape(-1, 2),
             np.concatenate([[0], np.cumsum(v1 - v0)]).astype(np.int64),
             shard.road_class[lines].astype(np.int8),
             shard.osm_id[lines].astype(np.int64),
@@ -460,7 +449,11 @@ def cut_on_grids(
     if polys.n_lines == 0 or len(xy) == 0:
         return polys.take(np.zeros(0, np.int64)), np.zeros(0, np.int64)
     joined = line[1:] == line[:-1]
-    a, b, seg_line = xy[:-1][joined], xy[1:][joined], line[:-1][joined]
+    a, b, seg_line = (
+        np.compress(joined, xy[:-1], axis=0),
+        np.compress(joined, xy[1:], axis=0),
+        line[:-1][joined],
+    )
     n_seg = len(a)
     segs = [np.arange(n_seg, dtype=np.int64)] * 2
     ts = [np.zeros(n_seg), np.ones(n_seg)]
@@ -473,8 +466,9 @@ def cut_on_grids(
     seg, t = seg[order], t[order]
     same = (seg[1:] == seg[:-1]) & (t[1:] > t[:-1])  # pieces of one segment, not of zero length
     s, t0, t1 = seg[:-1][same], t[:-1][same], t[1:][same]
-    d = b[s] - a[s]
-    p0, p1 = a[s] + t0[:, None] * d, a[s] + t1[:, None] * d
+    a_s = np.take(a, s, axis=0)
+    d = np.take(b, s, axis=0) - a_s
+    p0, p1 = a_s + t0[:, None] * d, a_s + t1[:, None] * d
     mid = 0.5 * (p0 + p1)
     col = np.searchsorted(xs_m, mid[:, 0], side="right") - 1
     row = np.searchsorted(ys_m, mid[:, 1], side="right") - 1
@@ -490,12 +484,12 @@ def cut_on_grids(
     start[1:] = (kept[1:] != kept[:-1] + 1) | (kl[1:] != kl[:-1])
     end = np.append(start[1:], True)
     # a run's vertices: the start of each of its pieces, then the end of its last
-    pts = np.concatenate([p0[kept], p1[kept][end]])
+    pts = np.concatenate([np.take(p0, kept, axis=0), np.take(p1, kept[end], axis=0)])
     key = np.concatenate([2 * np.arange(len(kept)), 2 * np.flatnonzero(end) + 1])
     run_len = np.bincount(np.cumsum(start) - 1) + 1
     src = kl[start]
     out = SdPolylines(
-        pts[np.argsort(key, kind="stable")],
+        np.take(pts, np.argsort(key, kind="stable"), axis=0),
         np.concatenate([[0], np.cumsum(run_len)]).astype(np.int64),
         polys.road_class[src],
         polys.osm_id[src],
@@ -505,4 +499,55 @@ def cut_on_grids(
     return out, src.astype(np.int64)
 
 
-__all__ = ["SdBatch", "SdPolylines", "cut_on_grid", "cut_on_grids"]
+def douglas_peucker(polys: SdPolylines, tolerance_m: F64) -> NDArray[np.bool_]:
+    """(V,) the vertices Douglas-Peucker keeps of each polyline at its ``tolerance_m`` (L,).
+
+    GEOS's ``DouglasPeuckerLineSimplifier`` (shapely's ``simplify(..., preserve_topology=False)`` of a
+    LineString), every polyline of the batch at once: a section's end points are kept; of its inner
+    vertices, the first farthest from the segment joining its ends (GEOS's point-to-segment
+    distance, in its order of operations) splits it in two when farther than the tolerance, else
+    they all go. The sections of one round are independent, so all of a round's are measured in one
+    pass; rounds run until no section is left. A polyline whose tolerance is <= 0 keeps every vertex
+    (level 0 is the identity). tests/sdprior/test_corrupt.py compares it with shapely's vertex for
+    vertex; it is the same algorithm without a GEOS geometry to build per polyline.
+    """
+    xy = polys.xy_m
+    keep = np.ones(len(xy), bool)
+    lines = np.flatnonzero((np.asarray(tolerance_m) > 0) & (polys.lengths > 2))
+    s, e = polys.offsets[lines], polys.offsets[lines + 1] - 1  # sections [s, e] with inner vertices
+    tol = np.asarray(tolerance_m, np.float64)[lines]
+    x, y = xy[:, 0], xy[:, 1]
+    while len(s):
+        inner = e - s - 1
+        first = np.cumsum(inner) - inner  # section k's inner vertices: this round's entries from first[k]
+        sec = np.repeat(np.arange(len(s)), inner)
+        p = ranges(s + 1, e)
+        ax, ay, bx, by = x[s], y[s], x[e], y[e]
+        dx, dy = bx - ax, by - ay
+        len2 = dx * dx + dy * dy
+        safe = np.where(len2 > 0, len2, 1.0)  # A == B: r is 0, the distance to A (GEOS's case)
+        px, py = x[p], y[p]
+        sdx, sdy, ssafe = dx[sec], dy[sec], safe[sec]
+        qx, qy = px - ax[sec], py - ay[sec]
+        r = (qx * sdx + qy * sdy) / ssafe
+        near_a = r <= 0.0
+        ex, ey = np.where(near_a, qx, px - bx[sec]), np.where(near_a, qy, py - by[sec])
+        across = np.abs((qx * sdy - qy * sdx) / ssafe) * np.sqrt(len2)[sec]  # GEOS's s, |s| sqrt(len2)
+        d = np.where(near_a | (r >= 1.0), np.sqrt(ex * ex + ey * ey), across)
+        top = np.maximum.reduceat(d, first)
+        at = np.minimum.reduceat(np.where(d == top[sec], np.arange(len(d)), len(d)), first)
+        far = p[at]
+        done = top <= tol
+        keep[p[done[sec]]] = False
+        split = ~done
+        s, e, tol = (
+            np.concatenate([s[split], far[split]]),
+            np.concatenate([far[split], e[split]]),
+            np.concatenate([tol[split], tol[split]]),
+        )
+        more = e - s > 1
+        s, e, tol = s[more], e[more], tol[more]
+    return keep
+
+
+__all__ = ["SdBatch", "SdPolylines", "cut_on_grid", "cut_on_grids", "douglas_peucker"]

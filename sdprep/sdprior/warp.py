@@ -123,12 +123,15 @@ def warp_displacement(key: int, p_map: F64) -> F64:
         codes, which = np.unique(dense, return_inverse=True)
     bxs, bys = (codes // span[1] + low[0]).tolist(), (codes % span[1] + low[1]).tolist()
     grids = np.stack([_warp_block(key, bx, by) for bx, by in zip(bxs, bys, strict=True)])
-    flat = grids.reshape(-1, 2)  # (blocks * (n + 1)^2, 2)
+    # a node's two components as one complex number: four 1-D takes (a (V, 2) row gather costs 10x more)
+    flat = grids.reshape(-1, 2).view(np.complex128).ravel()  # (blocks * (n + 1)^2,)
     at = which * (n + 1) ** 2 + local[:, 1] * (n + 1) + local[:, 0]  # node (ly, lx) of its block
-    fx, fy = frac[:, 0:1], frac[:, 1:2]
-    top = flat[at] * (1 - fx) + flat[at + 1] * fx
-    bottom = flat[at + n + 1] * (1 - fx) + flat[at + n + 2] * fx
-    out: F64 = top * (1 - fy) + bottom * fy
+    fx, fy = frac[:, 0], frac[:, 1]
+    a, b = flat.take(at), flat.take(at + 1)
+    c, d = flat.take(at + n + 1), flat.take(at + n + 2)
+    top, bottom = a + (b - a) * fx, c + (d - c) * fx
+    z = top + (bottom - top) * fy
+    out: F64 = z.view(np.float64).reshape(-1, 2)  # (re, im) pairs: the (V, 2) rows, not a copy
     return out
 
 

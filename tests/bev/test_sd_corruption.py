@@ -308,3 +308,30 @@ def test_a_deletion_that_drew_none_of_a_samples_ways_keeps_its_stored_tile(bev_s
         else:
             deleted += 1
     assert kept > 0 and deleted > 0
+
+
+@pytest.mark.parametrize("spec", ["offset:3", "outdated:2,mask:2", "suite:3,mix,seed=5", "warp:2,pose:3"])
+def test_a_batch_drawn_into_the_kept_buffer_with_the_band_skipped_is_the_full_drawing(
+    bev_stores, monkeypatch, spec
+):
+    """The Dataset draws into one kept buffer and skips the lines of the margin it crops away: its
+    tiles are those of a fresh, whole drawing, and a batch is not changed by the next one drawn."""
+    import sdprep.bev.dataset as dataset_module
+
+    store = bev_stores["mini_train"]
+    ds = StoreDataset(store, sd_corruption=spec)
+    assert ds.margin > 0
+    halves = [list(range(0, len(ds) // 2)), list(range(len(ds) // 2, len(ds)))]
+    fast = [ds.batch(p, epoch=1) for p in halves]
+    first = fast[0]["sd"].numpy().copy()
+    ds.batch(halves[1], epoch=2)  # drawn into the same buffer
+    assert fast[0]["sd"].numpy().tobytes() == first.tobytes()
+    whole = dataset_module.corrupt_and_draw
+
+    def fresh(*args, **kwargs):
+        return whole(*args, **{**kwargs, "out": None, "inner_px": 0})
+
+    monkeypatch.setattr(dataset_module, "corrupt_and_draw", fresh)
+    slow = [ds.batch(p, epoch=1) for p in halves]
+    for a, b in zip(fast, slow, strict=True):
+        assert a["sd"].numpy().tobytes() == b["sd"].numpy().tobytes()

@@ -71,23 +71,57 @@ def test_city_level_draws_differ_between_cities_and_sample_draws_between_tokens(
     assert sum(moved) == 40  # another token: another shift
 
 
+def corrupted_every_25th(cs, text: str) -> SdBatch:
+    """Every 25th sample of the city, corrupted by ``text`` as one batch."""
+    batch, tokens, cities, poses = batch_of(cs, list(range(0, 1000, 25)))
+    bad, _, _ = corrupt_batch(
+        batch, parse_corruption_spec(text), tokens=tokens, cities=cities, poses=poses, tile=cs.tile
+    )
+    return bad
+
+
 def test_a_batch_drawn_at_once_is_each_tile_drawn_alone(city_samples):
     cs = city_samples
-    ks = list(range(0, 1000, 25))
-    batch, tokens, cities, poses = batch_of(cs, ks)
-    bad, _, _ = corrupt_batch(
-        batch,
-        parse_corruption_spec("outdated:2,offset:1"),
-        tokens=tokens,
-        cities=cities,
-        poses=poses,
-        tile=cs.tile,
-    )
+    bad = corrupted_every_25th(cs, "outdated:2,offset:1")
     tiles = draw_sd_batch(bad, cs.tile, ("road", "primary", "minor"), 2.0)
-    for r in range(len(ks)):
+    for r in range(bad.n_samples):
         assert (
             tiles[r].tobytes() == draw_sd(bad.sample(r), cs.tile, ("road", "primary", "minor"), 2.0).tobytes()
         )
+
+
+@pytest.mark.parametrize("inner", [1, 16, 40])
+def test_lines_outside_the_wanted_window_are_skipped_and_the_window_is_the_whole_drawing(city_samples, inner):
+    """``inner_px``: the tile less that many pixels a side is the full drawing's, bit for bit, while the
+    lines that cannot reach it are not drawn (the band outside it then differs), per sample."""
+    cs = city_samples
+    bad = corrupted_every_25th(cs, "offset:3,pose:3")
+    channels = ("road", "primary", "minor")
+    full = draw_sd_batch(bad, cs.tile, channels, 2.0)
+    widths = np.where(np.arange(bad.n_samples) % 3 == 0, 0, inner)  # some samples want all of their tile
+    part = draw_sd_batch(bad, cs.tile, channels, 2.0, inner_px=widths)
+    h, w = cs.tile.shape
+    for r, m in enumerate(widths.tolist()):
+        assert part[r, :, m : h - m, m : w - m].tobytes() == full[r, :, m : h - m, m : w - m].tobytes()
+        if m == 0:
+            assert part[r].tobytes() == full[r].tobytes()
+    if inner >= 16:  # a band this wide holds whole lines, which were skipped
+        assert int(part.sum()) < int(full.sum())
+
+
+def test_some_samples_of_a_batch_drawn_are_those_tiles_of_the_whole(city_samples):
+    """``samples``: the tiles of those samples only, in that order, with or without a window."""
+    cs = city_samples
+    bad = corrupted_every_25th(cs, "outdated:2,warp:3")
+    channels = ("road", "primary", "minor")
+    full = draw_sd_batch(bad, cs.tile, channels, 2.0)
+    some = np.array([7, 2, 30, 31, 0])
+    assert draw_sd_batch(bad, cs.tile, channels, 2.0, samples=some).tobytes() == full[some].tobytes()
+    part = draw_sd_batch(bad, cs.tile, channels, 2.0, inner_px=np.full(5, 16), samples=some)
+    h, w = cs.tile.shape
+    assert (
+        part[:, :, 16 : h - 16, 16 : w - 16].tobytes() == full[some][:, :, 16 : h - 16, 16 : w - 16].tobytes()
+    )
 
 
 def test_the_warp_grid_is_the_field_within_half_a_percent():

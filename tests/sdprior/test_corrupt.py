@@ -12,6 +12,7 @@ from sdprep.raster.vectors import VECTOR_CLASSES
 from sdprep.sdprior import NAMES, CorruptionSpec, SdPolylines, corrupt_polylines, parse_corruption_spec
 from sdprep.sdprior.corrupt import PHANTOM_DISTANCE_M, mask_cells
 from sdprep.sdprior.keys import BatchContext
+from sdprep.sdprior.polylines import douglas_peucker
 from sdprep.sdprior.spec import BY_NAME
 
 # a range no corruption leaves, for measuring what a member does before the clip to the tile
@@ -220,6 +221,38 @@ def test_simplified_lines_stay_within_the_tolerance_of_the_clean_ones(city_sampl
         before += len(clean.xy_m)
         after += len(bad.xy_m)
     assert after < 0.5 * before  # the generated roads are sampled every 4 m: far fewer vertices
+
+
+def _awkward_lines(n: int) -> SdPolylines:
+    """Random walks of 2 to 40 vertices at three scales, with closed, repeated and collapsed ones."""
+    rng = np.random.default_rng(7)
+    lines = []
+    for k in range(n):
+        pts = np.cumsum(rng.normal(0.0, rng.choice([0.5, 3.0, 10.0]), size=(int(rng.integers(2, 40)), 2)), 0)
+        if k % 7 == 0:
+            pts[-1] = pts[0]  # closed
+        if k % 11 == 0 and len(pts) > 3:
+            pts[2] = pts[1]  # a repeated vertex: a zero-length section end
+        if k % 13 == 0:
+            pts[:] = pts[0]  # every vertex at one point
+        lines.append(pts)
+    return SdPolylines.from_lines(lines, np.zeros(n, np.int64), np.arange(n))
+
+
+@pytest.mark.parametrize("tol", [0.5, 2.0, 5.0, 10.0])
+def test_douglas_peucker_keeps_the_vertices_shapely_keeps(city_samples, tol):
+    """The vectorised simplification is GEOS's, vertex for vertex (real-looking and awkward lines)."""
+    city = SdPolylines.concat([city_samples.clean[k] for k in range(0, 1000, 10)])
+    for polys in (city, _awkward_lines(1500)):
+        got = polys.with_vertices(douglas_peucker(polys, np.full(polys.n_lines, tol)))
+        ref = shapely.simplify(polys.geometries(), tol, preserve_topology=False)
+        xy, owner = shapely.get_coordinates(ref, return_index=True)
+        assert np.array_equal(got.xy_m, xy)
+        assert np.array_equal(got.lengths, np.bincount(owner, minlength=polys.n_lines))
+    tols = np.where(np.arange(city.n_lines) % 2 == 0, tol, 0.0)  # tolerance 0: the line as it was
+    got = city.with_vertices(douglas_peucker(city, tols))
+    for k in range(1, city.n_lines, 2):
+        assert np.array_equal(got.lines[k], city.lines[k])
 
 
 @pytest.mark.parametrize("level", [1, 2, 3])
