@@ -30,26 +30,22 @@ SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 EPOCH_SAMPLES = 2000
 
 
-def repeats(store: Path) -> int:
-    """How many times ``store``'s samples are listed in a timed epoch (>= :data:`EPOCH_SAMPLES` samples).
+def repeats(n_samples: int) -> int:
+    """How many times a store's ``n_samples`` are listed in a timed epoch (>= :data:`EPOCH_SAMPLES`).
 
     An epoch of the real excerpts' 202 samples is 7 batches: two workers spend much of it starting
     and draining (the last worker's batch alone), more so for a corruption's longer batches, which
     is not the rate of a real-size epoch; listed 10 times, the epoch runs in the steady state.
     """
-    from sdprep.store import open_store
-
-    return -(-EPOCH_SAMPLES // open_store(store).manifest.n_samples)
+    return -(-EPOCH_SAMPLES // n_samples)
 
 
-def loader(store: Path, spec: str | None) -> Any:
-    """make_loader (2 workers, batches of 32) of ``store`` under ``spec``, its workers started."""
+def loader(indices: list[int], store: Path, spec: str | None) -> Any:
+    """make_loader (2 workers, batches of 32) of ``store``'s ``indices`` under ``spec``, workers started."""
     from sdprep.bev.dataset import StoreDataset
     from sdprep.bev.loader import make_loader
-    from sdprep.store import open_store
 
-    n = open_store(store).manifest.n_samples
-    ds = StoreDataset(store, indices=list(range(n)) * repeats(store), sd_corruption=spec)
+    ds = StoreDataset(store, indices=indices, sd_corruption=spec)
     out = make_loader(ds, 32, num_workers=2)
     sum(len(b["gt"]) for b in out)  # epoch 0 starts the workers (persistent)
     return out
@@ -63,7 +59,7 @@ def epoch_rate(loader: Any, epoch: int) -> float:
     return n / (time.perf_counter() - t)
 
 
-def ratio(store: Path, spec: str, rounds: int) -> tuple[float, float, float]:
+def ratio(store: Path, indices: list[int], spec: str, rounds: int) -> tuple[float, float, float]:
     """(corrupted rate, clean rate, their ratio) of ``spec``: medians over ``rounds`` alternations.
 
     The clean and the corrupted loaders are both kept warm and run one epoch in turn (clean,
@@ -71,7 +67,7 @@ def ratio(store: Path, spec: str, rounds: int) -> tuple[float, float, float]:
     before and after it, and the median of those ratios is reported: the machine's load moves on
     the scale of seconds, an epoch here takes a fraction of one.
     """
-    clean, bad = loader(store, None), loader(store, spec)
+    clean, bad = loader(indices, store, None), loader(indices, store, spec)
     cr, br = [epoch_rate(clean, 1)], []
     for r in range(1, rounds + 1):
         br.append(epoch_rate(bad, r))
@@ -127,12 +123,15 @@ def real_store(work: Path) -> Path | None:
 def run(name: str, store: Path, rounds: int) -> list[float]:
     """Print the clean and corrupted rates of ``store``; returns the corrupted ratios."""
     from sdprep.sdprior import NAMES
+    from sdprep.store import open_store
 
-    print(f"{name}: {density(store)}; an epoch lists them {repeats(store)} times")
-    specs = [*(f"{n}:2" for n in NAMES), "suite:3,mix"]
+    n = open_store(store).manifest.n_samples
+    indices = list(range(n)) * repeats(n)  # one timed epoch: the store's samples, repeats(n) times
+    print(f"{name}: {density(store)}; an epoch lists them {repeats(n)} times")
+    specs = [*(f"{member}:2" for member in NAMES), "suite:3,mix"]
     ratios = []
     for spec in specs:
-        bad, clean, r = ratio(store, spec, rounds)
+        bad, clean, r = ratio(store, indices, spec, rounds)
         ratios.append(r)
         print(f"  {spec:<14} {bad:>7.0f} samples/s  {100 * r:>5.0f} % of clean ({clean:.0f} beside it)")
     print(f"  lowest ratio {100 * min(ratios):.0f} % (median of {rounds} alternations each)")

@@ -35,7 +35,7 @@ from sdprep.frames.tile import TileSpec
 from sdprep.raster.vectors import VECTOR_CLASSES
 from sdprep.sdprior.keys import BatchContext, way_uniforms
 from sdprep.sdprior.polylines import F64, SdBatch, SdPolylines, cut_on_grids, douglas_peucker
-from sdprep.sdprior.spec import BY_NAME, NAMES, CorruptionSpec
+from sdprep.sdprior.spec import BY_NAME, NAMES, CorruptionSpec, level_magnitudes
 from sdprep.sdprior.warp import warp_displacement
 
 #: Phantom ways of ``outdated``: a copy of a real way moved this far (metres, uniform), to its side.
@@ -445,12 +445,8 @@ def member_magnitudes(spec: CorruptionSpec, ctx: BatchContext) -> dict[str, F64]
     pick = (u[:, 0] * len(spec.levels)).astype(np.int64)
     top = np.array([lv for _, lv in spec.levels])[pick]
     level = u[:, 1] * top
-    # every sample's magnitude of the member it drew at once: Member.magnitudes' arithmetic
-    anchors = np.array([(0.0, *BY_NAME[name].severities) for name, _ in spec.levels])[pick]  # (B, 4)
-    lo = np.minimum(np.floor(level).astype(np.int64), 2)
-    rows = np.arange(n)
-    base = anchors[rows, lo]
-    mag = base + (level - lo) * (anchors[rows, lo + 1] - base)
+    anchors = np.array([BY_NAME[name].anchors for name, _ in spec.levels])[pick]  # (B, 4)
+    mag = level_magnitudes(anchors, level)  # every sample's magnitude of the member it drew, at once
     out: dict[str, F64] = {}
     for m in np.unique(pick[level > 0]).tolist():
         name = spec.levels[m][0]

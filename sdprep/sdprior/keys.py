@@ -62,15 +62,11 @@ def way_uniforms(
     """
     salts = (salt,) if isinstance(salt, int) else salt
     mult = [x * 0x632BE59BD9B4E019 % (1 << 64) for x in salts]
-    if not isinstance(key, int):
-        keys = np.asarray(key, np.uint64)
-        if len(keys) and bool((keys == keys[0]).all()):  # one city: its key once, not per way
-            key = int(keys[0])
     # arrays only (ndim >= 1): numpy's uint64 array arithmetic wraps without a warning
-    if isinstance(key, int):
+    if isinstance(key, int):  # one city's batch (BatchContext.line_keys): its key mixed once
         k = np.array([_mix64_int(key ^ m) for m in mult], np.uint64)[:, None]
     else:
-        k = _mix64(keys[None, :] ^ np.array(mult, np.uint64)[:, None])
+        k = _mix64(np.asarray(key, np.uint64)[None, :] ^ np.array(mult, np.uint64)[:, None])
     h = _mix64(np.asarray(osm_id, np.int64).view(np.uint64)[None, :] ^ k)
     h = h[0] if isinstance(salt, int) else h
     out: F64 = (h >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))

@@ -45,19 +45,35 @@ class Member:
         return float(self.magnitudes(np.array([float(level)]))[0])
 
     def magnitudes(self, levels: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The magnitude at each of ``levels`` (in [0, 3]): 0 at 0, linear between the severities."""
+        """The magnitude at each of ``levels`` (L,) (in [0, 3]): 0 at 0, linear between the severities."""
         import numpy as np
 
-        anchors = np.array((0.0, *self.severities))
-        lo = np.minimum(np.floor(levels).astype(np.int64), 2)
-        frac = levels - lo
-        out: NDArray[np.float64] = anchors[lo] + frac * (anchors[lo + 1] - anchors[lo])
-        return out
+        return level_magnitudes(np.broadcast_to(self.anchors, (len(levels), 4)), levels)
+
+    @property
+    def anchors(self) -> tuple[float, float, float, float]:
+        """The magnitudes at levels 0, 1, 2, 3."""
+        return (0.0, *self.severities)
 
     def describe(self) -> str:
         """``name: what 1/2/3 unit`` for ``--help``."""
         levels = "/".join(f"{v:g}" for v in self.severities)
         return f"{self.name}: {self.what} {levels}{self.unit} ({self.scope})"
+
+
+def level_magnitudes(anchors: NDArray[np.float64], levels: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(L,) the magnitude at each of ``levels`` (in [0, 3]), level k's member's anchors ``anchors[k]``.
+
+    ``anchors`` (L, 4): :attr:`Member.anchors` per level (in ``mix`` each sample its own member);
+    linear between them.
+    """
+    import numpy as np
+
+    lo = np.minimum(np.floor(levels).astype(np.int64), 2)
+    rows = np.arange(len(levels))
+    base = anchors[rows, lo]
+    out: NDArray[np.float64] = base + (levels - lo) * (anchors[rows, lo + 1] - base)
+    return out
 
 
 #: The suite, in the order its members apply. Magnitudes: docs/model.md, "SD corruptions".
@@ -211,5 +227,6 @@ __all__ = [
     "Member",
     "Scope",
     "help_text",
+    "level_magnitudes",
     "parse_corruption_spec",
 ]
